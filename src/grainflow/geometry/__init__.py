@@ -1,0 +1,6 @@
+"""Domain box (periodic or bounded per axis), walls, and particle sources."""
+
+from .domain import Domain
+from .walls import PlaneWall
+
+__all__ = ["Domain", "PlaneWall"]

@@ -1,0 +1,52 @@
+"""The simulation box: lower and upper corners [m] and periodicity per axis."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Domain:
+    """Axis-aligned box [lo, hi] [m]. Periodic axes wrap; on the others a particle centre must
+    stay inside the box (bound it with walls), or the run stops with an error."""
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+    periodic: tuple[bool, bool, bool] = (False, False, False)
+
+    def __post_init__(self):
+        lo = np.asarray(self.lo, dtype=float)
+        hi = np.asarray(self.hi, dtype=float)
+        if lo.shape != (3,) or hi.shape != (3,) or len(self.periodic) != 3:
+            raise ValueError("domain: lo, hi and periodic need 3 entries each")
+        if not np.all(np.isfinite(lo)) or not np.all(np.isfinite(hi)) or np.any(hi <= lo):
+            raise ValueError(f"domain: need hi > lo on every axis, got lo={self.lo}, hi={self.hi}")
+
+    @property
+    def lo_array(self) -> np.ndarray:
+        return np.asarray(self.lo, dtype=np.float64)
+
+    @property
+    def hi_array(self) -> np.ndarray:
+        return np.asarray(self.hi, dtype=np.float64)
+
+    @property
+    def length(self) -> np.ndarray:
+        return self.hi_array - self.lo_array
+
+    @property
+    def periodic_array(self) -> np.ndarray:
+        return np.asarray(self.periodic, dtype=np.bool_)
+
+    @property
+    def volume(self) -> float:
+        return float(np.prod(self.length))
+
+    def wrap(self, x: np.ndarray) -> None:
+        """Map positions on periodic axes back into [lo, hi), in place."""
+        lo, length = self.lo_array, self.length
+        for a in range(3):
+            if self.periodic[a]:
+                x[:, a] = lo[a] + np.mod(x[:, a] - lo[a], length[a])

@@ -1,0 +1,132 @@
+"""Per-contact bodies: the geometry of a particle-particle or particle-wall contact, dispatch to
+the contact law, and the resulting force, torques and new tangential spring.
+
+Written once, free of allocation and Python objects, so the CPU launchers (``prange`` over
+particles) and a future numba-cuda launcher call the same code.
+"""
+
+import math
+
+from ..geometry.periodic import minimum_image
+from ..jit import body
+from ..physics.hertz_mindlin import hertz_mindlin_coefficients
+from ..physics.lsd import lsd_coefficients
+from ..physics.pair_parameters import (
+    MODEL_HERTZ_MINDLIN, P_DAMP, P_E_STAR, P_ETAT_RATIO, P_G_STAR, P_KN, P_KT_RATIO, P_MU,
+    P_MU_ROLL,
+)
+from ..physics.rolling import rolling_torque
+from ..physics.spring_dashpot import contact_force
+
+
+@body
+def law_coefficients(model, params, delta, r_eff, m_eff):
+    """(k_n, eta_n, k_t, eta_t) of the pair's law at overlap delta; params is one table row."""
+    if model == MODEL_HERTZ_MINDLIN:
+        return hertz_mindlin_coefficients(delta, r_eff, m_eff, params[P_E_STAR],
+                                          params[P_G_STAR], params[P_DAMP])
+    return lsd_coefficients(m_eff, params[P_KN], params[P_DAMP], params[P_KT_RATIO],
+                            params[P_ETAT_RATIO])
+
+
+@body
+def elastic_energy(model, k_n, k_t, delta, hx, hy, hz):
+    """Energy stored in the normal and tangential springs [J] (Hertz: (2/5) k_n delta^2)."""
+    h2 = hx * hx + hy * hy + hz * hz
+    if model == MODEL_HERTZ_MINDLIN:
+        return 0.4 * k_n * delta * delta + 0.5 * k_t * h2
+    return 0.5 * k_n * delta * delta + 0.5 * k_t * h2
+
+
+@body
+def particle_pair(i, j, x, v, omega, radius, mass, params, model, box_len, periodic,
+                  hx, hy, hz, dt):
+    """Contact of particles i and j (indices into the state arrays).
+
+    ``params`` is the table row for (type_i, type_j). Returns
+    (delta, fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, hx', hy', hz', energy):
+    force on i (j gets the opposite), torques on i and on j, the new tangential spring and the
+    stored elastic energy. delta <= 0 means no contact: forces are 0 and the spring is reset.
+    """
+    dx = minimum_image(x[j, 0] - x[i, 0], box_len[0], periodic[0])
+    dy = minimum_image(x[j, 1] - x[i, 1], box_len[1], periodic[1])
+    dz = minimum_image(x[j, 2] - x[i, 2], box_len[2], periodic[2])
+    ri = radius[i]
+    rj = radius[j]
+    dist2 = dx * dx + dy * dy + dz * dz
+    reach = ri + rj
+    if dist2 >= reach * reach or dist2 == 0.0:
+        return (0.0 if dist2 > 0.0 else reach, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                0.0, 0.0, 0.0, 0.0)
+    dist = math.sqrt(dist2)
+    delta = reach - dist
+    inv = 1.0 / dist
+    nx = dx * inv
+    ny = dy * inv
+    nz = dz * inv
+    # velocity of i's contact point relative to j's: v_i - v_j + (R_i w_i + R_j w_j) x n
+    wx = ri * omega[i, 0] + rj * omega[j, 0]
+    wy = ri * omega[i, 1] + rj * omega[j, 1]
+    wz = ri * omega[i, 2] + rj * omega[j, 2]
+    vrx = v[i, 0] - v[j, 0] + (wy * nz - wz * ny)
+    vry = v[i, 1] - v[j, 1] + (wz * nx - wx * nz)
+    vrz = v[i, 2] - v[j, 2] + (wx * ny - wy * nx)
+    m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
+    r_eff = ri * rj / reach
+    k_n, eta_n, k_t, eta_t = law_coefficients(model, params, delta, r_eff, m_eff)
+    fx, fy, fz, fn_mag, hx, hy, hz = contact_force(delta, nx, ny, nz, vrx, vry, vrz,
+                                                   hx, hy, hz, dt, k_n, eta_n, k_t, eta_t,
+                                                   params[P_MU])
+    ftx = fx - (fx * nx + fy * ny + fz * nz) * nx
+    fty = fy - (fx * nx + fy * ny + fz * nz) * ny
+    ftz = fz - (fx * nx + fy * ny + fz * nz) * nz
+    # torque on i: (R_i n) x F_t; on j: (-R_j n) x (-F_t) = R_j n x F_t
+    cx = ny * ftz - nz * fty
+    cy = nz * ftx - nx * ftz
+    cz = nx * fty - ny * ftx
+    rx, ry, rz = rolling_torque(omega[i, 0] - omega[j, 0], omega[i, 1] - omega[j, 1],
+                                omega[i, 2] - omega[j, 2], params[P_MU_ROLL], r_eff, fn_mag)
+    energy = elastic_energy(model, k_n, k_t, delta, hx, hy, hz)
+    return (delta, fx, fy, fz, ri * cx + rx, ri * cy + ry, ri * cz + rz,
+            rj * cx - rx, rj * cy - ry, rj * cz - rz, hx, hy, hz, energy)
+
+
+@body
+def plane_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx, hy, hz, dt):
+    """Contact of particle i with an infinite plane wall.
+
+    ``wall`` = (px, py, pz, nx, ny, nz, ux, uy, uz): a point on the plane [m], its unit normal
+    pointing into the domain, and the wall velocity [m/s]. Returns
+    (delta, fx, fy, fz, tx, ty, tz, hx', hy', hz', energy) for particle i.
+    """
+    ri = radius[i]
+    gap = ((x[i, 0] - wall[0]) * wall[3] + (x[i, 1] - wall[1]) * wall[4]
+           + (x[i, 2] - wall[2]) * wall[5])
+    delta = ri - gap
+    if delta <= 0.0:
+        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    # contact normal from the particle towards the wall
+    nx = -wall[3]
+    ny = -wall[4]
+    nz = -wall[5]
+    wx = ri * omega[i, 0]
+    wy = ri * omega[i, 1]
+    wz = ri * omega[i, 2]
+    vrx = v[i, 0] - wall[6] + (wy * nz - wz * ny)
+    vry = v[i, 1] - wall[7] + (wz * nx - wx * nz)
+    vrz = v[i, 2] - wall[8] + (wx * ny - wy * nx)
+    m_eff = mass[i]
+    k_n, eta_n, k_t, eta_t = law_coefficients(model, params, delta, ri, m_eff)
+    fx, fy, fz, fn_mag, hx, hy, hz = contact_force(delta, nx, ny, nz, vrx, vry, vrz,
+                                                   hx, hy, hz, dt, k_n, eta_n, k_t, eta_t,
+                                                   params[P_MU])
+    fdn = fx * nx + fy * ny + fz * nz
+    ftx = fx - fdn * nx
+    fty = fy - fdn * ny
+    ftz = fz - fdn * nz
+    rx, ry, rz = rolling_torque(omega[i, 0], omega[i, 1], omega[i, 2], params[P_MU_ROLL],
+                                ri, fn_mag)
+    energy = elastic_energy(model, k_n, k_t, delta, hx, hy, hz)
+    return (delta, fx, fy, fz,
+            ri * (ny * ftz - nz * fty) + rx, ri * (nz * ftx - nx * ftz) + ry,
+            ri * (nx * fty - ny * ftx) + rz, hx, hy, hz, energy)

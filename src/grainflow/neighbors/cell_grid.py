@@ -1,0 +1,64 @@
+"""Uniform cell grid: bins particle centres into cells at least one cutoff wide (counting sort)."""
+
+import math
+
+import numpy as np
+
+from ..jit import cpu_serial
+
+
+def grid_shape(box_len: np.ndarray, cutoff: float) -> np.ndarray:
+    """Number of cells per axis [-]: as many as fit with cell size >= cutoff [m], at least 1."""
+    return np.maximum(1, np.floor(box_len / cutoff).astype(np.int64))
+
+
+@cpu_serial
+def bin_particles(x, n, box_lo, box_len, ncell):
+    """Counting sort of particle centres into cells.
+
+    Returns (cell_of [n], cell_start [ncells + 1], sorted_index [n]): the particles of cell c are
+    sorted_index[cell_start[c]:cell_start[c+1]], in increasing index order. Positions outside the
+    box are clamped into the edge cells (periodic axes are wrapped by the caller before binning).
+    """
+    total = ncell[0] * ncell[1] * ncell[2]
+    cell_of = np.empty(n, dtype=np.int64)
+    counts = np.zeros(total + 1, dtype=np.int64)
+    for i in range(n):
+        c0 = int(math.floor((x[i, 0] - box_lo[0]) / box_len[0] * ncell[0]))
+        c1 = int(math.floor((x[i, 1] - box_lo[1]) / box_len[1] * ncell[1]))
+        c2 = int(math.floor((x[i, 2] - box_lo[2]) / box_len[2] * ncell[2]))
+        c0 = min(max(c0, 0), ncell[0] - 1)
+        c1 = min(max(c1, 0), ncell[1] - 1)
+        c2 = min(max(c2, 0), ncell[2] - 1)
+        c = (c2 * ncell[1] + c1) * ncell[0] + c0
+        cell_of[i] = c
+        counts[c + 1] += 1
+    for c in range(total):
+        counts[c + 1] += counts[c]
+    fill = counts[:-1].copy()
+    sorted_index = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        c = cell_of[i]
+        sorted_index[fill[c]] = i
+        fill[c] += 1
+    return cell_of, counts, sorted_index
+
+
+@cpu_serial
+def neighbor_cell_offsets(ncell, periodic):
+    """Per axis, the distinct cell shifts (-1, 0, +1) worth visiting, as a (3, 3) array padded
+    with a sentinel 99, so a grid with 1 or 2 cells along a periodic axis visits no cell twice."""
+    out = np.full((3, 3), 99, dtype=np.int64)
+    for a in range(3):
+        if ncell[a] >= 3:
+            out[a, 0] = -1
+            out[a, 1] = 0
+            out[a, 2] = 1
+        elif ncell[a] == 2:
+            out[a, 0] = 0
+            out[a, 1] = 1 if periodic[a] else -1
+            if not periodic[a]:
+                out[a, 2] = 1
+        else:
+            out[a, 0] = 0
+    return out

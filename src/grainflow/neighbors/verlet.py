@@ -1,0 +1,238 @@
+"""Verlet (half) neighbour list with skin, automatic capacity growth and contact history.
+
+The list is explicit state (DESIGN.md practice 3): reference positions, skin, per-particle
+capacity with an overflow check, a rebuild counter. Pairs (i, j) are stored once, with
+i < j in array order, as ``partners[i, k] = j`` for k < ``count[i]``; slot (i, k) also holds the
+tangential spring of that pair, seen from i. A pair is listed when its centre distance is below
+r_i + r_j + skin; the list stays exact while no particle has moved more than skin / 2 since the
+build. On overflow the capacity grows and the build is redone: a caller never sees it.
+
+History is keyed by persistent ids (practice 4): at each rebuild the spring of pair
+(id_a, id_b) is looked up in the old list under either owner, and negated when the owner
+changed, so rebuilds, reordering and particle removal can neither lose nor misassign it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import prange
+
+from ..jit import cpu_launcher
+from ..geometry.periodic import minimum_image
+from .cell_grid import bin_particles, grid_shape, neighbor_cell_offsets
+
+INITIAL_CAPACITY = 8
+GROWTH = 1.5
+
+
+@cpu_launcher
+def _build_half_list(x, radius, n, skin, box_len, ncell, periodic, cell_of, cell_start,
+                     sorted_index, offsets, partners, count):
+    cap = partners.shape[1]
+    nx = ncell[0]
+    ny = ncell[1]
+    nz = ncell[2]
+    for i in prange(n):
+        ci = cell_of[i]
+        c0 = ci % nx
+        c1 = (ci // nx) % ny
+        c2 = ci // (nx * ny)
+        k = 0
+        for a2 in range(3):
+            s2 = offsets[2, a2]
+            if s2 == 99:
+                continue
+            d2c = c2 + s2
+            if d2c < 0 or d2c >= nz:
+                if not periodic[2]:
+                    continue
+                d2c = d2c % nz
+            for a1 in range(3):
+                s1 = offsets[1, a1]
+                if s1 == 99:
+                    continue
+                d1c = c1 + s1
+                if d1c < 0 or d1c >= ny:
+                    if not periodic[1]:
+                        continue
+                    d1c = d1c % ny
+                for a0 in range(3):
+                    s0 = offsets[0, a0]
+                    if s0 == 99:
+                        continue
+                    d0c = c0 + s0
+                    if d0c < 0 or d0c >= nx:
+                        if not periodic[0]:
+                            continue
+                        d0c = d0c % nx
+                    c = (d2c * ny + d1c) * nx + d0c
+                    for s in range(cell_start[c], cell_start[c + 1]):
+                        j = sorted_index[s]
+                        if j <= i:
+                            continue
+                        dx = minimum_image(x[j, 0] - x[i, 0], box_len[0], periodic[0])
+                        dy = minimum_image(x[j, 1] - x[i, 1], box_len[1], periodic[1])
+                        dz = minimum_image(x[j, 2] - x[i, 2], box_len[2], periodic[2])
+                        cut = radius[i] + radius[j] + skin
+                        if dx * dx + dy * dy + dz * dz < cut * cut:
+                            if k < cap:
+                                partners[i, k] = j
+                            k += 1
+        count[i] = k
+
+
+@cpu_launcher
+def _transfer_history(n, ids, partners, count, hist, old_index_of_id, old_ids, old_partners,
+                      old_count, old_hist):
+    n_old_map = old_index_of_id.shape[0]
+    for i in prange(n):
+        pi = ids[i]
+        io = old_index_of_id[pi] if pi < n_old_map else -1
+        for k in range(count[i]):
+            pj = ids[partners[i, k]]
+            hist[i, k, 0] = 0.0
+            hist[i, k, 1] = 0.0
+            hist[i, k, 2] = 0.0
+            found = False
+            if io >= 0:
+                for q in range(old_count[io]):
+                    if old_ids[old_partners[io, q]] == pj:
+                        for a in range(3):
+                            hist[i, k, a] = old_hist[io, q, a]
+                        found = True
+                        break
+            if not found:
+                jo = old_index_of_id[pj] if pj < n_old_map else -1
+                if jo >= 0:
+                    for q in range(old_count[jo]):
+                        if old_ids[old_partners[jo, q]] == pi:
+                            for a in range(3):
+                                hist[i, k, a] = -old_hist[jo, q, a]
+                            break
+
+
+@cpu_launcher
+def _max_displacement2(x, x_ref, n, nchunks):
+    out = np.zeros(nchunks)
+    step = (n + nchunks - 1) // nchunks
+    for c in prange(nchunks):
+        m = 0.0
+        for i in range(c * step, min(n, (c + 1) * step)):
+            dx = x[i, 0] - x_ref[i, 0]
+            dy = x[i, 1] - x_ref[i, 1]
+            dz = x[i, 2] - x_ref[i, 2]
+            d = dx * dx + dy * dy + dz * dz
+            if d > m or d != d:   # NaN forces a rebuild, which then reports the bad state
+                m = d if d == d else np.inf
+        out[c] = m
+    return out
+
+
+def _balanced_bounds(count: np.ndarray, nchunks: int) -> np.ndarray:
+    """Chunk boundaries over particle indices with about equal numbers of pairs per chunk."""
+    n = count.shape[0]
+    if n == 0:
+        return np.zeros(nchunks + 1, dtype=np.int64)
+    work = np.cumsum(count.astype(np.int64) + 1)
+    targets = work[-1] * np.arange(1, nchunks) / nchunks
+    inner = np.searchsorted(work, targets, side="left") + 1
+    return np.concatenate([[0], np.minimum(inner, n), [n]]).astype(np.int64)
+
+
+class NeighborList:
+    """Half Verlet list of particle pairs within r_i + r_j + skin, with per-pair history.
+
+    Attributes: ``partners`` [n, capacity] (int32), ``count`` [n], ``history`` [n, capacity, 3]
+    (tangential springs [m]), ``x_ref`` [n, 3] positions at the last build [m], ``rebuilds``
+    (builds so far), ``capacity`` (slots per particle, grows on overflow), ``overflows``.
+    """
+
+    def __init__(self, skin: float, capacity: int = INITIAL_CAPACITY):
+        if not skin > 0.0:
+            raise ValueError(f"neighbor skin must be > 0 m, got {skin}")
+        self.skin = float(skin)
+        self.capacity = int(capacity)
+        self.rebuilds = 0
+        self.overflows = 0
+        self.partners = np.zeros((0, self.capacity), dtype=np.int32)
+        self.count = np.zeros(0, dtype=np.int32)
+        self.history = np.zeros((0, self.capacity, 3))
+        self.history_next = np.zeros((0, self.capacity, 3))
+        self.x_ref = np.zeros((0, 3))
+        self.ids_at_build = np.zeros(0, dtype=np.int64)
+        self.chunk_bounds = np.zeros(2, dtype=np.int64)
+        self.valid = False
+
+    def invalidate(self) -> None:
+        """Force a rebuild at the next check (after a permutation, insertion or removal)."""
+        self.valid = False
+
+    def needs_rebuild(self, x: np.ndarray, nchunks: int) -> bool:
+        """True when the list is invalid or a particle moved more than skin/2 since the build."""
+        if not self.valid or x.shape[0] != self.x_ref.shape[0]:
+            return True
+        if x.shape[0] == 0:
+            return False
+        m2 = _max_displacement2(x, self.x_ref, x.shape[0], nchunks).max()
+        return not (m2 <= (0.5 * self.skin) ** 2)
+
+    def build(self, x: np.ndarray, radius: np.ndarray, ids: np.ndarray, box_lo: np.ndarray,
+              box_len: np.ndarray, periodic: np.ndarray, nchunks: int,
+              skin: float | None = None) -> None:
+        """Rebuild from positions x [m] (periodic axes already wrapped), keeping history by id.
+        ``skin`` [m], when given, replaces the list's skin from this build on."""
+        if skin is not None:
+            if not skin > 0.0:
+                raise ValueError(f"neighbor skin must be > 0 m, got {skin}")
+            self.skin = float(skin)
+        n = x.shape[0]
+        cutoff = 2.0 * float(radius.max()) + self.skin if n else self.skin
+        for a in range(3):
+            if periodic[a] and box_len[a] < 2.0 * cutoff:
+                raise ValueError(
+                    f"periodic box length along axis {'xyz'[a]} is {box_len[a]:.4g} m, below "
+                    f"twice the neighbour cutoff (2 r_max + skin = {cutoff:.4g} m): enlarge the box")
+        ncell = grid_shape(box_len, cutoff)
+        cell_of, cell_start, sorted_index = bin_particles(x, n, box_lo, box_len, ncell)
+        offsets = neighbor_cell_offsets(ncell, periodic)
+        while True:
+            partners = np.empty((n, self.capacity), dtype=np.int32)
+            count = np.empty(n, dtype=np.int32)
+            _build_half_list(x, radius, n, self.skin, box_len, ncell, periodic, cell_of,
+                             cell_start, sorted_index, offsets, partners, count)
+            need = int(count.max()) if n else 0
+            if need <= self.capacity:
+                break
+            self.overflows += 1
+            self.capacity = max(int(need * GROWTH) + 1, self.capacity + 1)
+        history = np.empty((n, self.capacity, 3))
+        if self.ids_at_build.shape[0]:
+            old_ids = self.ids_at_build
+            old_map = np.full(int(max(old_ids.max(), ids.max() if n else 0)) + 1, -1, np.int64)
+            old_map[old_ids] = np.arange(old_ids.shape[0])
+            _transfer_history(n, ids, partners, count, history, old_map, old_ids,
+                              self.partners, self.count, self.history)
+        else:
+            history[:] = 0.0
+        self.partners, self.count, self.history = partners, count, history
+        self.history_next = np.zeros_like(history)
+        self.x_ref = x.copy()
+        self.ids_at_build = ids.copy()
+        self.chunk_bounds = _balanced_bounds(count, nchunks)
+        self.rebuilds += 1
+        self.valid = True
+
+    def commit_history(self) -> None:
+        """Make the springs written by the last force evaluation the current ones (swap)."""
+        self.history, self.history_next = self.history_next, self.history
+
+    def pairs(self) -> np.ndarray:
+        """All listed pairs as an (m, 2) array of indices (i < j), for tests and analysis."""
+        rows = np.repeat(np.arange(self.count.shape[0]), self.count)
+        cols = np.concatenate([self.partners[i, :c] for i, c in enumerate(self.count)]) \
+            if self.count.shape[0] else np.zeros(0, np.int64)
+        return np.stack([rows, cols.astype(np.int64)], axis=1) if rows.size else np.zeros((0, 2), np.int64)
+
+    def nbytes(self) -> int:
+        return (self.partners.nbytes + self.count.nbytes + 2 * self.history.nbytes
+                + self.x_ref.nbytes + self.ids_at_build.nbytes)

@@ -1,0 +1,390 @@
+"""The run loop: a soft-sphere DEM simulation scripted from Python.
+
+Run-loop contract (DESIGN.md practice 8). One call of :meth:`Simulation.step` does, in order:
+
+1. ``pre_force`` hooks (insertion, prescribed motion);
+2. neighbour check: if the list is invalid or a particle moved more than skin/2, wrap periodic
+   positions, check the state, rebuild the list (history carried over by persistent id);
+3. force evaluation at the current state (contacts, walls, gravity) with the step's dt
+   (the tangential springs are advanced by v_t dt into a scratch copy);
+4. integration by the time integrator; state is committed only when it accepts the step
+   (the springs by a swap, moving walls advanced, time and step counters increased);
+5. the unphysical-state check (NaN, overlap > 50 % of a diameter, particle outside the
+   domain), which raises :class:`SimulationError`;
+6. ``post_step`` hooks (monitors, output, reordering), each on its own trigger.
+
+dt is an explicit input of each step (DESIGN.md practice 5); by default it is the shortest
+collision time of all particle-particle and particle-wall pairs divided by ``tcoll_ratio``
+(MFiX's DTSOLID rule, default 50).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numba
+import numpy as np
+
+from .geometry.domain import Domain
+from .geometry.walls import PlaneWall
+from .integrators.symplectic_euler import euler_step
+from .kernels.cpu_forces import (
+    N_STATS, STAT_CONTACTS, STAT_ENERGY, STAT_MAX_OVERLAP, STAT_WALL_CONTACTS, pair_forces,
+    particle_forces, scan_state,
+)
+from .materials import ContactModel, Material
+from .neighbors.verlet import NeighborList
+from .state import ParticleState, core_schema
+
+MAX_OVERLAP_RATIO = 0.5
+
+
+class SimulationError(RuntimeError):
+    """The run reached an unphysical state; the message names the particle, time and cause."""
+
+
+@dataclass
+class Hook:
+    """A callable ``fn(sim)`` run at ``stage`` ("pre_force" or "post_step") every ``every_steps``
+    steps or every ``every_time`` seconds of simulated time (whichever is given)."""
+
+    fn: Callable[["Simulation"], None]
+    stage: str = "post_step"
+    every_steps: int | None = None
+    every_time: float | None = None
+    next_time: float = field(default=0.0)
+
+    def due(self, sim: "Simulation") -> bool:
+        if self.every_steps is not None:
+            return sim.step_count % self.every_steps == 0
+        if self.every_time is not None:
+            if sim.time >= self.next_time - 1e-12 * max(1.0, abs(self.next_time)):
+                while self.next_time <= sim.time + 1e-12 * max(1.0, abs(sim.time)):
+                    self.next_time += self.every_time
+                return True
+            return False
+        return True
+
+
+class Simulation:
+    """A DEM simulation of spheres in a box with plane walls.
+
+    Parameters: ``domain`` (:class:`Domain`), ``materials`` (particle materials, their order
+    gives the type index), ``contacts`` (:class:`ContactModel`), ``gravity`` [m/s^2], ``walls``
+    (plane walls), ``skin`` [m] (default 0.1 x the largest diameter), ``dt`` [s] (fixed step;
+    default: min collision time / ``tcoll_ratio``), ``threads`` (Numba threads; default all),
+    ``impact_speed`` [m/s] (Hertz only: the speed at which the collision time is evaluated;
+    default twice the largest particle speed, at least 1 m/s).
+    """
+
+    def __init__(self, domain: Domain, materials: list[Material], contacts: ContactModel,
+                 gravity=(0.0, 0.0, 0.0), walls: list[PlaneWall] = (), skin: float | None = None,
+                 dt: float | None = None, tcoll_ratio: float = 50.0, threads: int | None = None,
+                 impact_speed: float | None = None):
+        if not materials:
+            raise ValueError("materials: at least one particle material is needed")
+        names = [m.name for m in materials]
+        if len(set(names)) != len(names):
+            raise ValueError(f"materials: names must be unique, got {names}")
+        if dt is not None and not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt: must be > 0 s, got {dt}")
+        if not tcoll_ratio > 0:
+            raise ValueError(f"tcoll_ratio: must be > 0, got {tcoll_ratio}")
+        self.domain = domain
+        self.materials = list(materials)
+        self.contacts = contacts
+        self.gravity = np.asarray(gravity, dtype=np.float64)
+        self.walls = list(walls)
+        self.user_skin = skin
+        self.fixed_dt = dt
+        self.tcoll_ratio = float(tcoll_ratio)
+        self.impact_speed = impact_speed
+        if threads is not None:
+            numba.set_num_threads(int(threads))
+        self.threads = numba.get_num_threads()
+        self.pp_table, self.pw_table = contacts.tables(self.materials)
+        self.wall_rows = np.array([w.row(contacts.wall_material_index(w.material))
+                                   for w in self.walls]).reshape(len(self.walls), 10)
+        self.state = ParticleState(core_schema(), 0, dims={"n_walls": len(self.walls)})
+        self.neighbors = NeighborList(skin if skin is not None else 1.0)
+        self.time = 0.0
+        self.step_count = 0
+        self.force_evaluations = 0
+        self.hooks: list[Hook] = []
+        self._stats = np.zeros((self.threads, N_STATS))
+        self._pair_buffer = np.zeros((self.threads, 0, 6))
+        self._wall_history_next = np.zeros((0, len(self.walls), 3))
+        self._dt_cache: float | None = None
+
+    # -- particles --------------------------------------------------------------------------
+    def material_index(self, name: str) -> int:
+        for k, m in enumerate(self.materials):
+            if m.name == name:
+                return k
+        raise ValueError(f"material '{name}' is not defined (known: "
+                         f"{', '.join(m.name for m in self.materials)})")
+
+    def add_particles(self, positions, radius, material: str | None = None, velocities=None,
+                      omega=None) -> np.ndarray:
+        """Add spheres at ``positions`` [m] (n, 3) with ``radius`` [m] (scalar or (n,)) of the
+        named material (default: the first). Returns their persistent ids."""
+        x = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+        n = x.shape[0]
+        r = np.broadcast_to(np.asarray(radius, dtype=np.float64), (n,)).copy()
+        if np.any(~np.isfinite(r)) or np.any(r <= 0):
+            raise ValueError("add_particles: every radius must be > 0 m")
+        if np.any(~np.isfinite(x)):
+            raise ValueError("add_particles: positions must be finite")
+        t = self.material_index(material) if material is not None else 0
+        m = self.materials[t].density * 4.0 / 3.0 * np.pi * r ** 3
+        values = {"x": x, "radius": r, "type": np.full(n, t, np.int32), "mass": m,
+                  "inertia": 0.4 * m * r ** 2}
+        if velocities is not None:
+            values["v"] = np.asarray(velocities, dtype=np.float64).reshape(n, 3)
+        if omega is not None:
+            values["omega"] = np.asarray(omega, dtype=np.float64).reshape(n, 3)
+        ids = self.state.append(values, n)
+        self._resize_scratch()
+        self.neighbors.invalidate()
+        self._dt_cache = None
+        return ids
+
+    def remove_particles(self, mask_remove: np.ndarray) -> int:
+        """Remove the particles where ``mask_remove`` is True; returns how many."""
+        mask_remove = np.asarray(mask_remove, dtype=bool)
+        self.state.keep(~mask_remove)
+        self._resize_scratch()
+        self.neighbors.invalidate()
+        return int(mask_remove.sum())
+
+    def permute(self, perm: np.ndarray) -> None:
+        """Reorder particle memory (new index k holds old index perm[k]); physics unchanged."""
+        self.state.permute(perm)
+        self.neighbors.invalidate()
+
+    def _resize_scratch(self) -> None:
+        n = self.state.n
+        self._pair_buffer = np.zeros((self.threads, n, 6))
+        self._wall_history_next = np.zeros((n, len(self.walls), 3))
+
+    # -- time step -------------------------------------------------------------------------
+    @property
+    def skin(self) -> float:
+        """Neighbour skin [m]: the user's, else 0.1 x the largest diameter."""
+        if self.user_skin is not None:
+            return float(self.user_skin)
+        return 0.2 * float(self.state.radius.max()) if self.state.n else 1.0
+
+    def collision_times(self) -> dict[str, float]:
+        """Collision time [s] of every pp and pw pair type present (smallest particle of each)."""
+        st = self.state
+        nt = len(self.materials)
+        min_mass = np.zeros(nt)
+        min_radius = np.zeros(nt)
+        for t in range(nt):
+            sel = st.type == t
+            if np.any(sel):
+                min_mass[t] = st.mass[sel].min()
+                min_radius[t] = st.radius[sel].min()
+        speed = self.impact_speed
+        if speed is None:
+            vmax = float(np.sqrt((st.v ** 2).sum(1)).max()) if st.n else 0.0
+            speed = max(2.0 * vmax, 1.0)
+        return self.contacts.collision_times(self.materials, min_mass, min_radius, speed,
+                                             with_walls=bool(self.walls))
+
+    @property
+    def dt(self) -> float:
+        """Default step [s]: the fixed dt if given, else min collision time / tcoll_ratio."""
+        if self.fixed_dt is not None:
+            return self.fixed_dt
+        if self._dt_cache is None:
+            times = self.collision_times()
+            if not times:
+                raise ValueError("dt: no particles yet, so no collision time to derive dt from")
+            self._dt_cache = min(times.values()) / self.tcoll_ratio
+        return self._dt_cache
+
+    # -- the step ------------------------------------------------------------------------------
+    def add_hook(self, fn, stage: str = "post_step", every_steps: int | None = None,
+                 every_time: float | None = None) -> Hook:
+        if stage not in ("pre_force", "post_step"):
+            raise ValueError(f"hook stage must be 'pre_force' or 'post_step', got {stage!r}")
+        hook = Hook(fn, stage, every_steps, every_time, next_time=self.time)
+        self.hooks.append(hook)
+        return hook
+
+    def _run_hooks(self, stage: str) -> None:
+        for h in self.hooks:
+            if h.stage == stage and h.due(self):
+                h.fn(self)
+
+    def ensure_neighbors(self) -> None:
+        """Rebuild the neighbour list if it is invalid or the skin criterion is violated."""
+        st = self.state
+        if not self.neighbors.needs_rebuild(st.x, self.threads):
+            return
+        self.check_state()
+        self.domain.wrap(st.x)
+        self.neighbors.build(st.x, st.radius, st.id, self.domain.lo_array, self.domain.length,
+                             self.domain.periodic_array, self.threads, skin=self.skin)
+
+    def compute_forces(self, dt: float, x=None, v=None, omega=None) -> np.ndarray:
+        """Evaluate contact, wall and gravity forces at (x, v, omega) (default: the state) into
+        ``state.force`` / ``state.torque``; springs advanced by v_t dt go to scratch arrays,
+        committed only by :meth:`commit_springs`. Returns the per-chunk statistics."""
+        st = self.state
+        x = st.x if x is None else x
+        v = st.v if v is None else v
+        omega = st.omega if omega is None else omega
+        nl = self.neighbors
+        stats = self._stats
+        pair_forces(nl.chunk_bounds, x, v, omega, st.radius, st.mass, st.type, self.pp_table,
+                    self.contacts.model, self.domain.length, self.domain.periodic_array,
+                    nl.partners, nl.count, nl.history, nl.history_next, dt, self._pair_buffer,
+                    stats)
+        particle_forces(st.n, self.threads, x, v, omega, st.radius, st.mass, st.type,
+                        self.pw_table, self.contacts.model, self.wall_rows, st.wall_history,
+                        self._wall_history_next, self.gravity, dt, self._pair_buffer, st.force,
+                        st.torque, stats)
+        self.force_evaluations += 1
+        return stats
+
+    def commit_springs(self) -> None:
+        """Make the springs of the last force evaluation current (after an accepted step)."""
+        self.neighbors.commit_history()
+        st = self.state
+        st.arrays["wall_history"], self._wall_history_next = (self._wall_history_next,
+                                                              st.arrays["wall_history"])
+
+    def _advance_walls(self, dt: float) -> None:
+        for k, w in enumerate(self.walls):
+            if any(w.velocity):
+                w.point = tuple(np.asarray(w.point) + dt * np.asarray(w.velocity))
+                self.wall_rows[k, 0:3] = w.point
+
+    def step(self, dt: float | None = None) -> None:
+        """Advance by one symplectic Euler step of ``dt`` [s] (default :attr:`dt`)."""
+        dt = self.dt if dt is None else float(dt)
+        st = self.state
+        self._run_hooks("pre_force")
+        self.ensure_neighbors()
+        stats = self.compute_forces(dt)
+        euler_step(st.n, st.x, st.v, st.omega, st.force, st.torque, st.mass, st.inertia, dt)
+        self.commit_springs()
+        self._advance_walls(dt)
+        self.time += dt
+        self.step_count += 1
+        self._last_stats = stats.copy()
+        self._last_dt = dt
+        self.check_state(stats)
+        self._run_hooks("post_step")
+
+    def run(self, time: float | None = None, steps: int | None = None,
+            dt: float | None = None) -> None:
+        """Advance for a simulated ``time`` [s] (number of steps rounded up) or ``steps`` steps."""
+        if (time is None) == (steps is None):
+            raise ValueError("run: give exactly one of time=... [s] or steps=...")
+        dt = self.dt if dt is None else float(dt)
+        if steps is None:
+            if not time >= 0:
+                raise ValueError(f"run: time must be >= 0 s, got {time}")
+            steps = int(math.ceil(time / dt - 1e-9))
+        for _ in range(int(steps)):
+            self.step(dt)
+
+    # -- checks and diagnostics ------------------------------------------------------------------
+    def check_state(self, stats: np.ndarray | None = None) -> None:
+        """Raise :class:`SimulationError` on NaN, excessive overlap or a particle outside the
+        non-periodic extent of the domain, naming the particle, the time and the likely cause."""
+        st = self.state
+        if st.n == 0:
+            return
+        found = scan_state(st.x, st.v, st.n, self.domain.lo_array, self.domain.hi_array,
+                           self.domain.periodic_array, self.threads)
+        hint = self._dt_hint()
+        bad = found[:, 0][found[:, 0] >= 0]
+        if bad.size:
+            i = int(bad.min())
+            raise SimulationError(
+                f"particle id {int(st.id[i])} has a non-finite position or velocity at "
+                f"t = {self.time:.6g} s (step {self.step_count}). {hint}")
+        out = found[:, 1][found[:, 1] >= 0]
+        if out.size:
+            i = int(out.min())
+            raise SimulationError(
+                f"particle id {int(st.id[i])} left the domain at t = {self.time:.6g} s "
+                f"(step {self.step_count}) at x = {np.array2string(st.x[i], precision=4)} m; "
+                f"the domain is {self.domain.lo} .. {self.domain.hi} m and not periodic there. "
+                f"Bound it with walls, or: {hint}")
+        if stats is not None and stats[:, STAT_MAX_OVERLAP].max() > MAX_OVERLAP_RATIO:
+            ratio = float(stats[:, STAT_MAX_OVERLAP].max())
+            i = self._most_overlapped()
+            raise SimulationError(
+                f"overlap of {100 * ratio:.0f} % of a diameter (limit "
+                f"{100 * MAX_OVERLAP_RATIO:.0f} %) at particle id {int(st.id[i])}, "
+                f"t = {self.time:.6g} s (step {self.step_count}). {hint}")
+
+    def _dt_hint(self) -> str:
+        try:
+            tc = min(self.collision_times().values())
+            dt = getattr(self, "_last_dt", self.dt)
+            return (f"Likely cause: dt = {dt:.3g} s is {dt / tc:.3g} x the shortest collision "
+                    f"time t_c = {tc:.3g} s; dt too large for k_n (use dt <= t_c / 10, "
+                    f"tcoll_ratio >= 10), or impacts too fast for k_n (stiffen k_n).")
+        except ValueError:
+            return "Likely cause: dt too large for k_n."
+
+    def _most_overlapped(self) -> int:
+        st = self.state
+        worst, who = -1.0, 0
+        pairs = self.neighbors.pairs()
+        if pairs.shape[0]:
+            d = st.x[pairs[:, 1]] - st.x[pairs[:, 0]]
+            L = self.domain.length
+            per = self.domain.periodic_array
+            d[:, per] -= L[per] * np.floor(d[:, per] / L[per] + 0.5)
+            ov = (st.radius[pairs[:, 0]] + st.radius[pairs[:, 1]] - np.sqrt((d * d).sum(1)))
+            ov /= 2 * np.minimum(st.radius[pairs[:, 0]], st.radius[pairs[:, 1]])
+            k = int(np.argmax(ov))
+            worst, who = float(ov[k]), int(pairs[k, 0])
+        for w in self.wall_rows:
+            gap = (st.x - w[0:3]) @ w[3:6]
+            ov = (st.radius - gap) / (2 * st.radius)
+            k = int(np.argmax(ov))
+            if ov[k] > worst:
+                worst, who = float(ov[k]), k
+        return who
+
+    def diagnostics(self) -> dict[str, float]:
+        """Kinetic and rotational energy [J], gravitational potential energy [J] (relative to the
+        origin), elastic energy in the springs [J] (from the last force evaluation), granular
+        temperature T = <|c|^2>/3 [m^2/s^2], momentum [kg m/s], contact count, max overlap /
+        diameter, dt [s], neighbour-list rebuilds and particle count."""
+        st = self.state
+        stats = getattr(self, "_last_stats", np.zeros((1, N_STATS)))
+        n = st.n
+        v = st.v
+        ke = 0.5 * float(np.sum(st.mass * np.sum(v * v, axis=1)))
+        rot = 0.5 * float(np.sum(st.inertia * np.sum(st.omega ** 2, axis=1)))
+        pe_g = -float(np.sum(st.mass * (st.x @ self.gravity)))
+        if n:
+            c = v - v.mean(axis=0)
+            temp = float(np.mean(np.sum(c * c, axis=1)) / 3.0)
+        else:
+            temp = 0.0
+        p = (st.mass[:, None] * v).sum(axis=0) if n else np.zeros(3)
+        return {
+            "time": self.time, "step": self.step_count, "dt": getattr(self, "_last_dt", math.nan),
+            "kinetic_energy": ke, "rotational_energy": rot, "gravity_energy": pe_g,
+            "elastic_energy": float(stats[:, STAT_ENERGY].sum()),
+            "granular_temperature": temp,
+            "momentum_x": float(p[0]), "momentum_y": float(p[1]), "momentum_z": float(p[2]),
+            "contacts": int(stats[:, STAT_CONTACTS].sum()),
+            "wall_contacts": int(stats[:, STAT_WALL_CONTACTS].sum()),
+            "max_overlap_ratio": float(stats[:, STAT_MAX_OVERLAP].max()),
+            "neighbor_rebuilds": self.neighbors.rebuilds, "particles": n,
+            "force_evaluations": self.force_evaluations,
+        }
