@@ -154,6 +154,7 @@ def run_case(case_dir, ranks=1, threads=1, lmp=None, tag=None, timeout=None) -> 
         "thermo_header": parsed.pop("thermo_header"),
         "thermo_first": thermo[0] if thermo else None,
         "thermo_last": thermo[-1] if thermo else None,
+        "thermo": thermo,
         "timestamp": _dt.datetime.now().isoformat(timespec="seconds"),
         **{key: val for key, val in parsed.items()
            if key not in ("atoms", "steps", "procs")},

@@ -76,13 +76,13 @@ class Simulation:
     (plane walls), ``skin`` [m] (default 0.1 x the largest diameter), ``dt`` [s] (fixed step;
     default: min collision time / ``tcoll_ratio``), ``threads`` (Numba threads; default all),
     ``impact_speed`` [m/s] (Hertz only: the speed at which the collision time is evaluated;
-    default twice the largest particle speed, at least 1 m/s).
+    default twice the largest particle speed, at least 1 m/s), ``seed`` (of :attr:`rng`).
     """
 
     def __init__(self, domain: Domain, materials: list[Material], contacts: ContactModel,
                  gravity=(0.0, 0.0, 0.0), walls: list[PlaneWall] = (), skin: float | None = None,
                  dt: float | None = None, tcoll_ratio: float = 50.0, threads: int | None = None,
-                 impact_speed: float | None = None):
+                 impact_speed: float | None = None, seed: int = 0):
         if not materials:
             raise ValueError("materials: at least one particle material is needed")
         names = [m.name for m in materials]
@@ -101,6 +101,8 @@ class Simulation:
         self.fixed_dt = dt
         self.tcoll_ratio = float(tcoll_ratio)
         self.impact_speed = impact_speed
+        self.rng = np.random.default_rng(seed)
+        """Random generator for run-time randomness (sources); its state is checkpointed."""
         if threads is not None:
             numba.set_num_threads(int(threads))
         self.threads = numba.get_num_threads()
@@ -304,6 +306,9 @@ class Simulation:
             return
         found = scan_state(st.x, st.v, st.n, self.domain.lo_array, self.domain.hi_array,
                            self.domain.periodic_array, self.threads)
+        if np.all(found < 0) and (stats is None
+                                  or stats[:, STAT_MAX_OVERLAP].max() <= MAX_OVERLAP_RATIO):
+            return
         hint = self._dt_hint()
         bad = found[:, 0][found[:, 0] >= 0]
         if bad.size:
