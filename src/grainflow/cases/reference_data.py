@@ -44,6 +44,16 @@ def oblique_mfix_lsd_reference() -> dict[str, np.ndarray]:
     return load_csv(OBLIQUE_IMPACT_FOLDER, "mfix_DEM05_LSD_reference_solution.csv")
 
 
+def oblique_mfix_lsd_particle_wall() -> dict[str, np.ndarray]:
+    """MFiX DEM05 LSD particle-wall solution from MFiX's AUTOTEST files (0.5-65 deg).
+
+    Source: tests/dem/DEM05/AUTOTEST/POST_{COEFF,OMEGA,ALPHA}.dat of MFiX (GitHub copy
+    truongd8593/mfix), "Part-Wall" columns; see the folder README for how it differs from
+    :func:`oblique_mfix_lsd_reference` below the critical angle.
+    """
+    return load_csv("oblique_impact_kharaz", "mfix_DEM05_LSD_particle_wall_autotest.csv")
+
+
 def oblique_kharaz_experiment() -> dict[str, dict[str, np.ndarray]]:
     """Kharaz, Gorham & Salman (2001), Powder Technol. 120, 281-291: 5 mm alumina spheres at
     3.9 m/s on a glass anvil, as digitised in the MFiX DEM05 "Experiment" blocks.

@@ -1,0 +1,112 @@
+"""Homogeneous cooling system (HCS) against Haff's law (VALIDATION.md section 4).
+
+Frictionless LSD spheres in a fully periodic cube, no gravity. The gas is first equilibrated
+with elastic collisions (e = 1) for ``EQUILIBRATION_COLLISIONS`` collisions per particle, so that
+the pair structure reaches its equilibrium contact value g0 (a random fill starts at g(d) = 1,
+which would cool 30 % too slowly at first); then e is switched on and the clock starts. T(t) =
+<|c|^2>/3 is compared with T0 / (1 + t/tau)^2, 1/tau = (4/sqrt(pi)) (1 - e^2) phi g0 sqrt(T0) / d
+(Haff 1983; Carnahan-Starling g0). k_n is chosen so that a collision lasts a small fraction of the
+mean free time (omega_c t_c = ``CONTACT_FRACTION``), the soft-sphere correction to a
+hard-sphere law being of that order.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..geometry.domain import Domain
+from ..geometry.fill import gaussian_velocities, random_fill
+from ..materials import ContactModel, LinearSpringDashpot, Material
+from ..simulation import Simulation
+from . import analytic
+from .metrics import CaseResult
+
+DIAMETER = 1.0e-3        # [m]
+DENSITY = 2500.0         # [kg/m^3]
+T0 = 1.0                 # [m^2/s^2] initial granular temperature
+CONTACT_FRACTION = 0.04  # omega_c(T0) * t_c
+EQUILIBRATION_COLLISIONS = 4.0
+SAMPLES = 31
+
+
+def collision_frequency(phi: float, temperature: float) -> float:
+    """Enskog collision frequency per particle, omega_c = 24 phi g0 sqrt(T) / (sqrt(pi) d) [1/s]."""
+    g0 = analytic.carnahan_starling_g0(phi)
+    return 24.0 * phi * g0 * math.sqrt(temperature) / (math.sqrt(math.pi) * DIAMETER)
+
+
+def build(n: int, phi: float, restitution: float, seed: int = 1,
+          threads: int | None = None) -> Simulation:
+    """The periodic HCS box with n particles at solid fraction phi (velocities at T0)."""
+    length = (n * math.pi / 6.0 * DIAMETER ** 3 / phi) ** (1.0 / 3.0)
+    mass = DENSITY * math.pi / 6.0 * DIAMETER ** 3
+    t_c = CONTACT_FRACTION / collision_frequency(phi, T0)
+    k_n = 0.5 * mass * (math.pi / t_c) ** 2          # m_eff = m/2, undamped estimate
+    params = LinearSpringDashpot(k_n=k_n, restitution=restitution, friction=0.0)
+    sim = Simulation(Domain((0.0,) * 3, (length,) * 3, (True, True, True)),
+                     [Material("grain", DENSITY)], ContactModel(params, params),
+                     skin=0.1 * DIAMETER, threads=threads)
+    x = random_fill((0.0,) * 3, (length,) * 3, np.full(n, 0.5 * DIAMETER),
+                    periodic=(True, True, True), seed=seed)
+    sim.add_particles(x, 0.5 * DIAMETER,
+                      velocities=gaussian_velocities(n, math.sqrt(3.0 * T0), seed=seed + 1))
+    return sim
+
+
+def cool(n: int, phi: float, restitution: float, t_over_tau: float = 3.0, seed: int = 1,
+         threads: int | None = None) -> dict:
+    """Equilibrate elastically, then cool for t_over_tau Haff times; returns the T(t) curve."""
+    elastic = build(n, phi, 1.0, seed, threads)
+    dt = None
+    t_eq = EQUILIBRATION_COLLISIONS / collision_frequency(phi, T0)
+    elastic.run(time=t_eq)
+    sim = build(n, phi, restitution, seed, threads)
+    sim.fixed_dt = elastic.dt if sim.fixed_dt is None else sim.fixed_dt
+    dt = sim.dt
+    sim.state.x[:] = elastic.state.x
+    v = elastic.state.v - elastic.state.v.mean(axis=0)
+    t_start = float(np.mean(np.sum(v * v, axis=1)) / 3.0)
+    sim.state.v[:] = v * math.sqrt(T0 / t_start)       # rescale to exactly T0
+    sim.neighbors.invalidate()
+    tau = float(analytic.haff_time_constant(restitution, phi, DIAMETER, T0))
+    times = np.linspace(0.0, t_over_tau * tau, SAMPLES)
+    temps = [sim.diagnostics()["granular_temperature"]]
+    for t in times[1:]:
+        sim.run(steps=max(0, int(round((t - sim.time) / dt))), dt=dt)
+        temps.append(sim.diagnostics()["granular_temperature"])
+    return {"t": times, "T": np.array(temps),
+            "tau": tau, "dt": dt, "n": n, "phi": phi, "e": restitution,
+            "steps": sim.step_count, "L_over_d": sim.domain.length[0] / DIAMETER}
+
+
+def run(quick: bool = True, perturb: float = 0.0, scheme: str = "euler",
+        threads: int | None = None) -> CaseResult:
+    """Validation case "hcs": N = 1e4 at phi = 0.1 (L/d = 37), e = 0.8 and 0.9, up to 3 tau;
+    the full mode adds phi = 0.05 (L/d = 47 would exceed 40, so N = 5000 there, L/d = 37).
+
+    Metric: max over 31 samples in [0, 3 tau] of |T/T_Haff - 1|, tolerance 0.03 (the issue's
+    target). ``perturb`` scales e of the reference by (1 + perturb): 2 % on e = 0.8 changes
+    1 - e^2 by 7 %, i.e. T(3 tau) by about 10 %, so the twin must fail.
+    """
+    if scheme != "euler":
+        raise ValueError(f"scheme: expected 'euler', got {scheme!r}")
+    res = CaseResult("hcs")
+    cases = [(10000, 0.1, 0.8), (10000, 0.1, 0.9)]
+    if not quick:
+        cases += [(5000, 0.05, 0.8), (5000, 0.05, 0.9)]
+    for n, phi, e in cases:
+        out = cool(n, phi, e, threads=threads)
+        tau_ref = float(analytic.haff_time_constant(min(e * (1 + perturb), 1.0), phi,
+                                                     DIAMETER, T0))
+        haff = analytic.haff_temperature(out["t"], T0, tau_ref)
+        dev = np.abs(out["T"] / haff - 1.0)
+        res.add(f"N={n} phi={phi} e={e} max |T/T_Haff - 1| (t <= 3 tau)", float(dev.max()),
+                0.0, 0.03)
+        res.curves[f"phi={phi} e={e}"] = {"t_over_tau": (out["t"] / out["tau"]).tolist(),
+                                          "T_over_T0": (out["T"] / T0).tolist(),
+                                          "haff": (haff / T0).tolist()}
+        res.info[f"phi={phi} e={e}"] = {"tau_s": out["tau"], "dt_s": out["dt"],
+                                        "steps": out["steps"], "L_over_d": out["L_over_d"]}
+    return res
