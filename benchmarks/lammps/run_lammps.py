@@ -128,10 +128,12 @@ def run_case(case_dir, ranks=1, threads=1, lmp=None, tag=None, timeout=None) -> 
         if not has_omp(lmp):
             raise RuntimeError(f"{lmp} has no OPENMP package: cannot use -sf omp")
         cmd += ["-sf", "omp", "-pk", "omp", str(threads)]
+    load_before = os.getloadavg()
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=case_dir, capture_output=True, text=True, env=env,
                           timeout=timeout)
     wall = time.perf_counter() - t0
+    load_after = os.getloadavg()
     if proc.returncode != 0:
         raise RuntimeError(f"LAMMPS failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n"
                            f"{proc.stderr[-3000:]}")
@@ -147,6 +149,7 @@ def run_case(case_dir, ranks=1, threads=1, lmp=None, tag=None, timeout=None) -> 
         "seconds": t,
         "particle_steps_per_s": n * k / t,
         "wall_s": wall,
+        "loadavg_1min_before_after": [load_before[0], load_after[0]],
         "dt": meta["dt"],
         "generator": meta.get("generator"),
         "command": " ".join(cmd),
@@ -169,6 +172,7 @@ def main(argv=None):
     ap.add_argument("--phi", type=float, default=0.3, help="solid fraction (with --n)")
     ap.add_argument("--steps", type=int, default=1000, help="steps (with --n)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--thermo", type=int, default=1000, help="thermo interval (with --n)")
     ap.add_argument("--workdir", type=Path, default=Path("/tmp/grainflow_lammps"),
                     help="where generated cases go (with --n); large files, keep out of git")
     ap.add_argument("--ranks", type=int, nargs="+", default=[1])
@@ -183,10 +187,12 @@ def main(argv=None):
     if args.case is not None:
         case = args.case
     else:
-        case = args.workdir / f"n{args.n}_phi{args.phi:g}_s{args.steps}_seed{args.seed}"
+        case = args.workdir / (f"n{args.n}_phi{args.phi:g}_s{args.steps}_seed{args.seed}"
+                               f"_th{args.thermo}")
         if not (case / wlc.META_FILE).exists():
             wlc.main(["--n", str(args.n), "--phi", str(args.phi), "--steps", str(args.steps),
-                      "--seed", str(args.seed), "--out", str(case)])
+                      "--seed", str(args.seed), "--thermo", str(args.thermo),
+                      "--out", str(case)])
     records = []
     for rep in range(args.repeat):
         for r in args.ranks:

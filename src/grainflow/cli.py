@@ -1,12 +1,14 @@
 """The ``grainflow`` command line (typer + rich).
 
 ``grainflow run [CASE.toml]`` runs a case file (none: the built-in settling bed) with a
-progress bar and ends with a one-screen summary; ``grainflow schema`` prints the case-file JSON
-Schema; ``grainflow info`` reports versions and the available accelerators.
+progress bar and ends with a one-screen summary; ``grainflow validate [NAME ...]`` runs the
+validation cases (binary, hertz, oblique, hcs) and writes a report; ``grainflow schema`` prints
+the case-file JSON Schema; ``grainflow info`` reports versions and the available accelerators.
 
 Exit codes: 0 done (also when stopped by ``--max-wall``, after writing a checkpoint), 1 the run
-failed (unphysical state, output not writable), 2 bad input (case file, checkpoint, options),
-130 interrupted by Ctrl-C (after writing a checkpoint).
+failed (unphysical state, output not writable; for ``validate``: a case failed), 2 bad input
+(case file, checkpoint, options, unknown validation case or scheme), 130 interrupted by Ctrl-C
+(after writing a checkpoint).
 """
 
 from __future__ import annotations
@@ -363,6 +365,145 @@ def _checkpoint_error_type():
         class _Never(Exception):
             pass
         return _Never
+
+
+@app.command()
+def bench(
+    case: str = typer.Argument("hcs", help="Benchmark case; 'hcs' (frictional cooling box)."),
+    n: int = typer.Option(100_000, "--n", min=2, help="Number of particles."),
+    phi: float = typer.Option(0.3, "--phi", min=1e-6, max=0.35,
+                              help="Solid fraction (random fill works up to about 0.35)."),
+    steps: int = typer.Option(1000, "--steps", min=1, help="Timed steps (after a warm-up)."),
+    threads: Optional[int] = typer.Option(None, "--threads", "-t", min=1,
+                                          help="Numba threads (default: all)."),
+    seed: int = typer.Option(1, "--seed", help="Seed of the random fill and velocities."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Throughput benchmark: particle-steps per second of the time loop (set-up excluded)."""
+    if case != "hcs":
+        _error(f"bench: unknown case '{case}'; expected 'hcs'")
+        raise typer.Exit(EXIT_BAD_INPUT)
+    from .cases.throughput import measure
+
+    try:
+        result = measure(n, phi, steps, threads, seed)
+    except ValueError as exc:
+        _error(str(exc))
+        raise typer.Exit(EXIT_BAD_INPUT)
+    if as_json:
+        typer.echo(json.dumps(result))
+        return
+    table = Table(title=f"grainflow bench hcs (N = {n:,}, phi = {phi})", title_justify="left")
+    table.add_column("quantity", style="bold")
+    table.add_column("value", justify="right")
+    for key in ("particle_steps_per_s", "seconds", "steps", "threads", "neighbor_rebuilds",
+                "peak_rss_mb", "engine_bytes_per_particle", "setup_seconds"):
+        value = result[key]
+        table.add_row(Text(key), Text(f"{value:.4g}" if isinstance(value, float) else str(value)))
+    console.print(table)
+
+
+def _validation_table(results, verbose: bool) -> Table:
+    """One row per failing metric (all metrics with ``verbose``) and, per case, a row counting
+    the passing ones that are not shown."""
+    table = Table(title="grainflow validate", title_justify="left")
+    for col, justify in [("case", "left"), ("metric", "left"), ("value", "right"),
+                         ("reference", "right"), ("error", "right"), ("tolerance", "right"),
+                         ("result", "center")]:
+        table.add_column(col, justify=justify, overflow="fold",
+                         min_width={"metric": 10, "result": 6}.get(col))
+
+    def num(x: float, unit: str) -> str:
+        return f"{x:.4g}" + (f" {unit}" if unit else "")
+
+    for name, res in results.items():
+        verdict = Text("PASS" if res.passed else "FAIL",
+                       style="bold green" if res.passed else "bold red")
+        shown = res.metrics if verbose else res.failures()
+        if "error" in res.info:
+            table.add_row(Text(name), Text(f"raised {res.info['error']}"), "", "", "", "",
+                          Text("FAIL", style="bold red"))
+        elif not res.metrics:
+            table.add_row(Text(name), Text("no metrics produced"), "", "", "", "",
+                          Text("FAIL", style="bold red"))
+        for m in shown:
+            table.add_row(Text(name), Text(m.name), Text(num(m.value, m.unit)),
+                          Text(num(m.reference, m.unit)), Text(num(m.error, m.unit)),
+                          Text(num(m.tolerance, m.unit)),
+                          Text("PASS", style="green") if m.passed else Text("FAIL", style="red"))
+        hidden = len(res.metrics) - len(shown)
+        if hidden:
+            table.add_row(Text(name), Text(f"{hidden} of {len(res.metrics)} metrics passed"
+                                           if not verbose else ""), "", "", "", "", verdict)
+        elif res.metrics:
+            table.add_row(Text(name), Text(f"{sum(m.passed for m in res.metrics)} of "
+                                           f"{len(res.metrics)} metrics passed"),
+                          "", "", "", "", verdict)
+        table.add_section()
+    return table
+
+
+@app.command()
+def validate(
+    names: Optional[list[str]] = typer.Argument(
+        None, metavar="[NAME ...]", show_default=False,
+        help="Validation cases to run: binary, hertz, oblique, hcs (default: all, hcs last)."),
+    quick: bool = typer.Option(True, "--quick/--full", help="Quick mode (fewer angles and "
+                               "cases, minutes) or full mode (all of them; hcs is long)."),
+    as_json: bool = typer.Option(False, "--json", help="Print only one JSON object "
+                                 "{\"cases\": {...}, \"passed\": bool} on stdout."),
+    out: Path = typer.Option(Path("grainflow-validation"), "--out", "-o",
+                             help="Directory for validation.md, validation.json and the plots."),
+    scheme: str = typer.Option("euler", "--scheme", help="Time-integration scheme (only "
+                               "'euler', symplectic Euler, exists so far)."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="List every metric, not only "
+                                 "the failing ones."),
+) -> None:
+    """Run validation cases against analytic and reference solutions; write a report."""
+    import shlex
+
+    from .cases import registry
+    from .cases.report import results_json, write_report
+
+    try:
+        selected = registry.check_names(names)
+        registry.check_scheme(scheme)
+    except ValueError as exc:
+        _error(str(exc))
+        raise typer.Exit(EXIT_BAD_INPUT)
+    mode = "quick" if quick else "full"
+    command = shlex.join(["grainflow", "validate", *selected, f"--{mode}", "--out", str(out),
+                          "--scheme", scheme] + (["--json"] if as_json else [])
+                         + (["--verbose"] if verbose else []))
+
+    def on_start(name: str) -> None:
+        err_console.print(Text(f"running {name} ({mode}) ...", style="dim"))
+
+    def on_done(name: str, res) -> None:
+        ok = res.passed
+        n_ok = sum(m.passed for m in res.metrics)
+        err_console.print(Text.assemble(
+            (f"{name}: ", "bold"), ("PASS" if ok else "FAIL", "bold green" if ok else "bold red"),
+            f" ({n_ok} of {len(res.metrics)} metrics passed, "
+            f"{res.info.get('wall_time_s', float('nan')):.1f} s)"))
+
+    results = registry.run_cases(selected, quick=quick, scheme=scheme, on_start=on_start,
+                                 on_done=on_done, catch=True)
+    passed = bool(results) and all(r.passed for r in results.values())
+    code = EXIT_OK if passed else EXIT_FAILED
+    (err_console if as_json else console).print(_validation_table(results, verbose))
+    try:
+        files = write_report(results, out, quick=quick, command=command)
+        err_console.print(Text(f"report: {files[0]}"))
+    except OSError as exc:
+        _error(f"cannot write the report to '{out}': {exc}")
+        code = EXIT_FAILED
+    if as_json:
+        typer.echo(results_json(results))
+    if not passed:
+        failed = [n for n, r in results.items() if not r.passed]
+        _error(f"validation failed: {', '.join(failed)}")
+    raise typer.Exit(code)
 
 
 @app.command()

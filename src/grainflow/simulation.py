@@ -29,7 +29,7 @@ import numpy as np
 
 from .geometry.domain import Domain
 from .geometry.walls import PlaneWall
-from .integrators.symplectic_euler import euler_step
+from .integrators.symplectic_euler import euler_step_and_scan
 from .kernels.cpu_forces import (
     N_STATS, STAT_CONTACTS, STAT_ENERGY, STAT_MAX_OVERLAP, STAT_WALL_CONTACTS, pair_forces,
     particle_forces, scan_state,
@@ -119,6 +119,9 @@ class Simulation:
         self._pair_buffer = np.zeros((self.threads, 0, 6))
         self._wall_history_next = np.zeros((0, len(self.walls), 3))
         self._dt_cache: float | None = None
+        self._last_dt: float | None = None
+        self._last_stats: np.ndarray | None = None
+        self._list_still_valid = False
 
     # -- particles --------------------------------------------------------------------------
     def material_index(self, name: str) -> int:
@@ -177,7 +180,7 @@ class Simulation:
         """Neighbour skin [m]: the user's, else 0.1 x the largest diameter."""
         if self.user_skin is not None:
             return float(self.user_skin)
-        return 0.2 * float(self.state.radius.max()) if self.state.n else 1.0
+        return 0.1 * 2.0 * float(self.state.radius.max()) if self.state.n else 1.0
 
     def collision_times(self) -> dict[str, float]:
         """Collision time [s] of every pp and pw pair type present (smallest particle of each)."""
@@ -214,7 +217,12 @@ class Simulation:
                  every_time: float | None = None) -> Hook:
         if stage not in ("pre_force", "post_step"):
             raise ValueError(f"hook stage must be 'pre_force' or 'post_step', got {stage!r}")
-        hook = Hook(fn, stage, every_steps, every_time, next_time=self.time)
+        next_time = self.time
+        if every_time is not None and self.time > 0:
+            # keep the t = k * every_time grid of an uninterrupted run (restarts)
+            tol = 1e-12 * max(1.0, abs(self.time))
+            next_time = every_time * (math.floor((self.time + tol) / every_time) + 1)
+        hook = Hook(fn, stage, every_steps, every_time, next_time=next_time)
         self.hooks.append(hook)
         return hook
 
@@ -223,9 +231,12 @@ class Simulation:
             if h.stage == stage and h.due(self):
                 h.fn(self)
 
-    def ensure_neighbors(self) -> None:
-        """Rebuild the neighbour list if it is invalid or the skin criterion is violated."""
+    def ensure_neighbors(self, known_valid: bool = False) -> None:
+        """Rebuild the neighbour list if it is invalid or the skin criterion is violated
+        (``known_valid``: the caller has just checked the displacements)."""
         st = self.state
+        if known_valid and self.neighbors.valid and st.n == self.neighbors.x_ref.shape[0]:
+            return
         if not self.neighbors.needs_rebuild(st.x, self.threads):
             return
         self.check_state()
@@ -272,16 +283,21 @@ class Simulation:
         dt = self.dt if dt is None else float(dt)
         st = self.state
         self._run_hooks("pre_force")
-        self.ensure_neighbors()
+        self.ensure_neighbors(known_valid=self._list_still_valid)
         stats = self.compute_forces(dt)
-        euler_step(st.n, st.x, st.v, st.omega, st.force, st.torque, st.mass, st.inertia, dt)
+        scan = euler_step_and_scan(st.n, self.threads, st.x, st.v, st.omega, st.force,
+                                   st.torque, st.mass, st.inertia, dt, self.neighbors.x_ref,
+                                   self.domain.lo_array, self.domain.hi_array,
+                                   self.domain.periodic_array)
         self.commit_springs()
         self._advance_walls(dt)
         self.time += dt
         self.step_count += 1
         self._last_stats = stats.copy()
         self._last_dt = dt
-        self.check_state(stats)
+        self._list_still_valid = bool(scan[:, 0].max() <= (0.5 * self.neighbors.skin) ** 2)
+        if (scan[:, 1:] >= 0).any() or stats[:, STAT_MAX_OVERLAP].max() > MAX_OVERLAP_RATIO:
+            self.check_state(stats)
         self._run_hooks("post_step")
 
     def run(self, time: float | None = None, steps: int | None = None,
@@ -335,7 +351,7 @@ class Simulation:
     def _dt_hint(self) -> str:
         try:
             tc = min(self.collision_times().values())
-            dt = getattr(self, "_last_dt", self.dt)
+            dt = self._last_dt if self._last_dt is not None else self.dt
             return (f"Likely cause: dt = {dt:.3g} s is {dt / tc:.3g} x the shortest collision "
                     f"time t_c = {tc:.3g} s; dt too large for k_n (use dt <= t_c / 10, "
                     f"tcoll_ratio >= 10), or impacts too fast for k_n (stiffen k_n).")
@@ -369,7 +385,7 @@ class Simulation:
         temperature T = <|c|^2>/3 [m^2/s^2], momentum [kg m/s], contact count, max overlap /
         diameter, dt [s], neighbour-list rebuilds and particle count."""
         st = self.state
-        stats = getattr(self, "_last_stats", np.zeros((1, N_STATS)))
+        stats = self._last_stats if self._last_stats is not None else np.zeros((1, N_STATS))
         n = st.n
         v = st.v
         ke = 0.5 * float(np.sum(st.mass * np.sum(v * v, axis=1)))
@@ -382,7 +398,7 @@ class Simulation:
             temp = 0.0
         p = (st.mass[:, None] * v).sum(axis=0) if n else np.zeros(3)
         return {
-            "time": self.time, "step": self.step_count, "dt": getattr(self, "_last_dt", math.nan),
+            "time": self.time, "step": self.step_count, "dt": self._last_dt if self._last_dt is not None else math.nan,
             "kinetic_energy": ke, "rotational_energy": rot, "gravity_energy": pe_g,
             "elastic_energy": float(stats[:, STAT_ENERGY].sum()),
             "granular_temperature": temp,

@@ -73,6 +73,23 @@ def collide(restitution: float, tcoll_ratio: float, wall: bool, scheme: str = "e
     }
 
 
+def discrete_restitution(k_n: float, restitution: float, radius: float, density: float,
+                         dt: float, speed: float = 1.0) -> float:
+    """Restitution that the time-discrete scheme actually produces for a head-on pp collision of
+    two equal spheres with LSD (k_n [N/m], e, radius [m], density [kg/m^3]) at a fixed dt [s]
+    (touching at t = 0, approach speed [m/s]). Differs from e by the scheme's O(dt) error."""
+    params = LinearSpringDashpot(k_n=k_n, restitution=restitution)
+    sim = Simulation(Domain((-1.0,) * 3, (1.0,) * 3), [Material("m", density)],
+                     ContactModel(params), dt=dt, threads=1)
+    sim.add_particles([[-radius, 0, 0], [radius, 0, 0]], radius,
+                      velocities=[[0.5 * speed, 0, 0], [-0.5 * speed, 0, 0]])
+    for _ in range(1000000):
+        sim.step()
+        if sim.state.x[1, 0] - sim.state.x[0, 0] > 2 * radius:
+            break
+    return float(sim.state.v[1, 0] - sim.state.v[0, 0]) / speed
+
+
 def _integrator(scheme: str, sim: Simulation, options: dict):
     if scheme == "euler":
         def step(s):

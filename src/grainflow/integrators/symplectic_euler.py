@@ -7,6 +7,7 @@ with F^n including gravity (m g). First order globally; its error on a collision
 in tests/validation/test_binary_lsd.py.
 """
 
+import numpy as np
 from numba import prange
 
 from ..jit import body, cpu_launcher
@@ -24,7 +25,37 @@ def euler_particle(i, x, v, omega, force, torque, mass, inertia, dt):
 
 
 @cpu_launcher
-def euler_step(n, x, v, omega, force, torque, mass, inertia, dt):
-    """CPU launcher of :func:`euler_particle` over all particles."""
-    for i in prange(n):
-        euler_particle(i, x, v, omega, force, torque, mass, inertia, dt)
+def euler_step_and_scan(n, nchunks, x, v, omega, force, torque, mass, inertia, dt, x_ref,
+                        box_lo, box_hi, periodic):
+    """:func:`euler_particle` over all particles, fused with the post-step scan.
+
+    Returns an (nchunks, 3) array per chunk: the largest squared displacement since the
+    neighbour build [m^2] (inf if non-finite), the first index with a non-finite position or
+    velocity, and the first index outside a non-periodic extent of the domain (-1: none).
+    """
+    out = np.zeros((nchunks, 3))
+    step = (n + nchunks - 1) // nchunks
+    for c in prange(nchunks):
+        worst = 0.0
+        first_bad = -1
+        first_out = -1
+        for i in range(c * step, min(n, (c + 1) * step)):
+            euler_particle(i, x, v, omega, force, torque, mass, inertia, dt)
+            d2 = 0.0
+            for a in range(3):
+                d = x[i, a] - x_ref[i, a]
+                d2 += d * d
+                xa = x[i, a]
+                if not periodic[a] and (xa < box_lo[a] or xa > box_hi[a]) and first_out < 0:
+                    first_out = i
+            if not (d2 < np.inf and v[i, 0] - v[i, 0] == 0.0 and v[i, 1] - v[i, 1] == 0.0
+                    and v[i, 2] - v[i, 2] == 0.0):
+                d2 = np.inf
+                if first_bad < 0:
+                    first_bad = i
+            if d2 > worst:
+                worst = d2
+        out[c, 0] = worst
+        out[c, 1] = first_bad
+        out[c, 2] = first_out
+    return out

@@ -104,7 +104,7 @@ def _write_contents(f: h5py.File, sim, case_text: str) -> None:
     f.attrs["time"] = float(sim.time)
     f.attrs["step_count"] = int(sim.step_count)
     f.attrs["force_evaluations"] = int(sim.force_evaluations)
-    f.attrs["last_dt"] = _opt(getattr(sim, "_last_dt", None))
+    f.attrs["last_dt"] = _opt(sim._last_dt)
     f.attrs["dt_cache"] = _opt(getattr(sim, "_dt_cache", None))
     f.attrs["fixed_dt"] = _opt(sim.fixed_dt)
     f.attrs["threads"] = int(sim.threads)
@@ -133,7 +133,7 @@ def _write_contents(f: h5py.File, sim, case_text: str) -> None:
     _put(g, "normals", np.array([w.normal for w in sim.walls], dtype=np.float64).reshape(-1, 3))
     _put(g, "rows", np.asarray(sim.wall_rows, dtype=np.float64).reshape(-1, 10))
 
-    last = getattr(sim, "_last_stats", None)
+    last = sim._last_stats
     if last is not None:
         _put(f, "last_stats", np.asarray(last, dtype=np.float64))
     f.create_dataset("case_text", data=str(case_text), dtype=h5py.string_dtype("utf-8"))
@@ -382,18 +382,12 @@ def restore_checkpoint(path, sim) -> None:
     sim.time = data["time"]
     sim.step_count = data["step_count"]
     sim.force_evaluations = data["force_evaluations"]
-    last_dt = _unopt(data["last_dt"])
-    if last_dt is not None:
-        sim._last_dt = last_dt
-    elif hasattr(sim, "_last_dt"):
-        del sim._last_dt
+    sim._last_dt = _unopt(data["last_dt"])
     fixed = _unopt(data["fixed_dt"])
     if fixed != sim.fixed_dt:
         warnings.warn(f"checkpoint '{path}' has fixed dt {fixed} s, the simulation {sim.fixed_dt}"
                       f" s: the checkpoint's value is used", CheckpointWarning, stacklevel=2)
     sim.fixed_dt = fixed
     sim._dt_cache = _unopt(data["dt_cache"])
-    if data["last_stats"] is not None:
-        sim._last_stats = np.asarray(data["last_stats"], dtype=np.float64)
-    elif hasattr(sim, "_last_stats"):
-        del sim._last_stats
+    sim._last_stats = (None if data["last_stats"] is None
+                       else np.asarray(data["last_stats"], dtype=np.float64))

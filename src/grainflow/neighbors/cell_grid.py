@@ -7,9 +7,15 @@ import numpy as np
 from ..jit import cpu_serial
 
 
-def grid_shape(box_len: np.ndarray, cutoff: float) -> np.ndarray:
-    """Number of cells per axis [-]: as many as fit with cell size >= cutoff [m], at least 1."""
-    return np.maximum(1, np.floor(box_len / cutoff).astype(np.int64))
+def grid_shape(box_len: np.ndarray, cutoff: float, n: int) -> np.ndarray:
+    """Number of cells per axis [-]: as many as fit with cell size >= cutoff [m], at least 1,
+    coarsened so that there are at most max(4 n, 64) cells (a dilute system in a large box
+    would otherwise allocate a cell array far larger than its particle arrays)."""
+    ncell = np.maximum(1, np.floor(box_len / cutoff)).astype(np.int64)
+    limit = max(4 * n, 64)
+    while int(np.prod(ncell)) > limit:
+        ncell = np.maximum(1, (ncell * 0.8).astype(np.int64))
+    return ncell
 
 
 @cpu_serial

@@ -192,11 +192,11 @@ class NeighborList:
                 raise ValueError(
                     f"periodic box length along axis {'xyz'[a]} is {box_len[a]:.4g} m, below "
                     f"twice the neighbour cutoff (2 r_max + skin = {cutoff:.4g} m): enlarge the box")
-        ncell = grid_shape(box_len, cutoff)
+        ncell = grid_shape(box_len, cutoff, n)
         cell_of, cell_start, sorted_index = bin_particles(x, n, box_lo, box_len, ncell)
         offsets = neighbor_cell_offsets(ncell, periodic)
         while True:
-            partners = np.empty((n, self.capacity), dtype=np.int32)
+            partners = np.zeros((n, self.capacity), dtype=np.int32)
             count = np.empty(n, dtype=np.int32)
             _build_half_list(x, radius, n, self.skin, box_len, ncell, periodic, cell_of,
                              cell_start, sorted_index, offsets, partners, count)
@@ -205,7 +205,7 @@ class NeighborList:
                 break
             self.overflows += 1
             self.capacity = max(int(need * GROWTH) + 1, self.capacity + 1)
-        history = np.empty((n, self.capacity, 3))
+        history = np.zeros((n, self.capacity, 3))
         if self.ids_at_build.shape[0]:
             old_ids = self.ids_at_build
             old_map = np.full(int(max(old_ids.max(), ids.max() if n else 0)) + 1, -1, np.int64)

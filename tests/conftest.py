@@ -1,0 +1,22 @@
+"""Shared pytest options: ``--full`` runs the long validation cases (reports), not only quick mode."""
+
+import pytest
+
+
+def pytest_addoption(parser):
+    parser.addoption("--full", action="store_true", default=False,
+                     help="run the full-mode validation cases (long)")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--full"):
+        return
+    marker = pytest.mark.skip(reason="full validation mode: run with --full")
+    for item in items:
+        if "full" in item.keywords:
+            item.add_marker(marker)
+
+
+@pytest.fixture(scope="session")
+def full_mode(request) -> bool:
+    return bool(request.config.getoption("--full"))

@@ -1,0 +1,131 @@
+"""Neighbour list against brute force, and contact history under permutation (issue 2, validation 6)."""
+
+import numpy as np
+from hypothesis import given, settings, strategies as st
+
+import grainflow as gf
+from grainflow.geometry.fill import random_fill
+from grainflow.neighbors.verlet import NeighborList
+
+
+def brute_force_pairs(x, r, skin, length, periodic):
+    d = x[None, :, :] - x[:, None, :]
+    for a in range(3):
+        if periodic[a]:
+            d[..., a] -= length[a] * np.floor(d[..., a] / length[a] + 0.5)
+    dist = np.sqrt((d ** 2).sum(-1))
+    cut = r[:, None] + r[None, :] + skin
+    i, j = np.nonzero(np.triu(dist < cut, k=1))
+    return {(int(a), int(b)) for a, b in zip(i, j)}
+
+
+def listed_pairs(nl):
+    return {(int(min(a, b)), int(max(a, b))) for a, b in nl.pairs()}
+
+
+@settings(max_examples=25, deadline=None)
+@given(n=st.integers(2, 300), seed=st.integers(0, 10_000),
+       periodic=st.tuples(st.booleans(), st.booleans(), st.booleans()),
+       size_ratio=st.floats(1.0, 3.0), skin_frac=st.floats(0.01, 0.5),
+       shuffle=st.booleans())
+def test_neighbor_list_equals_brute_force(n, seed, periodic, size_ratio, skin_frac, shuffle):
+    rng = np.random.default_rng(seed)
+    rmin = 0.5e-3
+    r = rng.uniform(rmin, rmin * size_ratio, n)
+    length = np.full(3, max(12 * rmin * size_ratio, (np.sum(r ** 3) * 40) ** (1 / 3)))
+    x = rng.uniform(0, 1, (n, 3)) * length       # overlaps allowed: the list does not care
+    if shuffle:
+        x = x[rng.permutation(n)]
+    skin = skin_frac * 2 * rmin
+    nl = NeighborList(skin)
+    nl.build(x, r, np.arange(n, dtype=np.int64), np.zeros(3), length, np.array(periodic), 2)
+    assert listed_pairs(nl) == brute_force_pairs(x, r, skin, length, periodic)
+    assert nl.count.max(initial=0) <= nl.capacity
+
+
+def test_capacity_grows_on_overflow_without_losing_pairs():
+    rng = np.random.default_rng(1)
+    n = 400
+    length = np.full(3, 6e-3)
+    x = rng.uniform(0, 1, (n, 3)) * length     # dense: many neighbours per particle
+    r = np.full(n, 0.5e-3)
+    nl = NeighborList(0.2e-3, capacity=2)
+    nl.build(x, r, np.arange(n, dtype=np.int64), np.zeros(3), length, np.ones(3, bool), 1)
+    assert nl.overflows >= 1 and nl.capacity >= nl.count.max()
+    assert listed_pairs(nl) == brute_force_pairs(x, r, 0.2e-3, length, [True] * 3)
+
+
+def sheared_bed(seed=0):
+    """A frictional polydisperse periodic gas with many lasting contacts."""
+    n = 300
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(0.4e-3, 0.6e-3, n)
+    length = (np.sum(4 / 3 * np.pi * r ** 3) / 0.3) ** (1 / 3)
+    params = gf.LinearSpringDashpot(k_n=1e4, restitution=0.9, friction=0.3)
+    sim = gf.Simulation(gf.Domain((0, 0, 0), (length,) * 3, (True,) * 3),
+                        [gf.Material("g", 2500.0)], gf.ContactModel(params), threads=1)
+    x = random_fill((0, 0, 0), (length,) * 3, r, periodic=(True,) * 3, seed=seed)
+    sim.add_particles(x, r, velocities=rng.normal(0, 0.5, (n, 3)))
+    sim.run(steps=300)
+    return sim
+
+
+def springs_by_pair(sim):
+    """{(id_a, id_b): spring seen from id_a} for every listed pair with a non-zero spring."""
+    nl, ids = sim.neighbors, sim.state.id
+    out = {}
+    for i in range(sim.state.n):
+        for k in range(nl.count[i]):
+            h = nl.history[i, k]
+            if np.any(h != 0):
+                a, b = int(ids[i]), int(ids[nl.partners[i, k]])
+                out[(a, b)] = h.copy()
+                out[(b, a)] = -h
+    return out
+
+
+def test_history_follows_the_pair_through_a_random_permutation():
+    sim = sheared_bed()
+    before = springs_by_pair(sim)
+    assert len(before) > 20
+    perm = np.random.default_rng(5).permutation(sim.state.n)
+    sim.permute(perm)
+    sim.ensure_neighbors()        # rebuild: history carried over by persistent id
+    after = springs_by_pair(sim)
+    assert before.keys() == after.keys()
+    for key, h in before.items():
+        assert np.array_equal(after[key], h), key
+
+
+def test_twin_history_keyed_by_index_would_be_misassigned():
+    # the same permutation without the id lookup (springs left in their old slots) must be
+    # detected by the comparison above
+    sim = sheared_bed()
+    before = springs_by_pair(sim)
+    perm = np.random.default_rng(5).permutation(sim.state.n)
+    old_history = sim.neighbors.history.copy()
+    sim.permute(perm)
+    sim.ensure_neighbors()
+    k = min(old_history.shape[0], sim.neighbors.history.shape[0])
+    c = min(old_history.shape[1], sim.neighbors.history.shape[1])
+    sim.neighbors.history[:k, :c] = old_history[:k, :c]
+    after = springs_by_pair(sim)
+    mismatched = [key for key in before if key not in after
+                  or not np.array_equal(after[key], before[key])]
+    assert len(mismatched) > len(before) // 2
+
+
+def test_permutation_does_not_change_the_trajectory():
+    a, b = sheared_bed(), sheared_bed()
+    perm = np.random.default_rng(9).permutation(b.state.n)
+    b.permute(perm)
+    a.run(steps=200)
+    b.run(steps=200)
+    order_a = np.argsort(a.state.id)
+    order_b = np.argsort(b.state.id)
+    length = a.domain.length
+    dx = a.state.x[order_a] - b.state.x[order_b]
+    dx -= length * np.round(dx / length)          # positions agree modulo the periodic box
+    assert np.abs(dx).max() <= 1e-12 * length.max()
+    vscale = np.abs(a.state.v).max()
+    assert np.abs(a.state.v[order_a] - b.state.v[order_b]).max() <= 1e-9 * vscale
