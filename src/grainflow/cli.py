@@ -446,7 +446,7 @@ def _validation_table(results, verbose: bool) -> Table:
 @app.command()
 def validate(
     names: Optional[list[str]] = typer.Argument(
-        None, metavar="[NAME ...]", show_default=False,
+        None, metavar="NAME", show_default=False,
         help="Validation cases to run: binary, hertz, oblique, hcs (default: all, hcs last)."),
     quick: bool = typer.Option(True, "--quick/--full", help="Quick mode (fewer angles and "
                                "cases, minutes) or full mode (all of them; hcs is long)."),
