@@ -244,24 +244,32 @@ class Simulation:
         self.neighbors.build(st.x, st.radius, st.id, self.domain.lo_array, self.domain.length,
                              self.domain.periodic_array, self.threads, skin=self.skin)
 
-    def compute_forces(self, dt: float, x=None, v=None, omega=None) -> np.ndarray:
+    def compute_forces(self, dt: float, x=None, v=None, omega=None, force=None, torque=None,
+                       history_out=None, wall_history_out=None) -> np.ndarray:
         """Evaluate contact, wall and gravity forces at (x, v, omega) (default: the state) into
-        ``state.force`` / ``state.torque``; springs advanced by v_t dt go to scratch arrays,
-        committed only by :meth:`commit_springs`. Returns the per-chunk statistics."""
+        ``force`` / ``torque`` (default ``state.force`` / ``state.torque``).
+
+        The springs are read from the committed history and, advanced by v_t dt, written to
+        ``history_out`` / ``wall_history_out`` (default: the scratch arrays that
+        :meth:`commit_springs` makes current). Nothing committed is modified, so a caller may
+        evaluate forces at a trial state and discard them. Returns the per-chunk statistics."""
         st = self.state
         x = st.x if x is None else x
         v = st.v if v is None else v
         omega = st.omega if omega is None else omega
+        force = st.force if force is None else force
+        torque = st.torque if torque is None else torque
         nl = self.neighbors
+        history_out = nl.history_next if history_out is None else history_out
+        wall_out = self._wall_history_next if wall_history_out is None else wall_history_out
         stats = self._stats
         pair_forces(nl.chunk_bounds, x, v, omega, st.radius, st.mass, st.type, self.pp_table,
                     self.contacts.model, self.domain.length, self.domain.periodic_array,
-                    nl.partners, nl.count, nl.history, nl.history_next, dt, self._pair_buffer,
+                    nl.partners, nl.count, nl.history, history_out, dt, self._pair_buffer,
                     stats)
         particle_forces(st.n, self.threads, x, v, omega, st.radius, st.mass, st.type,
                         self.pw_table, self.contacts.model, self.wall_rows, st.wall_history,
-                        self._wall_history_next, self.gravity, dt, self._pair_buffer, st.force,
-                        st.torque, stats)
+                        wall_out, self.gravity, dt, self._pair_buffer, force, torque, stats)
         self.force_evaluations += 1
         return stats
 
