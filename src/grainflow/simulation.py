@@ -264,9 +264,8 @@ class Simulation:
         wall_out = self._wall_history_next if wall_history_out is None else wall_history_out
         stats = self._stats
         pair_forces(nl.chunk_bounds, x, v, omega, st.radius, st.mass, st.type, self.pp_table,
-                    self.contacts.model, self.domain.length, self.domain.periodic_array,
-                    nl.partners, nl.count, nl.history, history_out, dt, self._pair_buffer,
-                    stats)
+                    self.contacts.model, nl.shifts, nl.partners, nl.images, nl.count,
+                    nl.history, history_out, dt, self._pair_buffer, stats)
         particle_forces(st.n, self.threads, x, v, omega, st.radius, st.mass, st.type,
                         self.pw_table, self.contacts.model, self.wall_rows, st.wall_history,
                         wall_out, self.gravity, dt, self._pair_buffer, force, torque, stats)

@@ -52,10 +52,11 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def measure(n: int, phi: float, steps: int, threads: int | None = None, seed: int = 1) -> dict:
+def measure(n: int, phi: float, steps: int, threads: int | None = None, seed: int = 1,
+            state: dict | None = None) -> dict:
     """Run the benchmark; returns throughput [particle-steps/s] and what it was measured on."""
     t0 = time.perf_counter()
-    sim = build(n, phi, threads, seed)
+    sim = build(n, phi, threads, seed, state)
     sim.run(steps=WARMUP_STEPS)
     setup = time.perf_counter() - t0
     rebuilds0 = sim.neighbors.rebuilds

@@ -23,7 +23,8 @@ Layout (format version 1)::
 
     /                 attrs: format_version, grainflow_version, complete, scalars (below)
     /particles/<name> one dataset per checkpointed schema field, shape (n, ...)
-    /neighbors/...    partners, count, history, x_ref, ids_at_build, chunk_bounds (+ attrs)
+    /neighbors/...    partners, images, count, history, x_ref, ids_at_build, chunk_bounds
+                      (+ attrs)
     /walls/points     (n_walls, 3) current wall points [m]
     /walls/normals    (n_walls, 3) unit normals (checked on restore)
     /last_stats       (chunks, N_STATS) statistics of the last step (absent before any step)
@@ -40,9 +41,12 @@ import warnings
 import h5py
 import numpy as np
 
+from ..neighbors.verlet import image_shifts
+
 FORMAT_VERSION = 1
 
-_NL_ARRAYS = ("partners", "count", "history", "x_ref", "ids_at_build", "chunk_bounds")
+_NL_ARRAYS = ("partners", "images", "count", "history", "x_ref", "ids_at_build",
+              "chunk_bounds")
 
 
 class CheckpointError(Exception):
@@ -253,6 +257,7 @@ def _load(path: str, sim) -> dict:
         nl["valid"] = bool(_attr(gn, "valid", path, "/neighbors"))
         m = nl["partners"].shape[0]
         if (nl["partners"].ndim != 2 or nl["partners"].shape[1] != nl["capacity"]
+                or nl["images"].shape != nl["partners"].shape
                 or nl["history"].shape != (m, nl["capacity"], 3) or nl["count"].shape != (m,)
                 or nl["x_ref"].shape != (m, 3) or nl["ids_at_build"].shape != (m,)):
             raise CheckpointError(f"checkpoint '{path}': the neighbour-list arrays have "
@@ -352,6 +357,8 @@ def restore_checkpoint(path, sim) -> None:
     nl = sim.neighbors
     d = data["neighbors"]
     nl.partners = np.ascontiguousarray(d["partners"], dtype=np.int32)
+    nl.images = np.ascontiguousarray(d["images"], dtype=np.int8)
+    nl.shifts = image_shifts(sim.domain.length)
     nl.count = np.ascontiguousarray(d["count"], dtype=np.int32)
     nl.history = np.ascontiguousarray(d["history"], dtype=np.float64)
     nl.history_next = np.zeros_like(nl.history)

@@ -10,7 +10,7 @@ import numpy as np
 from numba import prange
 
 from ..jit import cpu_launcher
-from .pair_body import particle_pair, plane_wall_contact
+from .pair_body import pair_separation, particle_pair, plane_wall_contact
 
 STAT_CONTACTS = 0
 STAT_MAX_OVERLAP = 1
@@ -20,8 +20,8 @@ N_STATS = 4
 
 
 @cpu_launcher
-def pair_forces(chunk_bounds, x, v, omega, radius, mass, ptype, table, model, box_len,
-                periodic, partners, count, hist_in, hist_out, dt, pair_buffer, stats):
+def pair_forces(chunk_bounds, x, v, omega, radius, mass, ptype, table, model, shifts,
+                partners, images, count, hist_in, hist_out, dt, pair_buffer, stats):
     """Contact forces of all listed pairs into ``pair_buffer[c, i, 0:6]`` (force, torque).
 
     Writes the new springs to ``hist_out`` (``hist_in`` is not modified) and per-chunk
@@ -38,9 +38,18 @@ def pair_forces(chunk_bounds, x, v, omega, radius, mass, ptype, table, model, bo
             ti = ptype[i]
             for k in range(count[i]):
                 j = partners[i, k]
+                code = images[i, k]
+                dx, dy, dz, dist2 = pair_separation(i, j, x, shifts[code, 0], shifts[code, 1],
+                                                    shifts[code, 2])
+                reach = radius[i] + radius[j]
+                if dist2 >= reach * reach:       # not touching: the spring resets
+                    hist_out[i, k, 0] = 0.0
+                    hist_out[i, k, 1] = 0.0
+                    hist_out[i, k, 2] = 0.0
+                    continue
                 (delta, fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, hx, hy, hz,
-                 e) = particle_pair(i, j, x, v, omega, radius, mass, table[ti, ptype[j]],
-                                    model, box_len, periodic, hist_in[i, k, 0],
+                 e) = particle_pair(i, j, dx, dy, dz, dist2, x, v, omega, radius, mass,
+                                    table[ti, ptype[j]], model, hist_in[i, k, 0],
                                     hist_in[i, k, 1], hist_in[i, k, 2], dt)
                 hist_out[i, k, 0] = hx
                 hist_out[i, k, 1] = hy

@@ -7,7 +7,6 @@ particles) and a future numba-cuda launcher call the same code.
 
 import math
 
-from ..geometry.periodic import minimum_image
 from ..jit import body
 from ..physics.hertz_mindlin import hertz_mindlin_coefficients
 from ..physics.lsd import lsd_coefficients
@@ -39,21 +38,27 @@ def elastic_energy(model, k_n, k_t, delta, hx, hy, hz):
 
 
 @body
-def particle_pair(i, j, x, v, omega, radius, mass, params, model, box_len, periodic,
+def pair_separation(i, j, x, sx, sy, sz):
+    """Vector from i to the image of j shifted by (sx, sy, sz) [m], and its squared length."""
+    dx = x[j, 0] + sx - x[i, 0]
+    dy = x[j, 1] + sy - x[i, 1]
+    dz = x[j, 2] + sz - x[i, 2]
+    return dx, dy, dz, dx * dx + dy * dy + dz * dz
+
+
+@body
+def particle_pair(i, j, dx, dy, dz, dist2, x, v, omega, radius, mass, params, model,
                   hx, hy, hz, dt):
     """Contact of particles i and j (indices into the state arrays).
 
-    ``params`` is the table row for (type_i, type_j). Returns
+    ``params`` is the table row for (type_i, type_j); (dx, dy, dz) [m] is the separation from i
+    to j's image and dist2 its square (:func:`pair_separation`). Returns
     (delta, fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, hx', hy', hz', energy):
     force on i (j gets the opposite), torques on i and on j, the new tangential spring and the
     stored elastic energy. delta <= 0 means no contact: forces are 0 and the spring is reset.
     """
-    dx = minimum_image(x[j, 0] - x[i, 0], box_len[0], periodic[0])
-    dy = minimum_image(x[j, 1] - x[i, 1], box_len[1], periodic[1])
-    dz = minimum_image(x[j, 2] - x[i, 2], box_len[2], periodic[2])
     ri = radius[i]
     rj = radius[j]
-    dist2 = dx * dx + dy * dy + dz * dz
     reach = ri + rj
     if dist2 >= reach * reach or dist2 == 0.0:
         return (0.0 if dist2 > 0.0 else reach, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,

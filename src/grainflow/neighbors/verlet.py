@@ -14,11 +14,12 @@ changed, so rebuilds, reordering and particle removal can neither lose nor misas
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import prange
 
-from ..jit import cpu_launcher
-from ..geometry.periodic import minimum_image
+from ..jit import body, cpu_launcher
 from .cell_grid import bin_particles, grid_shape, neighbor_cell_offsets
 
 INITIAL_CAPACITY = 8
@@ -27,7 +28,93 @@ GROWTH = 1.5
 
 @cpu_launcher
 def _build_half_list(x, radius, n, skin, box_len, ncell, periodic, cell_of, cell_start,
-                     sorted_index, offsets, partners, count):
+                     sorted_index, offsets, partners, images, count):
+    """Pairs (i, j > i) closer than r_i + r_j + skin. ``images[i, k]`` is the periodic image
+    code of the partner, (sx + 1) + 3 (sy + 1) + 9 (sz + 1) with s in {-1, 0, 1} the number of
+    box lengths to add to x_j (see :func:`image_shifts`); positions must be wrapped into the box.
+    Axes with fewer than 3 cells use the minimum image instead of the cell offset."""
+    cap = partners.shape[1]
+    nx = ncell[0]
+    ny = ncell[1]
+    nz = ncell[2]
+    for i in prange(n):
+        ci = cell_of[i]
+        c = (ci % nx, (ci // nx) % ny, ci // (nx * ny))
+        xi = x[i, 0]
+        yi = x[i, 1]
+        zi = x[i, 2]
+        reach_i = radius[i] + skin
+        k = 0
+        for a2 in range(3):
+            s2 = offsets[2, a2]
+            if s2 == 99:
+                continue
+            q2 = c[2] + s2
+            w2 = 0
+            if q2 < 0 or q2 >= nz:
+                if not periodic[2]:
+                    continue
+                w2 = -1 if q2 < 0 else 1
+                q2 -= w2 * nz
+            for a1 in range(3):
+                s1 = offsets[1, a1]
+                if s1 == 99:
+                    continue
+                q1 = c[1] + s1
+                w1 = 0
+                if q1 < 0 or q1 >= ny:
+                    if not periodic[1]:
+                        continue
+                    w1 = -1 if q1 < 0 else 1
+                    q1 -= w1 * ny
+                for a0 in range(3):
+                    s0 = offsets[0, a0]
+                    if s0 == 99:
+                        continue
+                    q0 = c[0] + s0
+                    w0 = 0
+                    if q0 < 0 or q0 >= nx:
+                        if not periodic[0]:
+                            continue
+                        w0 = -1 if q0 < 0 else 1
+                        q0 -= w0 * nx
+                    cell = (q2 * ny + q1) * nx + q0
+                    for s in range(cell_start[cell], cell_start[cell + 1]):
+                        j = sorted_index[s]
+                        if j <= i:
+                            continue
+                        # image of j next to i: x_j + w L on axes with >= 3 cells
+                        i0 = w0 if nx >= 3 else _nearest_image(x[j, 0] - xi, box_len[0],
+                                                               periodic[0])
+                        i1 = w1 if ny >= 3 else _nearest_image(x[j, 1] - yi, box_len[1],
+                                                               periodic[1])
+                        i2 = w2 if nz >= 3 else _nearest_image(x[j, 2] - zi, box_len[2],
+                                                               periodic[2])
+                        dx = x[j, 0] + i0 * box_len[0] - xi
+                        dy = x[j, 1] + i1 * box_len[1] - yi
+                        dz = x[j, 2] + i2 * box_len[2] - zi
+                        cut = reach_i + radius[j]
+                        if dx * dx + dy * dy + dz * dz < cut * cut:
+                            if k < cap:
+                                partners[i, k] = j
+                                images[i, k] = (i0 + 1) + 3 * (i1 + 1) + 9 * (i2 + 1)
+                            k += 1
+        count[i] = k
+
+
+HALF_STENCIL = np.array([(0, 0, 0)] + [(dx, dy, dz) for dz in (-1, 0, 1) for dy in (-1, 0, 1)
+                                          for dx in (-1, 0, 1)
+                                          if dz > 0 or (dz == 0 and (dy > 0 or (dy == 0 and dx > 0)))],
+                        dtype=np.int64)
+"""The own cell and the 13 'forward' neighbour cells: every pair of cells is visited once."""
+
+
+@cpu_launcher
+def _build_half_stencil(x, radius, n, skin, box_len, ncell, periodic, cell_of, cell_start,
+                        sorted_index, stencil, partners, images, count):
+    """Like :func:`_build_half_list`, visiting only the own cell (partners j > i) and the 13
+    forward cells (all partners), so each pair is found once from the owner's side. Needs at
+    least 3 cells along every periodic axis. Image codes as in :func:`_build_half_list`."""
     cap = partners.shape[1]
     nx = ncell[0]
     ny = ncell[1]
@@ -37,48 +124,69 @@ def _build_half_list(x, radius, n, skin, box_len, ncell, periodic, cell_of, cell
         c0 = ci % nx
         c1 = (ci // nx) % ny
         c2 = ci // (nx * ny)
+        xi = x[i, 0]
+        yi = x[i, 1]
+        zi = x[i, 2]
+        reach_i = radius[i] + skin
         k = 0
-        for a2 in range(3):
-            s2 = offsets[2, a2]
-            if s2 == 99:
-                continue
-            d2c = c2 + s2
-            if d2c < 0 or d2c >= nz:
+        for s_ in range(stencil.shape[0]):
+            q0 = c0 + stencil[s_, 0]
+            q1 = c1 + stencil[s_, 1]
+            q2 = c2 + stencil[s_, 2]
+            w0 = 0
+            w1 = 0
+            w2 = 0
+            if q0 < 0 or q0 >= nx:
+                if not periodic[0]:
+                    continue
+                w0 = -1 if q0 < 0 else 1
+                q0 -= w0 * nx
+            if q1 < 0 or q1 >= ny:
+                if not periodic[1]:
+                    continue
+                w1 = -1 if q1 < 0 else 1
+                q1 -= w1 * ny
+            if q2 < 0 or q2 >= nz:
                 if not periodic[2]:
                     continue
-                d2c = d2c % nz
-            for a1 in range(3):
-                s1 = offsets[1, a1]
-                if s1 == 99:
+                w2 = -1 if q2 < 0 else 1
+                q2 -= w2 * nz
+            cell = (q2 * ny + q1) * nx + q0
+            sx = w0 * box_len[0]
+            sy = w1 * box_len[1]
+            sz = w2 * box_len[2]
+            code = (w0 + 1) + 3 * (w1 + 1) + 9 * (w2 + 1)
+            own = s_ == 0
+            for s in range(cell_start[cell], cell_start[cell + 1]):
+                j = sorted_index[s]
+                if own and j <= i:
                     continue
-                d1c = c1 + s1
-                if d1c < 0 or d1c >= ny:
-                    if not periodic[1]:
-                        continue
-                    d1c = d1c % ny
-                for a0 in range(3):
-                    s0 = offsets[0, a0]
-                    if s0 == 99:
-                        continue
-                    d0c = c0 + s0
-                    if d0c < 0 or d0c >= nx:
-                        if not periodic[0]:
-                            continue
-                        d0c = d0c % nx
-                    c = (d2c * ny + d1c) * nx + d0c
-                    for s in range(cell_start[c], cell_start[c + 1]):
-                        j = sorted_index[s]
-                        if j <= i:
-                            continue
-                        dx = minimum_image(x[j, 0] - x[i, 0], box_len[0], periodic[0])
-                        dy = minimum_image(x[j, 1] - x[i, 1], box_len[1], periodic[1])
-                        dz = minimum_image(x[j, 2] - x[i, 2], box_len[2], periodic[2])
-                        cut = radius[i] + radius[j] + skin
-                        if dx * dx + dy * dy + dz * dz < cut * cut:
-                            if k < cap:
-                                partners[i, k] = j
-                            k += 1
+                dx = x[j, 0] + sx - xi
+                dy = x[j, 1] + sy - yi
+                dz = x[j, 2] + sz - zi
+                cut = reach_i + radius[j]
+                if dx * dx + dy * dy + dz * dz < cut * cut:
+                    if k < cap:
+                        partners[i, k] = j
+                        images[i, k] = code
+                    k += 1
         count[i] = k
+
+
+@body
+def _nearest_image(d, length, periodic):
+    """Integer number of box lengths to add to a separation d [m] for its minimum image."""
+    if not periodic:
+        return 0
+    return -int(math.floor(d / length + 0.5))
+
+
+def image_shifts(box_len: np.ndarray) -> np.ndarray:
+    """(27, 3) table of the periodic shifts [m] that image code (sx+1)+3(sy+1)+9(sz+1) adds."""
+    out = np.zeros((27, 3))
+    for code in range(27):
+        out[code] = (np.array([code % 3, (code // 3) % 3, code // 9]) - 1) * box_len
+    return out
 
 
 @cpu_launcher
@@ -142,7 +250,9 @@ def _balanced_bounds(count: np.ndarray, nchunks: int) -> np.ndarray:
 class NeighborList:
     """Half Verlet list of particle pairs within r_i + r_j + skin, with per-pair history.
 
-    Attributes: ``partners`` [n, capacity] (int32), ``count`` [n], ``history`` [n, capacity, 3]
+    Attributes: ``partners`` [n, capacity] (int32), ``images`` [n, capacity] (int8 periodic
+    image code of the partner, constant between builds since positions are wrapped only at a
+    build), ``shifts`` [27, 3] (the shift [m] of each code), ``count`` [n], ``history`` [n, capacity, 3]
     (tangential springs [m]), ``x_ref`` [n, 3] positions at the last build [m], ``rebuilds``
     (builds so far), ``capacity`` (slots per particle, grows on overflow), ``overflows``.
     """
@@ -155,6 +265,8 @@ class NeighborList:
         self.rebuilds = 0
         self.overflows = 0
         self.partners = np.zeros((0, self.capacity), dtype=np.int32)
+        self.images = np.zeros((0, self.capacity), dtype=np.int8)
+        self.shifts = np.zeros((27, 3))
         self.count = np.zeros(0, dtype=np.int32)
         self.history = np.zeros((0, self.capacity, 3))
         self.history_next = np.zeros((0, self.capacity, 3))
@@ -195,11 +307,18 @@ class NeighborList:
         ncell = grid_shape(box_len, cutoff, n)
         cell_of, cell_start, sorted_index = bin_particles(x, n, box_lo, box_len, ncell)
         offsets = neighbor_cell_offsets(ncell, periodic)
+        half_stencil = bool(np.all((ncell >= 3) | ~np.asarray(periodic, dtype=bool)))
         while True:
             partners = np.zeros((n, self.capacity), dtype=np.int32)
+            images = np.full((n, self.capacity), 13, dtype=np.int8)
             count = np.empty(n, dtype=np.int32)
-            _build_half_list(x, radius, n, self.skin, box_len, ncell, periodic, cell_of,
-                             cell_start, sorted_index, offsets, partners, count)
+            if half_stencil:
+                _build_half_stencil(x, radius, n, self.skin, box_len, ncell, periodic, cell_of,
+                                    cell_start, sorted_index, HALF_STENCIL, partners, images,
+                                    count)
+            else:
+                _build_half_list(x, radius, n, self.skin, box_len, ncell, periodic, cell_of,
+                                 cell_start, sorted_index, offsets, partners, images, count)
             need = int(count.max()) if n else 0
             if need <= self.capacity:
                 break
@@ -214,7 +333,8 @@ class NeighborList:
                               self.partners, self.count, self.history)
         else:
             history[:] = 0.0
-        self.partners, self.count, self.history = partners, count, history
+        self.partners, self.images, self.count, self.history = partners, images, count, history
+        self.shifts = image_shifts(box_len)
         self.history_next = np.zeros_like(history)
         self.x_ref = x.copy()
         self.ids_at_build = ids.copy()
@@ -234,5 +354,5 @@ class NeighborList:
         return np.stack([rows, cols.astype(np.int64)], axis=1) if rows.size else np.zeros((0, 2), np.int64)
 
     def nbytes(self) -> int:
-        return (self.partners.nbytes + self.count.nbytes + 2 * self.history.nbytes
+        return (self.partners.nbytes + self.images.nbytes + self.count.nbytes + 2 * self.history.nbytes
                 + self.x_ref.nbytes + self.ids_at_build.nbytes)

@@ -1,0 +1,521 @@
+"""Error-controlled adaptive time stepping of particles (DESIGN.md idea 1; issue 4).
+
+The MFiX step (symplectic Euler) is the predictor of an embedded trapezoidal (Heun) pair:
+
+    predictor   v* = v^n + a^n dt,             x* = x^n + v* dt,
+                w* = w^n + alpha^n dt
+    corrector   a* = a(x*, v*, w*, xi*, t + dt)
+                v^{n+1} = v^n + (a^n + a*) dt / 2,   x^{n+1} = x^n + (v^n + v^{n+1}) dt / 2,
+                w^{n+1} = w^n + (alpha^n + alpha*) dt / 2
+    error       e = max_i max(|v_i^{n+1} - v_i*|, R_i |w_i^{n+1} - w_i*|) / U
+
+a = F / m includes gravity and contact forces, alpha = T / I the angular acceleration; U [m/s]
+is the velocity scale of the norm (below), so e and ``tol`` are dimensionless. The Euler
+predictor is first order, so e ~ dt^2 (Hairer, Norsett & Wanner, *Solving ODEs I*, II.4) and the
+controller (:class:`~grainflow.integrators.controller.StepController`) sets
+dt_new = safety dt (tol / e)^(1/2) within limits. A step with e > reject_factor tol is redone
+from the saved state with a smaller dt.
+
+Nothing is committed before a step is accepted: the predictor and corrector write to the
+integrator's own arrays, the corrector's springs go to ``sim.neighbors.history_next`` and the
+simulation's wall-spring scratch, and only on acceptance are x, v, w, the force, the springs
+(``sim.commit_springs()``), the walls, time and step counter updated. A rejected try leaves the
+committed state bitwise unchanged (tests/unit/test_adaptive.py).
+
+Which spring the corrector uses. The tangential spring xi obeys d xi / dt = v_t (projected on
+the tangent plane, Coulomb-capped in :mod:`grainflow.physics.spring_dashpot`), so it is part of
+the state that the Heun pair integrates. ``compute_forces(s, ...)`` reads an input spring H,
+advances it by v_t s and evaluates the force *with the advanced spring*. The corrector is called
+at (x*, v*, w*) with
+
+    H = xi^n + (dt / 2) u^n,   s = dt / 2   ->   xi^{n+1} = xi^n + (u^n + v_t*) dt / 2,
+
+the trapezoidal (Heun) spring at t + dt, which is also the spring of the corrector force a*;
+u^n is the tangential velocity at the start of the step, taken as v_t* of the previous
+accepted step, u^n = (xi^n - H_prev) / s_prev (the same approximation as the force reuse
+below). Where no previous step is available (first step, after a neighbour-list rebuild, which
+moves the slots), H = xi^n and s = dt: the spring of that one step is first order (local error
+O(dt^2)). ``spring_order=1`` always does the latter. The start force a^n, when it must be
+recomputed, is evaluated with xi^n itself (s = 0).
+
+Force reuse. The corrector force a* of an accepted step is evaluated at (x*, v*, xi^{n+1}),
+not at (x^{n+1}, v^{n+1}); since x^{n+1} - x* = (dt / 2) (v^{n+1} - v*) and v^{n+1} - v* is
+the error estimate itself, reusing a* as the next step's a^n is exact when the error is zero
+(free flight, gravity only, a constant force) and otherwise an approximation of relative size
+O(e): an O(dt^3) local perturbation, which keeps the pair second order (measured in the tests)
+and makes each step cost one force evaluation. ``reuse_force=False`` recomputes a^n at the
+accepted state (exact Heun, two evaluations per step). a^n is also recomputed on the first
+step and whenever the state was changed from outside (particles added, removed or permuted,
+``Simulation.step`` called directly, :meth:`AdaptiveIntegrator.invalidate`).
+
+Neighbour list. The predictor is fused with the displacement scan: if a trial x* has moved
+more than skin / 2 from the list's reference positions, the list is rebuilt at the committed
+x^n (which changes no particle data) and the predictor redone; if even then x* is beyond
+skin / 2 the step is halved. dt_max also keeps every particle's free flight within
+``skin_fraction`` of the skin per step.
+
+Limits. dt_max = min(t_c / ``dt_max_tcoll``, ``skin_fraction`` skin / v_max) [s] (the first
+stops a step from jumping over a whole contact: at dt <= t_c / 5 a pair moves less than the
+largest overlap of its collision), dt_min = t_c / ``dt_min_tcoll`` [s], t_c the shortest
+collision time of the pairs present (``Simulation.collision_times``).
+
+Norms. ``norm="absolute"`` (default): U is fixed (``velocity_scale``; default the largest
+particle speed at construction, at least sqrt(|g| d_max) and 1e-6 m/s), so tol bounds the
+velocity error per step in units of that speed. It is the default because it is the issue's
+max_i |v^{n+1} - v*|, behaves the same in a cooling or settling system, and does not force dt
+towards dt_min when everything comes to rest. ``norm="relative"``: U = max(v_rms(t^n),
+1e-3 U_0), the current r.m.s. particle speed: the error relative to the present agitation
+(useful for cooling systems, where it keeps the relative accuracy as the gas cools).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import prange
+
+from ..jit import body, cpu_launcher
+from .controller import StepController
+
+NORMS = ("absolute", "relative")
+
+# columns of the corrector's per-chunk scan
+C_ERR, C_VMAX2, C_VSUM2, C_DISP2, C_BAD, C_OUT = range(6)
+
+
+@body
+def heun_predict_particle(i, x, v, omega, force, torque, mass, inertia, dt, xs, vs, ws):
+    """Euler predictor for particle i: v* = v + (F/m) dt, x* = x + v* dt, w* = w + (T/I) dt."""
+    inv_m = 1.0 / mass[i]
+    inv_i = 1.0 / inertia[i]
+    for a in range(3):
+        vs[i, a] = v[i, a] + force[i, a] * inv_m * dt
+        xs[i, a] = x[i, a] + vs[i, a] * dt
+        ws[i, a] = omega[i, a] + torque[i, a] * inv_i * dt
+
+
+@body
+def heun_correct_particle(i, x, v, omega, force, torque, force_s, torque_s, mass, inertia,
+                          radius, dt, vs, ws, xn, vn, wn):
+    """Trapezoidal corrector for particle i; returns (error [m/s], |v^{n+1}|^2 [m^2/s^2]).
+
+    v' = v + (F + F*) dt / (2 m), x' = x + (v + v') dt / 2, w' = w + (T + T*) dt / (2 I);
+    error = max(|v' - v*|, R |w' - w*|)."""
+    h = 0.5 * dt
+    inv_m = 1.0 / mass[i]
+    inv_i = 1.0 / inertia[i]
+    dv2 = 0.0
+    dw2 = 0.0
+    v2 = 0.0
+    for a in range(3):
+        vn[i, a] = v[i, a] + (force[i, a] + force_s[i, a]) * inv_m * h
+        xn[i, a] = x[i, a] + (v[i, a] + vn[i, a]) * h
+        wn[i, a] = omega[i, a] + (torque[i, a] + torque_s[i, a]) * inv_i * h
+        d = vn[i, a] - vs[i, a]
+        dv2 += d * d
+        d = wn[i, a] - ws[i, a]
+        dw2 += d * d
+        v2 += vn[i, a] * vn[i, a]
+    err = math.sqrt(max(dv2, radius[i] * radius[i] * dw2))
+    return err, v2
+
+
+@cpu_launcher
+def heun_predict(n, nchunks, x, v, omega, force, torque, mass, inertia, dt, xs, vs, ws,
+                 x_ref):
+    """:func:`heun_predict_particle` over all particles; returns per chunk the largest squared
+    displacement of x* from the neighbour list's reference positions [m^2] (inf: non-finite)."""
+    out = np.zeros(nchunks)
+    step = (n + nchunks - 1) // nchunks
+    for c in prange(nchunks):
+        worst = 0.0
+        for i in range(c * step, min(n, (c + 1) * step)):
+            heun_predict_particle(i, x, v, omega, force, torque, mass, inertia, dt, xs, vs, ws)
+            d2 = 0.0
+            for a in range(3):
+                d = xs[i, a] - x_ref[i, a]
+                d2 += d * d
+            if not d2 < np.inf:
+                d2 = np.inf
+            if d2 > worst:
+                worst = d2
+        out[c] = worst
+    return out
+
+
+@cpu_launcher
+def heun_correct(n, nchunks, x, v, omega, force, torque, force_s, torque_s, mass, inertia,
+                 radius, dt, vs, ws, xn, vn, wn, x_ref, box_lo, box_hi, periodic):
+    """:func:`heun_correct_particle` over all particles, fused with the post-step scan.
+
+    Returns (nchunks, 6) per chunk: largest error [m/s] (inf if non-finite), largest |v'|^2,
+    sum of |v'|^2 [m^2/s^2], largest squared displacement from the list reference [m^2], first
+    index with a non-finite value, first index outside a non-periodic extent (-1: none)."""
+    out = np.zeros((nchunks, 6))
+    step = (n + nchunks - 1) // nchunks
+    for c in prange(nchunks):
+        emax = 0.0
+        vmax2 = 0.0
+        vsum2 = 0.0
+        dmax2 = 0.0
+        first_bad = -1
+        first_out = -1
+        for i in range(c * step, min(n, (c + 1) * step)):
+            err, v2 = heun_correct_particle(i, x, v, omega, force, torque, force_s, torque_s,
+                                            mass, inertia, radius, dt, vs, ws, xn, vn, wn)
+            d2 = 0.0
+            for a in range(3):
+                d = xn[i, a] - x_ref[i, a]
+                d2 += d * d
+                if not periodic[a] and (xn[i, a] < box_lo[a] or xn[i, a] > box_hi[a]) \
+                        and first_out < 0:
+                    first_out = i
+            if not (err < np.inf and d2 < np.inf and v2 < np.inf):
+                err = np.inf
+                d2 = np.inf
+                if first_bad < 0:
+                    first_bad = i
+            emax = max(emax, err)
+            vmax2 = max(vmax2, v2)
+            vsum2 += v2
+            dmax2 = max(dmax2, d2)
+        out[c, C_ERR] = emax
+        out[c, C_VMAX2] = vmax2
+        out[c, C_VSUM2] = vsum2
+        out[c, C_DISP2] = dmax2
+        out[c, C_BAD] = first_bad
+        out[c, C_OUT] = first_out
+    return out
+
+
+@cpu_launcher
+def extrapolate_springs(n, count, hist, prev, c, out):
+    """out = hist + c (hist - prev) over the used slots k < count[i] of each particle i [m]:
+    the spring half-advanced with the previous step's rate (c = dt / (2 s_prev)); c = 0 copies."""
+    for i in prange(n):
+        for k in range(count[i]):
+            for a in range(3):
+                h = hist[i, k, a]
+                out[i, k, a] = h + c * (h - prev[i, k, a])
+
+
+class AdaptiveIntegrator:
+    """Embedded symplectic-Euler / trapezoidal (Heun) integrator with step-size control.
+
+    ``AdaptiveIntegrator(sim, tol=1e-3)`` then ``.step()`` or ``.run(time=... [s])``.
+
+    Parameters: ``sim`` (:class:`~grainflow.simulation.Simulation`), ``tol`` [-] (target of the
+    dimensionless error estimate, default 1e-3: a velocity error per step of 0.1 % of the
+    velocity scale), ``controller`` (a :class:`StepController`; default one with ``tol``),
+    ``norm`` ("absolute" | "relative", see the module docstring), ``velocity_scale`` U [m/s],
+    ``dt`` [s] (first trial step; default ``sim.dt``, i.e. t_c / tcoll_ratio), ``adaptive``
+    (False: fixed dt, every step accepted, for order studies), ``dt_min`` / ``dt_max`` [s]
+    (override the defaults t_c / ``dt_min_tcoll`` and min(t_c / ``dt_max_tcoll``,
+    ``skin_fraction`` skin / v_max)), ``reuse_force`` (default True), ``spring_order`` (2:
+    trapezoidal spring, 1: backward-Euler spring).
+
+    Counters (also in :meth:`diagnostics`): ``accepted``, ``rejected``, ``forced`` (accepted at
+    dt_min above the tolerance), ``force_evaluations`` (by this integrator; the simulation's
+    ``force_evaluations`` counts all), ``skin_rebuilds`` (list rebuilds forced by a trial state),
+    ``last_error`` [-], ``last_dt`` [s] (last accepted step), ``dt`` [s] (next trial step).
+
+    Reference: the scheme of DESIGN.md idea 1; Heun's method (Hairer et al., *Solving ODEs I*,
+    II.1 and II.4).
+    """
+
+    def __init__(self, sim, tol: float = 1.0e-3, controller: StepController | None = None,
+                 norm: str = "absolute", velocity_scale: float | None = None,
+                 dt: float | None = None, adaptive: bool = True, dt_min: float | None = None,
+                 dt_max: float | None = None, dt_min_tcoll: float = 1.0e4,
+                 dt_max_tcoll: float = 5.0, skin_fraction: float = 0.25,
+                 reuse_force: bool = True, spring_order: int = 2):
+        if norm not in NORMS:
+            raise ValueError(f"norm: expected one of {NORMS}, got {norm!r}")
+        if spring_order not in (1, 2):
+            raise ValueError(f"spring_order: expected 1 or 2, got {spring_order!r}")
+        if not 0 < skin_fraction <= 0.5:
+            raise ValueError(f"skin_fraction: must be in (0, 0.5], got {skin_fraction}")
+        for name, val in (("dt", dt), ("dt_min", dt_min), ("dt_max", dt_max),
+                          ("velocity_scale", velocity_scale)):
+            if val is not None and not (math.isfinite(val) and val > 0):
+                raise ValueError(f"{name}: must be > 0, got {val}")
+        if not (dt_min_tcoll > 0 and dt_max_tcoll > 0):
+            raise ValueError("dt_min_tcoll, dt_max_tcoll: must be > 0")
+        if sim.state.n == 0:
+            raise ValueError("AdaptiveIntegrator: add the particles first (the limits derive "
+                             "from their collision times and speeds)")
+        self.sim = sim
+        self.controller = controller if controller is not None else StepController(tol=tol)
+        if not adaptive:
+            self.controller.enabled = False
+        self.norm = norm
+        self.reuse_force = bool(reuse_force)
+        self.spring_order = int(spring_order)
+        self.skin_fraction = float(skin_fraction)
+        self.user_dt_min, self.user_dt_max = dt_min, dt_max
+        self.dt_min_tcoll, self.dt_max_tcoll = float(dt_min_tcoll), float(dt_max_tcoll)
+        st = sim.state
+        if velocity_scale is None:
+            vmax = float(np.sqrt((st.v ** 2).sum(1)).max())
+            g = float(np.linalg.norm(sim.gravity))
+            velocity_scale = max(vmax, math.sqrt(g * 2.0 * float(st.radius.max())), 1e-6)
+        self.velocity_scale = float(velocity_scale)
+        self.dt = float(dt if dt is not None else sim.dt)
+        self.accepted = 0
+        self.rejected = 0
+        self.forced = 0
+        self.force_evaluations = 0
+        self.skin_rebuilds = 0
+        self.last_error = math.nan
+        self.last_dt = math.nan
+        self._tc: float | None = None
+        self._vmax = math.nan
+        self._vrms = math.nan
+        self._list_valid = False
+        self._force_key = None        # what the stored start force belongs to
+        self._spring_key = None       # what the stored spring rate belongs to
+        self._s_prev = 0.0
+        self._alloc()
+
+    # -- bookkeeping ---------------------------------------------------------------------------
+    def _alloc(self) -> None:
+        st, sim = self.sim.state, self.sim
+        n, nw = st.n, len(sim.walls)
+        self.xs, self.vs, self.ws = (np.zeros((n, 3)) for _ in range(3))
+        self.xn, self.vn, self.wn = (np.zeros((n, 3)) for _ in range(3))
+        self.fs, self.ts = np.zeros((n, 3)), np.zeros((n, 3))
+        self.wh_in, self.wh_prev = np.zeros((n, nw, 3)), np.zeros((n, nw, 3))
+        self._wall_count = np.full(n, nw, dtype=np.int32)
+        self._alloc_pairs()
+
+    def _alloc_pairs(self) -> None:
+        shape = self.sim.neighbors.history.shape
+        self.h_in, self.h_prev = np.zeros(shape), np.zeros(shape)
+        self._scratch_h = np.zeros(shape)
+        self._spring_key = None
+
+    def _state_key(self):
+        """Identity of the committed state as this integrator last left it (a neighbour-list
+        rebuild does not change it: forces do not depend on the list while it is valid)."""
+        st, sim = self.sim.state, self.sim
+        return (st.n, id(st.arrays["x"]), id(st.arrays["v"]), id(st.arrays["force"]),
+                sim.step_count, sim.time)
+
+    def _spring_state_key(self):
+        """As :meth:`_state_key`, plus the list's build count (a rebuild moves the slots)."""
+        return self._state_key() + (self.sim.neighbors.rebuilds,
+                                    id(self.sim.neighbors.history))
+
+    def invalidate(self) -> None:
+        """Forget the stored start force and spring rate (call after editing the state)."""
+        self._force_key = None
+        self._spring_key = None
+        self._list_valid = False
+
+    def collision_time(self) -> float:
+        """Shortest collision time t_c [s] of the pairs present (cached)."""
+        if self._tc is None:
+            self._tc = float(min(self.sim.collision_times().values()))
+        return self._tc
+
+    @property
+    def dt_min(self) -> float:
+        """Smallest step [s]: the user's, else t_c / dt_min_tcoll."""
+        return self.user_dt_min if self.user_dt_min is not None else \
+            self.collision_time() / self.dt_min_tcoll
+
+    def dt_max_now(self) -> float:
+        """Largest step [s] at the present state: the user's dt_max, else
+        min(t_c / dt_max_tcoll, skin_fraction skin / v_max)."""
+        if self.user_dt_max is not None:
+            return self.user_dt_max
+        cap = self.collision_time() / self.dt_max_tcoll
+        if math.isfinite(self._vmax) and self._vmax > 0:
+            cap = min(cap, self.skin_fraction * self.sim.neighbors.skin / self._vmax)
+        return max(cap, self.dt_min)
+
+    def _scale(self) -> float:
+        if self.norm == "relative" and math.isfinite(self._vrms):
+            return max(self._vrms, 1e-3 * self.velocity_scale)
+        return self.velocity_scale
+
+    # -- force evaluation with an explicit input spring ------------------------------------------
+    def _evaluate(self, s, x, v, w, force, torque, h_in, wh_in, h_out, wh_out):
+        """``sim.compute_forces(s, ...)`` reading the springs ``h_in`` / ``wh_in`` instead of the
+        committed ones (swapped in for the call, then restored; nothing committed changes)."""
+        sim = self.sim
+        nl, st = sim.neighbors, sim.state
+        saved_h, saved_wh = nl.history, st.arrays["wall_history"]
+        try:
+            if h_in is not None:
+                nl.history = h_in
+            if wh_in is not None:
+                st.arrays["wall_history"] = wh_in
+            stats = sim.compute_forces(s, x, v, w, force, torque, history_out=h_out,
+                                       wall_history_out=wh_out)
+        finally:
+            nl.history, st.arrays["wall_history"] = saved_h, saved_wh
+        self.force_evaluations += 1
+        return stats
+
+    def _start_force(self) -> None:
+        """a^n at the committed state with the committed springs (s = 0) into state.force."""
+        st = self.sim.state
+        self._evaluate(0.0, None, None, None, st.force, st.torque, None, None,
+                       self._scratch_h, self.wh_in)
+        self._update_speeds(st.v)
+
+    def _update_speeds(self, v) -> None:
+        v2 = (v * v).sum(1)
+        self._vmax = float(np.sqrt(v2.max())) if v2.size else 0.0
+        self._vrms = float(np.sqrt(v2.mean())) if v2.size else 0.0
+
+    # -- the step ----------------------------------------------------------------------------------
+    def step(self, dt_limit: float | None = None) -> float:
+        """One accepted step (with as many rejected tries as needed); returns its dt [s].
+        ``dt_limit`` [s] caps this step only (e.g. to land on an output time)."""
+        sim = self.sim
+        st = sim.state
+        sim._run_hooks("pre_force")
+        if st.n != self.xs.shape[0] or len(sim.walls) != self.wh_in.shape[1]:
+            self._alloc()
+            self.invalidate()
+        if self._state_key() != self._force_key:
+            self._list_valid = False
+        sim.ensure_neighbors(known_valid=self._list_valid)
+        if sim.neighbors.history.shape != self.h_in.shape:
+            self._alloc_pairs()
+        key = self._state_key()
+        if key != self._force_key:
+            self._start_force()
+            self._force_key = key
+        if self._spring_state_key() != self._spring_key or self.spring_order == 1:
+            self._spring_key = None
+        dt = min(self.dt, self.dt_max_now())
+        if dt_limit is not None:
+            dt = min(dt, dt_limit)
+        dt = max(dt, min(self.dt_min, dt_limit if dt_limit is not None else math.inf))
+        ctrl = self.controller
+        half_skin2 = (0.5 * sim.neighbors.skin) ** 2
+        rebuilt_here = False
+        wall_rows0 = sim.wall_rows.copy()
+        while True:
+            disp = heun_predict(st.n, sim.threads, st.x, st.v, st.omega, st.force, st.torque,
+                                st.mass, st.inertia, dt, self.xs, self.vs, self.ws,
+                                sim.neighbors.x_ref).max()
+            if not disp <= half_skin2:
+                if not rebuilt_here and np.isfinite(disp):
+                    sim.neighbors.invalidate()
+                    sim.ensure_neighbors()
+                    self.skin_rebuilds += 1
+                    rebuilt_here = True
+                    if sim.neighbors.history.shape != self.h_in.shape:
+                        self._alloc_pairs()
+                    self._spring_key = None
+                    continue
+                if np.isfinite(disp) and dt > self.dt_min:
+                    dt = max(0.5 * dt, self.dt_min)
+                    self.rejected += 1
+                    continue
+            # corrector springs: H = xi + c (xi - H_prev), advanced by s
+            nl = sim.neighbors
+            if self._spring_key is not None and self._s_prev > 0:
+                c, s = 0.5 * dt / self._s_prev, 0.5 * dt
+            else:
+                c, s = 0.0, dt
+            extrapolate_springs(st.n, nl.count, nl.history, self.h_prev, c, self.h_in)
+            extrapolate_springs(st.n, self._wall_count, st.wall_history, self.wh_prev, c,
+                                self.wh_in)
+            # walls at t + dt for the corrector force
+            for k, w in enumerate(sim.walls):
+                if any(w.velocity):
+                    sim.wall_rows[k, 0:3] = wall_rows0[k, 0:3] + dt * np.asarray(w.velocity)
+            try:
+                stats = self._evaluate(s, self.xs, self.vs, self.ws, self.fs, self.ts,
+                                       self.h_in, self.wh_in, nl.history_next,
+                                       sim._wall_history_next)
+            finally:
+                sim.wall_rows[:] = wall_rows0
+            scan = heun_correct(st.n, sim.threads, st.x, st.v, st.omega, st.force, st.torque,
+                                self.fs, self.ts, st.mass, st.inertia, st.radius, dt, self.vs,
+                                self.ws, self.xn, self.vn, self.wn, nl.x_ref,
+                                sim.domain.lo_array, sim.domain.hi_array,
+                                sim.domain.periodic_array)
+            err = float(scan[:, C_ERR].max()) / self._scale()
+            if ctrl.accept(dt, err, self.dt_min):
+                break
+            self.rejected += 1
+            dt = min(ctrl.propose(dt, err, self.dt_min, self.dt_max_now()), 0.9 * dt)
+        if err > ctrl.reject_factor * ctrl.tol and ctrl.enabled:
+            self.forced += 1
+        self._commit(dt, stats, scan, c, s)
+        self.last_error = err
+        self.last_dt = dt
+        self.dt = ctrl.propose(dt, err, self.dt_min, self.dt_max_now()) if ctrl.enabled \
+            else (self.dt if dt_limit is not None else dt)
+        sim._run_hooks("post_step")
+        return dt
+
+    def _commit(self, dt, stats, scan, c, s) -> None:
+        sim = self.sim
+        st = sim.state
+        np.copyto(st.x, self.xn)
+        np.copyto(st.v, self.vn)
+        np.copyto(st.omega, self.wn)
+        sim.commit_springs()
+        self.h_prev, self.h_in = self.h_in, self.h_prev
+        self.wh_prev, self.wh_in = self.wh_in, self.wh_prev
+        self._s_prev = s
+        sim._advance_walls(dt)
+        sim.time += dt
+        sim.step_count += 1
+        sim._last_stats = stats.copy()
+        sim._last_dt = dt
+        n = max(st.n, 1)
+        self._vmax = math.sqrt(float(scan[:, C_VMAX2].max()))
+        self._vrms = math.sqrt(float(scan[:, C_VSUM2].sum()) / n)
+        self._list_valid = bool(scan[:, C_DISP2].max() <= (0.5 * sim.neighbors.skin) ** 2)
+        sim._list_still_valid = self._list_valid
+        self.accepted += 1
+        if self.reuse_force:
+            np.copyto(st.force, self.fs)
+            np.copyto(st.torque, self.ts)
+            self._force_key = self._state_key()
+        else:
+            self._force_key = None
+        self._spring_key = self._spring_state_key()
+        if (scan[:, C_BAD:] >= 0).any() or stats[:, 1].max() > 0.5:
+            sim.check_state(stats)
+
+    def run(self, time: float | None = None, steps: int | None = None) -> None:
+        """Advance for a simulated ``time`` [s] (the last step lands on it) or ``steps`` steps."""
+        if (time is None) == (steps is None):
+            raise ValueError("run: give exactly one of time=... [s] or steps=...")
+        if steps is not None:
+            for _ in range(int(steps)):
+                self.step()
+            return
+        if not time >= 0:
+            raise ValueError(f"run: time must be >= 0 s, got {time}")
+        end = self.sim.time + float(time)
+        eps = 1e-12 * max(1.0, abs(end))
+        while self.sim.time < end - eps:
+            remaining = end - self.sim.time
+            trial = self.dt
+            limit = remaining if remaining < 1.5 * trial else None
+            if limit is not None and remaining > trial:
+                limit = 0.5 * remaining      # two similar steps rather than a tiny last one
+            self.step(dt_limit=limit)
+            if limit is not None and (not self.controller.enabled
+                                      or self.last_error <= self.controller.tol):
+                self.dt = max(self.dt, trial)
+
+    def diagnostics(self) -> dict[str, float]:
+        """Monitor columns: adaptive_dt [s] (next trial step), last_error [-], accepted,
+        rejected, forced steps, integrator force evaluations, evaluations per accepted step."""
+        return {"adaptive_dt": self.dt, "adaptive_last_dt": self.last_dt,
+                "adaptive_error": self.last_error, "steps_accepted": self.accepted,
+                "steps_rejected": self.rejected, "steps_forced": self.forced,
+                "integrator_force_evaluations": self.force_evaluations,
+                "evaluations_per_step": self.force_evaluations / max(self.accepted, 1)}
