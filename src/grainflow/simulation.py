@@ -122,6 +122,10 @@ class Simulation:
         self._last_dt: float | None = None
         self._last_stats: np.ndarray | None = None
         self._list_still_valid = False
+        self.integrator = None
+        """Optional integrator object with ``step()``, ``run(time=, steps=)`` and
+        ``diagnostics()`` (e.g. :class:`~grainflow.integrators.adaptive.AdaptiveIntegrator`);
+        when set, :meth:`step` and :meth:`run` delegate to it (it chooses dt)."""
 
     # -- particles --------------------------------------------------------------------------
     def material_index(self, name: str) -> int:
@@ -245,14 +249,17 @@ class Simulation:
                              self.domain.periodic_array, self.threads, skin=self.skin)
 
     def compute_forces(self, dt: float, x=None, v=None, omega=None, force=None, torque=None,
-                       history_out=None, wall_history_out=None) -> np.ndarray:
+                       history_out=None, wall_history_out=None, history_in=None,
+                       wall_history_in=None) -> np.ndarray:
         """Evaluate contact, wall and gravity forces at (x, v, omega) (default: the state) into
         ``force`` / ``torque`` (default ``state.force`` / ``state.torque``).
 
         The springs are read from the committed history and, advanced by v_t dt, written to
         ``history_out`` / ``wall_history_out`` (default: the scratch arrays that
         :meth:`commit_springs` makes current). Nothing committed is modified, so a caller may
-        evaluate forces at a trial state and discard them. Returns the per-chunk statistics."""
+        evaluate forces at a trial state and discard them. ``history_in`` / ``wall_history_in``
+        replace the committed springs as the input (the adaptive corrector's half-advanced
+        springs). Returns the per-chunk statistics."""
         st = self.state
         x = st.x if x is None else x
         v = st.v if v is None else v
@@ -262,13 +269,15 @@ class Simulation:
         nl = self.neighbors
         history_out = nl.history_next if history_out is None else history_out
         wall_out = self._wall_history_next if wall_history_out is None else wall_history_out
+        hist_in = nl.history if history_in is None else history_in
+        wall_in = st.wall_history if wall_history_in is None else wall_history_in
         stats = self._stats
         pair_forces(nl.chunk_bounds, x, v, omega, st.radius, st.mass, st.type, self.pp_table,
                     self.contacts.model, nl.shifts, nl.partners, nl.images, nl.count,
-                    nl.history, history_out, dt, self._pair_buffer, stats)
+                    hist_in, history_out, dt, self._pair_buffer, stats)
         particle_forces(st.n, self.threads, x, v, omega, st.radius, st.mass, st.type,
-                        self.pw_table, self.contacts.model, self.wall_rows, st.wall_history,
-                        wall_out, self.gravity, dt, self._pair_buffer, force, torque, stats)
+                        self.pw_table, self.contacts.model, self.wall_rows, wall_in, wall_out,
+                        self.gravity, dt, self._pair_buffer, force, torque, stats)
         self.force_evaluations += 1
         return stats
 
@@ -286,7 +295,14 @@ class Simulation:
                 self.wall_rows[k, 0:3] = w.point
 
     def step(self, dt: float | None = None) -> None:
-        """Advance by one symplectic Euler step of ``dt`` [s] (default :attr:`dt`)."""
+        """Advance by one symplectic Euler step of ``dt`` [s] (default :attr:`dt`), or by one
+        accepted step of :attr:`integrator` when one is set (dt is then its choice)."""
+        if self.integrator is not None:
+            if dt is not None:
+                raise ValueError("step: dt is chosen by sim.integrator; set sim.integrator = "
+                                 "None for fixed steps")
+            self.integrator.step()
+            return
         dt = self.dt if dt is None else float(dt)
         st = self.state
         self._run_hooks("pre_force")
@@ -312,6 +328,11 @@ class Simulation:
         """Advance for a simulated ``time`` [s] (number of steps rounded up) or ``steps`` steps."""
         if (time is None) == (steps is None):
             raise ValueError("run: give exactly one of time=... [s] or steps=...")
+        if self.integrator is not None:
+            if dt is not None:
+                raise ValueError("run: dt is chosen by sim.integrator")
+            self.integrator.run(time=time, steps=steps)
+            return
         dt = self.dt if dt is None else float(dt)
         if steps is None:
             if not time >= 0:
@@ -404,7 +425,7 @@ class Simulation:
         else:
             temp = 0.0
         p = (st.mass[:, None] * v).sum(axis=0) if n else np.zeros(3)
-        return {
+        out = {
             "time": self.time, "step": self.step_count, "dt": self._last_dt if self._last_dt is not None else math.nan,
             "kinetic_energy": ke, "rotational_energy": rot, "gravity_energy": pe_g,
             "elastic_energy": float(stats[:, STAT_ENERGY].sum()),
@@ -416,3 +437,6 @@ class Simulation:
             "neighbor_rebuilds": self.neighbors.rebuilds, "particles": n,
             "force_evaluations": self.force_evaluations,
         }
+        if self.integrator is not None:
+            out.update(self.integrator.diagnostics())
+        return out

@@ -91,7 +91,8 @@ def test_kdtree_leaves_equal_counts_contiguous_and_compact(axis):
     assert vol <= dom.volume * (1 + 1e-9)
     # small leaves where it is dense: leaves in the lower fifth are smaller than the others
     zc = np.array([xw[a:b, 2].mean() for a, b in zip(start[:-1], start[1:])])
-    ext = np.array([np.prod(xw[a:b].max(0) - xw[a:b].min(0)) for a, b in zip(start[:-1], start[1:])])
+    ext = np.array([np.prod(xw[a:b].max(0) - xw[a:b].min(0))
+                    for a, b in zip(start[:-1], start[1:])])
     assert np.median(ext[zc < 0.2 * dom.length[2]]) < np.median(ext[zc > 0.4 * dom.length[2]])
 
 
@@ -156,10 +157,11 @@ def test_reordering_every_rebuild_does_not_change_the_physics(reference, method,
     assert r.reorders >= 10
     assert not np.array_equal(sim.state.id, np.sort(sim.state.id))
     assert _difference(_by_id(sim), ref, case[4]) < 1e-12
-    if when == "after_rebuild":
-        assert r.extra_rebuilds == r.reorders - 1 or r.extra_rebuilds == r.reorders
-        assert sim.neighbors.rebuilds == rebuilds + r.extra_rebuilds + 1 or \
-            sim.neighbors.rebuilds >= rebuilds
+    if when == "after_rebuild":   # each reordering costs one extra rebuild (the last maybe not yet)
+        assert r.reorders - 1 <= r.extra_rebuilds <= r.reorders
+        assert sim.neighbors.rebuilds > rebuilds
+    else:                         # before the rebuild: no extra rebuild at all
+        assert r.extra_rebuilds == 0 and sim.neighbors.rebuilds == rebuilds
 
 
 def _broken_permute(sim, perm):

@@ -81,23 +81,24 @@ def cool(n: int, phi: float, restitution: float, t_over_tau: float = 3.0, seed: 
             "steps": sim.step_count, "L_over_d": sim.domain.length[0] / DIAMETER}
 
 
-def run(quick: bool = True, perturb: float = 0.0, scheme: str = "euler",
-        threads: int | None = None) -> CaseResult:
-    """Validation case "hcs": N = 1e4 at phi = 0.1 (L/d = 37), e = 0.8 and 0.9, up to 3 tau;
-    the full mode adds phi = 0.05 (L/d = 47 would exceed 40, so N = 5000 there, L/d = 37).
-
-    Metric: max over 31 samples in [0, 3 tau] of |T/T_Haff - 1|, tolerance 0.03 (the issue's
-    target). ``perturb`` scales e of the reference by (1 + perturb): 2 % on e = 0.8 changes
-    1 - e^2 by 7 %, i.e. T(3 tau) by about 10 %, so the twin must fail.
-    """
+def measure(quick: bool = True, scheme: str = "euler", threads: int | None = None) -> list:
+    """The cooling runs of the case: N = 1e4 at phi = 0.1 (L/d = 37), e = 0.8 and 0.9, up to
+    3 tau; the full mode adds phi = 0.05 with N = 5000 (L/d = 37; N = 1e4 would give 47 > 40)."""
     if scheme != "euler":
         raise ValueError(f"scheme: expected 'euler', got {scheme!r}")
-    res = CaseResult("hcs")
     cases = [(10000, 0.1, 0.8), (10000, 0.1, 0.9)]
     if not quick:
         cases += [(5000, 0.05, 0.8), (5000, 0.05, 0.9)]
-    for n, phi, e in cases:
-        out = cool(n, phi, e, threads=threads)
+    return [cool(n, phi, e, threads=threads) for n, phi, e in cases]
+
+
+def evaluate(runs: list, perturb: float = 0.0) -> CaseResult:
+    """Metrics of measured runs: max over the 31 samples in [0, 3 tau] of |T/T_Haff - 1|,
+    tolerance 0.03 (the issue's target). ``perturb`` scales e of the reference by
+    (1 + perturb): 2 % on e = 0.8 changes 1 - e^2 by 7 %, i.e. T(3 tau) by about 10 %."""
+    res = CaseResult("hcs")
+    for out in runs:
+        n, phi, e = out["n"], out["phi"], out["e"]
         tau_ref = float(analytic.haff_time_constant(min(e * (1 + perturb), 1.0), phi,
                                                      DIAMETER, T0))
         haff = analytic.haff_temperature(out["t"], T0, tau_ref)
@@ -110,3 +111,9 @@ def run(quick: bool = True, perturb: float = 0.0, scheme: str = "euler",
         res.info[f"phi={phi} e={e}"] = {"tau_s": out["tau"], "dt_s": out["dt"],
                                         "steps": out["steps"], "L_over_d": out["L_over_d"]}
     return res
+
+
+def run(quick: bool = True, perturb: float = 0.0, scheme: str = "euler",
+        threads: int | None = None) -> CaseResult:
+    """Validation case "hcs" (:func:`measure` then :func:`evaluate`)."""
+    return evaluate(measure(quick, scheme, threads), perturb)

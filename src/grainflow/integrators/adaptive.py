@@ -242,9 +242,6 @@ class AdaptiveIntegrator:
                 raise ValueError(f"{name}: must be > 0, got {val}")
         if not (dt_min_tcoll > 0 and dt_max_tcoll > 0):
             raise ValueError("dt_min_tcoll, dt_max_tcoll: must be > 0")
-        if sim.state.n == 0:
-            raise ValueError("AdaptiveIntegrator: add the particles first (the limits derive "
-                             "from their collision times and speeds)")
         self.sim = sim
         self.controller = controller if controller is not None else StepController(tol=tol)
         if not adaptive:
@@ -255,13 +252,10 @@ class AdaptiveIntegrator:
         self.skin_fraction = float(skin_fraction)
         self.user_dt_min, self.user_dt_max = dt_min, dt_max
         self.dt_min_tcoll, self.dt_max_tcoll = float(dt_min_tcoll), float(dt_max_tcoll)
-        st = sim.state
-        if velocity_scale is None:
-            vmax = float(np.sqrt((st.v ** 2).sum(1)).max())
-            g = float(np.linalg.norm(sim.gravity))
-            velocity_scale = max(vmax, math.sqrt(g * 2.0 * float(st.radius.max())), 1e-6)
-        self.velocity_scale = float(velocity_scale)
-        self.dt = float(dt if dt is not None else sim.dt)
+        self.user_velocity_scale = velocity_scale
+        self._velocity_scale: float | None = velocity_scale
+        self.dt = float(dt) if dt is not None else None
+        """Next trial step [s]; None until the first step (then ``sim.dt``)."""
         self.accepted = 0
         self.rejected = 0
         self.forced = 0
@@ -276,6 +270,8 @@ class AdaptiveIntegrator:
         self._force_key = None        # what the stored start force belongs to
         self._spring_key = None       # what the stored spring rate belongs to
         self._s_prev = 0.0
+        import inspect
+        self._explicit_history_in = "history_in" in inspect.signature(sim.compute_forces).parameters
         self._alloc()
 
     # -- bookkeeping ---------------------------------------------------------------------------
@@ -335,6 +331,18 @@ class AdaptiveIntegrator:
             cap = min(cap, self.skin_fraction * self.sim.neighbors.skin / self._vmax)
         return max(cap, self.dt_min)
 
+    @property
+    def velocity_scale(self) -> float:
+        """U [m/s] of the norm: the user's, else (fixed at the first step) the largest particle
+        speed, at least sqrt(2 |g| r_max) and 1e-6 m/s."""
+        if self._velocity_scale is None:
+            st, sim = self.sim.state, self.sim
+            vmax = float(np.sqrt((st.v ** 2).sum(1)).max()) if st.n else 0.0
+            g = float(np.linalg.norm(sim.gravity))
+            r = float(st.radius.max()) if st.n else 0.0
+            self._velocity_scale = max(vmax, math.sqrt(2.0 * g * r), 1e-6)
+        return self._velocity_scale
+
     def _scale(self) -> float:
         if self.norm == "relative" and math.isfinite(self._vrms):
             return max(self._vrms, 1e-3 * self.velocity_scale)
@@ -346,6 +354,12 @@ class AdaptiveIntegrator:
         committed ones (swapped in for the call, then restored; nothing committed changes)."""
         sim = self.sim
         nl, st = sim.neighbors, sim.state
+        if self._explicit_history_in:
+            stats = sim.compute_forces(s, x, v, w, force, torque, history_out=h_out,
+                                       wall_history_out=wh_out, history_in=h_in,
+                                       wall_history_in=wh_in)
+            self.force_evaluations += 1
+            return stats
         saved_h, saved_wh = nl.history, st.arrays["wall_history"]
         try:
             if h_in is not None:
@@ -372,18 +386,24 @@ class AdaptiveIntegrator:
         self._vrms = float(np.sqrt(v2.mean())) if v2.size else 0.0
 
     # -- the step ----------------------------------------------------------------------------------
-    def step(self, dt_limit: float | None = None) -> float:
-        """One accepted step (with as many rejected tries as needed); returns its dt [s].
-        ``dt_limit`` [s] caps this step only (e.g. to land on an output time)."""
+    def prepare(self) -> None:
+        """Make the committed state ready for a try: scratch sized, neighbour list valid at
+        x^n, start force a^n current (reused or recomputed). Changes no particle data (a list
+        rebuild only wraps periodic positions)."""
         sim = self.sim
         st = sim.state
-        sim._run_hooks("pre_force")
+        if st.n == 0:
+            raise ValueError("AdaptiveIntegrator: no particles to step")
+        if self.dt is None:
+            self.dt = float(sim.dt)
         if st.n != self.xs.shape[0] or len(sim.walls) != self.wh_in.shape[1]:
             self._alloc()
             self.invalidate()
+            self._tc = None
         if self._state_key() != self._force_key:
             self._list_valid = False
         sim.ensure_neighbors(known_valid=self._list_valid)
+        self._list_valid = True
         if sim.neighbors.history.shape != self.h_in.shape:
             self._alloc_pairs()
         key = self._state_key()
@@ -392,72 +412,90 @@ class AdaptiveIntegrator:
             self._force_key = key
         if self._spring_state_key() != self._spring_key or self.spring_order == 1:
             self._spring_key = None
+
+    def attempt(self, dt: float) -> tuple[bool, float]:
+        """One try of a step of ``dt`` [s] from the committed state (call :meth:`prepare`
+        first). Commits it if the controller accepts it; returns (accepted, error [-]).
+        A try that is not accepted leaves every committed array bitwise unchanged."""
+        sim = self.sim
+        st = sim.state
+        half_skin2 = (0.5 * sim.neighbors.skin) ** 2
+        disp = heun_predict(st.n, sim.threads, st.x, st.v, st.omega, st.force, st.torque,
+                            st.mass, st.inertia, dt, self.xs, self.vs, self.ws,
+                            sim.neighbors.x_ref).max()
+        if not disp <= half_skin2:
+            # rebuild at the committed x^n (history carried by id), then predict again
+            sim.neighbors.invalidate()
+            sim.ensure_neighbors()
+            self.skin_rebuilds += 1
+            if sim.neighbors.history.shape != self.h_in.shape:
+                self._alloc_pairs()
+            self._spring_key = None
+            disp = heun_predict(st.n, sim.threads, st.x, st.v, st.omega, st.force, st.torque,
+                                st.mass, st.inertia, dt, self.xs, self.vs, self.ws,
+                                sim.neighbors.x_ref).max()
+            if not disp <= half_skin2 and np.isfinite(disp) and dt > self.dt_min:
+                return False, math.inf      # a step longer than skin / 2: shrink it
+        nl = sim.neighbors
+        # corrector springs: H = xi + c (xi - H_prev), advanced by s (module docstring)
+        if self._spring_key is not None and self._s_prev > 0:
+            c, s = 0.5 * dt / self._s_prev, 0.5 * dt
+        else:
+            c, s = 0.0, dt
+        extrapolate_springs(st.n, nl.count, nl.history, self.h_prev, c, self.h_in)
+        extrapolate_springs(st.n, self._wall_count, st.wall_history, self.wh_prev, c,
+                            self.wh_in)
+        # walls at t + dt for the corrector force
+        wall_rows0 = sim.wall_rows.copy()
+        for k, w in enumerate(sim.walls):
+            if any(w.velocity):
+                sim.wall_rows[k, 0:3] = wall_rows0[k, 0:3] + dt * np.asarray(w.velocity)
+        try:
+            stats = self._evaluate(s, self.xs, self.vs, self.ws, self.fs, self.ts,
+                                   self.h_in, self.wh_in, nl.history_next,
+                                   sim._wall_history_next)
+        finally:
+            sim.wall_rows[:] = wall_rows0
+        scan = heun_correct(st.n, sim.threads, st.x, st.v, st.omega, st.force, st.torque,
+                            self.fs, self.ts, st.mass, st.inertia, st.radius, dt, self.vs,
+                            self.ws, self.xn, self.vn, self.wn, nl.x_ref,
+                            sim.domain.lo_array, sim.domain.hi_array, sim.domain.periodic_array)
+        err = float(scan[:, C_ERR].max()) / self._scale()
+        if not self.controller.accept(dt, err, self.dt_min):
+            return False, err
+        if self.controller.enabled and err > self.controller.reject_factor * self.controller.tol:
+            self.forced += 1
+        self._commit(dt, stats, scan, s)
+        return True, err
+
+    def step(self, dt_limit: float | None = None) -> float:
+        """One accepted step (with as many rejected tries as needed); returns its dt [s].
+        ``dt_limit`` [s] caps this step only (e.g. to land on an output time)."""
+        sim = self.sim
+        sim._run_hooks("pre_force")
+        self.prepare()
+        ctrl = self.controller
         dt = min(self.dt, self.dt_max_now())
         if dt_limit is not None:
             dt = min(dt, dt_limit)
         dt = max(dt, min(self.dt_min, dt_limit if dt_limit is not None else math.inf))
-        ctrl = self.controller
-        half_skin2 = (0.5 * sim.neighbors.skin) ** 2
-        rebuilt_here = False
-        wall_rows0 = sim.wall_rows.copy()
         while True:
-            disp = heun_predict(st.n, sim.threads, st.x, st.v, st.omega, st.force, st.torque,
-                                st.mass, st.inertia, dt, self.xs, self.vs, self.ws,
-                                sim.neighbors.x_ref).max()
-            if not disp <= half_skin2:
-                if not rebuilt_here and np.isfinite(disp):
-                    sim.neighbors.invalidate()
-                    sim.ensure_neighbors()
-                    self.skin_rebuilds += 1
-                    rebuilt_here = True
-                    if sim.neighbors.history.shape != self.h_in.shape:
-                        self._alloc_pairs()
-                    self._spring_key = None
-                    continue
-                if np.isfinite(disp) and dt > self.dt_min:
-                    dt = max(0.5 * dt, self.dt_min)
-                    self.rejected += 1
-                    continue
-            # corrector springs: H = xi + c (xi - H_prev), advanced by s
-            nl = sim.neighbors
-            if self._spring_key is not None and self._s_prev > 0:
-                c, s = 0.5 * dt / self._s_prev, 0.5 * dt
-            else:
-                c, s = 0.0, dt
-            extrapolate_springs(st.n, nl.count, nl.history, self.h_prev, c, self.h_in)
-            extrapolate_springs(st.n, self._wall_count, st.wall_history, self.wh_prev, c,
-                                self.wh_in)
-            # walls at t + dt for the corrector force
-            for k, w in enumerate(sim.walls):
-                if any(w.velocity):
-                    sim.wall_rows[k, 0:3] = wall_rows0[k, 0:3] + dt * np.asarray(w.velocity)
-            try:
-                stats = self._evaluate(s, self.xs, self.vs, self.ws, self.fs, self.ts,
-                                       self.h_in, self.wh_in, nl.history_next,
-                                       sim._wall_history_next)
-            finally:
-                sim.wall_rows[:] = wall_rows0
-            scan = heun_correct(st.n, sim.threads, st.x, st.v, st.omega, st.force, st.torque,
-                                self.fs, self.ts, st.mass, st.inertia, st.radius, dt, self.vs,
-                                self.ws, self.xn, self.vn, self.wn, nl.x_ref,
-                                sim.domain.lo_array, sim.domain.hi_array,
-                                sim.domain.periodic_array)
-            err = float(scan[:, C_ERR].max()) / self._scale()
-            if ctrl.accept(dt, err, self.dt_min):
+            accepted, err = self.attempt(dt)
+            if accepted:
                 break
             self.rejected += 1
-            dt = min(ctrl.propose(dt, err, self.dt_min, self.dt_max_now()), 0.9 * dt)
-        if err > ctrl.reject_factor * ctrl.tol and ctrl.enabled:
-            self.forced += 1
-        self._commit(dt, stats, scan, c, s)
+            dt = min(ctrl.propose(dt, err, self.dt_min, self.dt_max_now()), 0.5 * dt
+                     if not math.isfinite(err) else 0.9 * dt)
         self.last_error = err
         self.last_dt = dt
-        self.dt = ctrl.propose(dt, err, self.dt_min, self.dt_max_now()) if ctrl.enabled \
-            else (self.dt if dt_limit is not None else dt)
+        if ctrl.enabled:
+            self.dt = ctrl.propose(dt, err, self.dt_min, self.dt_max_now())
+        elif dt_limit is None:
+            self.dt = dt
         sim._run_hooks("post_step")
         return dt
 
-    def _commit(self, dt, stats, scan, c, s) -> None:
+    def _commit(self, dt, stats, scan, s) -> None:
         sim = self.sim
         st = sim.state
         np.copyto(st.x, self.xn)
@@ -498,6 +536,8 @@ class AdaptiveIntegrator:
             return
         if not time >= 0:
             raise ValueError(f"run: time must be >= 0 s, got {time}")
+        if self.dt is None:
+            self.dt = float(self.sim.dt)
         end = self.sim.time + float(time)
         eps = 1e-12 * max(1.0, abs(end))
         while self.sim.time < end - eps:
@@ -514,7 +554,7 @@ class AdaptiveIntegrator:
     def diagnostics(self) -> dict[str, float]:
         """Monitor columns: adaptive_dt [s] (next trial step), last_error [-], accepted,
         rejected, forced steps, integrator force evaluations, evaluations per accepted step."""
-        return {"adaptive_dt": self.dt, "adaptive_last_dt": self.last_dt,
+        return {"adaptive_dt": self.dt if self.dt is not None else math.nan, "adaptive_last_dt": self.last_dt,
                 "adaptive_error": self.last_error, "steps_accepted": self.accepted,
                 "steps_rejected": self.rejected, "steps_forced": self.forced,
                 "integrator_force_evaluations": self.force_evaluations,
