@@ -33,6 +33,7 @@ SECTIONS = [
     ("region (of a particle source)", cs.Region,
      "An inline table, e.g. `region = { lo = [0.0, 0.0, 0.0], hi = [0.01, 0.01, 0.02] }`."),
     ("[time]", cs.TimeSpec, None),
+    ("[ordering]", cs.OrderingSpec, None),
     ("[output]", cs.OutputSpec, None),
 ]
 

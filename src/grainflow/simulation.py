@@ -123,6 +123,8 @@ class Simulation:
         self._last_stats: np.ndarray | None = None
         self._list_still_valid = False
         self.integrator = None
+        self.reorderer = None
+        """The spatial-reordering hook installed by :func:`grainflow.ordering.install`, if any."""
         """Optional integrator object with ``step()``, ``run(time=, steps=)`` and
         ``diagnostics()`` (e.g. :class:`~grainflow.integrators.adaptive.AdaptiveIntegrator`);
         when set, :meth:`step` and :meth:`run` delegate to it (it chooses dt)."""
@@ -234,6 +236,12 @@ class Simulation:
         for h in self.hooks:
             if h.stage == stage and h.due(self):
                 h.fn(self)
+
+    @property
+    def rebuild_due(self) -> bool:
+        """True when the coming step rebuilds the neighbour list (list invalid, or the last
+        step's scan found a displacement above skin/2); reordering hooks permute then."""
+        return (not self.neighbors.valid) or (not self._list_still_valid)
 
     def ensure_neighbors(self, known_valid: bool = False) -> None:
         """Rebuild the neighbour list if it is invalid or the skin criterion is violated

@@ -444,6 +444,15 @@ def build_simulation(case: Case, threads: int | None = None, particles: bool = T
                      _walls(case), skin=t.skin, dt=t.dt, tcoll_ratio=t.tcoll_ratio,
                      threads=threads if threads is not None else case.threads,
                      impact_speed=case.contacts.impact_speed)
+    if case.ordering.method != "none":
+        from ..ordering import ReorderPolicy, install
+        sim.reorderer = install(sim, ReorderPolicy(case.ordering.method,
+                                                   every_rebuilds=case.ordering.every))
+    if t.scheme == "adaptive":
+        from ..integrators.adaptive import AdaptiveIntegrator
+        sim.integrator = AdaptiveIntegrator(sim, tol=t.tolerance or 1e-3,
+                                            norm=t.norm or "absolute", dt_min=t.dt_min,
+                                            dt_max=t.dt_max)
     if not particles:
         return sim
     for k, src in enumerate(case.particles):

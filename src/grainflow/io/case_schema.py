@@ -353,8 +353,24 @@ class TimeSpec(_Model):
 
     scheme: Literal["euler", "adaptive"] = Field(
         default="euler", description="Time integrator: 'euler' (symplectic Euler, the MFiX "
-                                     "default). 'adaptive' is not implemented yet in this "
-                                     "version. Default: 'euler'.")
+                                     "default) or 'adaptive' (embedded Euler/Heun with error "
+                                     "control, docs/adaptive.md; a restart continues it but "
+                                     "not bitwise). Default: 'euler'.")
+    tolerance: Positive | None = Field(default=None, description="Adaptive scheme: error "
+                                       "tolerance on max |v_Heun - v_Euler| [m/s] (norm "
+                                       "'absolute': scaled by the initial largest speed, so "
+                                       "dimensionless [-]). Only with scheme = 'adaptive'. "
+                                       "Default: 1e-3.")
+    norm: Literal["absolute", "relative"] | None = Field(
+        default=None, description="Adaptive scheme: error norm, 'absolute' (velocity scale = "
+                                  "largest initial speed) or 'relative' (current rms speed, for "
+                                  "cooling gases). Only with scheme = 'adaptive'. Default: "
+                                  "'absolute'.")
+    dt_min: Positive | None = Field(default=None, description="Adaptive scheme: smallest step "
+                                    "[s]. Only with scheme = 'adaptive'. Default: t_c / 1e4.")
+    dt_max: Positive | None = Field(default=None, description="Adaptive scheme: largest step "
+                                    "[s]. Only with scheme = 'adaptive'. Default: min(t_c / 5, "
+                                    "0.25 skin / v_max).")
     end_time: Positive = Field(description="Simulated end time [s], > 0. Required.")
     dt: Positive | None = Field(default=None, description="Fixed time step [s], > 0. Give dt "
                                 "or tcoll_ratio, not both. Default: from tcoll_ratio.")
@@ -363,18 +379,32 @@ class TimeSpec(_Model):
     skin: Positive | None = Field(default=None, description="Neighbour-list skin [m], > 0. "
                                   "Default: 0.1 x the largest diameter.")
 
-    @field_validator("scheme")
-    @classmethod
-    def _implemented(cls, v):
-        if v == "adaptive":
-            raise ValueError("'adaptive' is not implemented yet in this version; use 'euler'")
-        return v
+    @model_validator(mode="after")
+    def _adaptive_keys(self):
+        if self.scheme != "adaptive":
+            for key in ("tolerance", "norm", "dt_min", "dt_max"):
+                if key in self.model_fields_set:
+                    raise case_check((key,), "only used with scheme = 'adaptive'")
+        if self.dt_min is not None and self.dt_max is not None and self.dt_min > self.dt_max:
+            raise case_check(("dt_min",), f"must not exceed dt_max = {self.dt_max}")
+        return self
 
     @model_validator(mode="after")
     def _dt_or_ratio(self):
         if {"dt", "tcoll_ratio"} <= self.model_fields_set:
             raise case_check(("dt",), "give either dt or tcoll_ratio, not both")
         return self
+
+
+class OrderingSpec(_Model):
+    """[ordering]: spatial reordering of particle memory (docs/reordering.md)."""
+
+    method: Literal["none", "cell", "morton", "morton-kdtree", "auto"] = Field(
+        default="none", description="Particle memory ordering: none, cell (row-major neighbour "
+        "cells), morton (Z-order on a one-diameter grid), morton-kdtree (Z-order of kD-tree "
+        "leaves), auto (timed at run time). Default: 'none'.")
+    every: Annotated[int, Field(ge=1)] = Field(default=10, description="Reorder at every N-th "
+                                               "neighbour-list rebuild [-], >= 1. Default: 10.")
 
 
 class OutputSpec(_Model):
@@ -436,6 +466,8 @@ class Case(_Model):
     particles: Annotated[list[Source], Field(min_length=1)] = Field(
         description="Particle sources, added in order. At least one. Required.")
     time: TimeSpec = Field(description="Time integration. Required (end_time).")
+    ordering: OrderingSpec = Field(default_factory=OrderingSpec, description="Spatial "
+                                   "reordering of particle memory. Default: none.")
     output: OutputSpec = Field(default_factory=OutputSpec, description="Output settings. "
                                                                        "Default: see [output].")
     threads: Annotated[int, Field(ge=1)] | None = Field(
