@@ -53,17 +53,18 @@ def table(rows: list[dict], command: str) -> str:
     lines = [f"Command: `{command}`", "",
              f"Machine: {platform.node()}, {platform.processor() or platform.machine()}, "
              f"{__import__('os').cpu_count()} cores (shared; load varies).", "",
-             "| N | phi | threads/ranks | steps | grainflow [particle-steps/s] | "
+             "| N | phi | threads/ranks | steps | grainflow ordering | "
+             "grainflow [particle-steps/s] | "
              "LAMMPS [particle-steps/s] | grainflow / LAMMPS | rebuilds | bytes/particle "
              "(engine) | peak RSS [MB] |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         g = r["grainflow"]
         lam = r.get("lammps")
         lam_rate = f"{lam['particle_steps_per_s']:.3g}" if lam else "n/a"
         ratio = f"{g['particle_steps_per_s'] / lam['particle_steps_per_s']:.2f}" if lam else "n/a"
         lines.append(f"| {g['n']:,} | {g['phi']} | {g['threads']} | {g['steps']} | "
-                     f"{g['particle_steps_per_s']:.3g} | {lam_rate} | {ratio} | "
+                     f"{g['ordering']} | {g['particle_steps_per_s']:.3g} | {lam_rate} | {ratio} | "
                      f"{g['neighbor_rebuilds']} | {g['engine_bytes_per_particle']:.0f} | "
                      f"{g['peak_rss_mb']:.0f} |")
     return "\n".join(lines)
@@ -86,6 +87,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=2000,
                     help="timed steps for N = 1e4 (scaled by 1e4 / N, at least 100)")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--ordering", nargs="+", default=["none", "morton"],
+                    help="grainflow spatial orderings to measure (LAMMPS sorts by default)")
     ap.add_argument("--no-lammps", action="store_true")
     ap.add_argument("--json", type=Path, default=HERE / "results" / "throughput.json")
     ap.add_argument("--docs", type=Path, default=HERE.parent / "docs" / "benchmarks.md")
@@ -99,11 +102,12 @@ def main(argv=None) -> int:
                 state = initial_state(n, phi, args.seed)
                 steps = max(100, int(args.steps * 1e4 / n))
                 for threads in args.threads:
-                    g = measure(n, phi, steps, threads, args.seed, state)
                     lam = None if args.no_lammps else run_lammps(state, steps, threads,
                                                                  Path(tmp))
-                    rows.append({"grainflow": g, "lammps": lam})
-                    print(json.dumps(rows[-1]), flush=True)
+                    for ordering in args.ordering:
+                        g = measure(n, phi, steps, threads, args.seed, state, ordering)
+                        rows.append({"grainflow": g, "lammps": lam})
+                        print(json.dumps(rows[-1]), flush=True)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({"command": command, "rows": rows}, indent=1))
     update_docs(args.docs, table(rows, command))

@@ -377,6 +377,8 @@ def bench(
     threads: Optional[int] = typer.Option(None, "--threads", "-t", min=1,
                                           help="Numba threads (default: all)."),
     seed: int = typer.Option(1, "--seed", help="Seed of the random fill and velocities."),
+    ordering: str = typer.Option("none", "--ordering", help="Spatial reordering: none, cell, "
+                                 "morton, morton-kdtree or auto (every 10 rebuilds)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Throughput benchmark: particle-steps per second of the time loop (set-up excluded)."""
@@ -386,7 +388,7 @@ def bench(
     from .cases.throughput import measure
 
     try:
-        result = measure(n, phi, steps, threads, seed)
+        result = measure(n, phi, steps, threads, seed, ordering=ordering)
     except ValueError as exc:
         _error(str(exc))
         raise typer.Exit(EXIT_BAD_INPUT)

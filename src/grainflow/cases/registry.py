@@ -20,8 +20,9 @@ CASES: dict[str, Callable[..., CaseResult]] = {
     "hcs": hcs.run,
 }
 
-#: Time-integration schemes the cases accept. Only symplectic Euler exists today; an adaptive
-#: scheme is planned, and is refused until it exists rather than silently ignored.
+#: Time-integration schemes the cases accept. The adaptive integrator exists
+#: (grainflow.integrators.adaptive) but the validation cases do not drive it yet, so
+#: "adaptive" is refused here rather than silently run with symplectic Euler.
 SCHEMES: tuple[str, ...] = ("euler",)
 
 
@@ -45,7 +46,7 @@ def check_scheme(scheme: str) -> str:
     schemes."""
     if scheme not in SCHEMES:
         raise ValueError(f"unknown scheme {scheme!r}; supported: {', '.join(SCHEMES)} "
-                         f"(an adaptive scheme is not implemented yet)")
+                         f"(the validation cases do not run the adaptive scheme yet)")
     return scheme
 
 

@@ -35,8 +35,9 @@ def initial_state(n: int, phi: float, seed: int = 1) -> dict:
 
 
 def build(n: int, phi: float, threads: int | None = None, seed: int = 1,
-          state: dict | None = None) -> Simulation:
-    """The benchmark Simulation (``state`` from :func:`initial_state`, made here if None)."""
+          state: dict | None = None, ordering: str = "none") -> Simulation:
+    """The benchmark Simulation (``state`` from :func:`initial_state`, made here if None);
+    ``ordering`` installs spatial reordering (every 10 rebuilds) unless "none"."""
     state = initial_state(n, phi, seed) if state is None else state
     length = state["length"]
     params = LinearSpringDashpot(k_n=1.0e4, restitution=0.9, friction=0.3)
@@ -44,6 +45,9 @@ def build(n: int, phi: float, threads: int | None = None, seed: int = 1,
                      [Material("glass", DENSITY)], ContactModel(params), skin=0.1 * DIAMETER,
                      threads=threads, tcoll_ratio=50.0)
     sim.add_particles(state["x"], state["radius"], velocities=state["v"])
+    if ordering != "none":
+        from ..ordering import install
+        install(sim, ordering)
     return sim
 
 
@@ -53,10 +57,10 @@ def peak_rss_mb() -> float:
 
 
 def measure(n: int, phi: float, steps: int, threads: int | None = None, seed: int = 1,
-            state: dict | None = None) -> dict:
+            state: dict | None = None, ordering: str = "none") -> dict:
     """Run the benchmark; returns throughput [particle-steps/s] and what it was measured on."""
     t0 = time.perf_counter()
-    sim = build(n, phi, threads, seed, state)
+    sim = build(n, phi, threads, seed, state, ordering)
     sim.run(steps=WARMUP_STEPS)
     setup = time.perf_counter() - t0
     rebuilds0 = sim.neighbors.rebuilds
@@ -66,7 +70,7 @@ def measure(n: int, phi: float, steps: int, threads: int | None = None, seed: in
     engine_bytes = sim.state.nbytes() + sim.neighbors.nbytes() + sim._pair_buffer.nbytes \
         + sim._wall_history_next.nbytes
     return {
-        "case": "hcs", "n": n, "phi": phi, "steps": steps, "threads": sim.threads,
+        "case": "hcs", "ordering": ordering, "n": n, "phi": phi, "steps": steps, "threads": sim.threads,
         "seconds": seconds, "particle_steps_per_s": n * steps / seconds,
         "neighbor_rebuilds": sim.neighbors.rebuilds - rebuilds0,
         "neighbor_capacity": sim.neighbors.capacity,
