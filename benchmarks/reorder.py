@@ -3,9 +3,11 @@
 For each ordering method the same initial state (random sequential addition, so particles sit
 in random memory order: that is ``none``) runs for ``--steps`` steps after a warm-up; the wall
 time of each part of ``Simulation.step`` is measured by wrapping ``sim.ensure_neighbors``
-(neighbour check, wrap and list build), ``sim.compute_forces`` (contacts, walls, gravity), the
-integrator kernel ``euler_step_and_scan`` and ``sim.commit_springs`` (particle update), and the
-reordering hook (its own counter). ``gather_seconds`` is the cache effect alone: one pass that
+(neighbour check, wrap and list build), ``sim._pair_pass`` (contact forces), the fused kernel
+``forces_euler_and_scan`` (per-particle force sum, walls, gravity, Euler update and scan) and
+``sim.commit_springs`` (together: particle update), and the reordering hook (its own
+counter). The tables in docs/reordering.md were measured before the particle force pass was
+fused into the update kernel; there "forces" includes that pass. ``gather_seconds`` is the cache effect alone: one pass that
 reads x, v and omega of every listed partner (no arithmetic beyond a sum).
 
     python benchmarks/reorder.py --n 100000 --phi 0.3 --case uniform --threads 1 --json
@@ -82,7 +84,7 @@ class Timers:
 
     def __init__(self, sim, reorderer=None):
         self.t = dict.fromkeys(self.PHASES, 0.0)
-        for name, phase in (("ensure_neighbors", "neighbors"), ("compute_forces", "forces"),
+        for name, phase in (("ensure_neighbors", "neighbors"), ("_pair_pass", "forces"),
                             ("commit_springs", "update")):
             setattr(sim, name, self._wrap(getattr(sim, name), phase))
         if reorderer is not None:        # ordering + permute, as the hook calls it
@@ -101,7 +103,7 @@ class Timers:
 
 
 _ACTIVE: list[Timers] = []
-_euler = simulation_module.euler_step_and_scan
+_euler = simulation_module.forces_euler_and_scan
 
 
 def _timed_euler(*a, **k):
@@ -112,7 +114,7 @@ def _timed_euler(*a, **k):
     return out
 
 
-simulation_module.euler_step_and_scan = _timed_euler      # the step calls it by module name
+simulation_module.forces_euler_and_scan = _timed_euler    # the step calls it by module name
 
 
 def run_method(method: str, state: dict, phi: float, threads: int, steps: int, every: int,

@@ -29,7 +29,7 @@ import numpy as np
 
 from .geometry.domain import Domain
 from .geometry.walls import PlaneWall
-from .integrators.symplectic_euler import euler_step_and_scan
+from .integrators.symplectic_euler import forces_euler_and_scan
 from .kernels.cpu_forces import (
     N_STATS, STAT_CONTACTS, STAT_ENERGY, STAT_MAX_OVERLAP, STAT_WALL_CONTACTS, pair_forces,
     particle_forces, scan_state,
@@ -279,15 +279,21 @@ class Simulation:
         wall_out = self._wall_history_next if wall_history_out is None else wall_history_out
         hist_in = nl.history if history_in is None else history_in
         wall_in = st.wall_history if wall_history_in is None else wall_history_in
-        stats = self._stats
-        pair_forces(nl.chunk_bounds, x, v, omega, st.radius, st.mass, st.type, self.pp_table,
-                    self.contacts.model, nl.shifts, nl.partners, nl.images, nl.count,
-                    hist_in, history_out, dt, self._pair_buffer, stats)
+        stats = self._pair_pass(dt, x, v, omega, hist_in, history_out)
         particle_forces(st.n, self.threads, x, v, omega, st.radius, st.mass, st.type,
                         self.pw_table, self.contacts.model, self.wall_rows, wall_in, wall_out,
                         self.gravity, dt, self._pair_buffer, force, torque, stats)
         self.force_evaluations += 1
         return stats
+
+    def _pair_pass(self, dt, x, v, omega, history_in, history_out) -> np.ndarray:
+        """The pair half of the force evaluation into the per-thread buffers; returns stats."""
+        st = self.state
+        nl = self.neighbors
+        pair_forces(nl.chunk_bounds, x, v, omega, st.radius, st.mass, st.type, self.pp_table,
+                    self.contacts.model, nl.shifts, nl.partners, nl.images, nl.count,
+                    history_in, history_out, dt, self._pair_buffer, self._stats)
+        return self._stats
 
     def commit_springs(self) -> None:
         """Make the springs of the last force evaluation current (after an accepted step)."""
@@ -315,11 +321,18 @@ class Simulation:
         st = self.state
         self._run_hooks("pre_force")
         self.ensure_neighbors(known_valid=self._list_still_valid)
-        stats = self.compute_forces(dt)
-        scan = euler_step_and_scan(st.n, self.threads, st.x, st.v, st.omega, st.force,
-                                   st.torque, st.mass, st.inertia, dt, self.neighbors.x_ref,
-                                   self.domain.lo_array, self.domain.hi_array,
-                                   self.domain.periodic_array)
+        # forces at x^n (pair pass, then per particle: sum, walls, gravity) fused with the
+        # Euler update and the scan; same arithmetic as compute_forces + euler_particle
+        nl = self.neighbors
+        stats = self._pair_pass(dt, st.x, st.v, st.omega, nl.history, nl.history_next)
+        scan = forces_euler_and_scan(st.n, self.threads, st.x, st.v, st.omega, st.radius,
+                                     st.mass, st.inertia, st.type, self.pw_table,
+                                     self.contacts.model, self.wall_rows, st.wall_history,
+                                     self._wall_history_next, self.gravity, dt,
+                                     self._pair_buffer, st.force, st.torque, stats, nl.x_ref,
+                                     self.domain.lo_array, self.domain.hi_array,
+                                     self.domain.periodic_array)
+        self.force_evaluations += 1
         self.commit_springs()
         self._advance_walls(dt)
         self.time += dt

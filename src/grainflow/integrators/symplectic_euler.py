@@ -11,6 +11,8 @@ import numpy as np
 from numba import prange
 
 from ..jit import body, cpu_launcher
+from ..kernels.cpu_forces import STAT_ENERGY, STAT_MAX_OVERLAP, STAT_WALL_CONTACTS
+from ..kernels.particle_body import total_force
 
 
 @body
@@ -55,6 +57,63 @@ def euler_step_and_scan(n, nchunks, x, v, omega, force, torque, mass, inertia, d
                     first_bad = i
             if d2 > worst:
                 worst = d2
+        out[c, 0] = worst
+        out[c, 1] = first_bad
+        out[c, 2] = first_out
+    return out
+
+
+@cpu_launcher
+def forces_euler_and_scan(n, nchunks, x, v, omega, radius, mass, inertia, ptype, wall_table,
+                          model, walls, wall_hist_in, wall_hist_out, gravity, dt, pair_buffer,
+                          force, torque, stats, x_ref, box_lo, box_hi, periodic):
+    """The particle pass of the force evaluation (:func:`total_force` into ``force`` /
+    ``torque``, wall statistics into ``stats``) fused with :func:`euler_particle` and the
+    post-step scan, in one parallel region: each particle's total force depends only on the
+    finished pair pass and on the particle itself. Returns the scan as
+    :func:`euler_step_and_scan` does."""
+    out = np.zeros((nchunks, 3))
+    step = (n + nchunks - 1) // nchunks
+    for c in prange(nchunks):
+        wall_contacts = 0
+        max_ratio = 0.0
+        energy = 0.0
+        worst = 0.0
+        first_bad = -1
+        first_out = -1
+        for i in range(c * step, min(n, (c + 1) * step)):
+            (fx, fy, fz, tx, ty, tz, nw, ratio,
+             e) = total_force(i, x, v, omega, radius, mass, ptype, wall_table, model, walls,
+                              wall_hist_in, wall_hist_out, gravity, dt, pair_buffer)
+            force[i, 0] = fx
+            force[i, 1] = fy
+            force[i, 2] = fz
+            torque[i, 0] = tx
+            torque[i, 1] = ty
+            torque[i, 2] = tz
+            wall_contacts += nw
+            if ratio > max_ratio:
+                max_ratio = ratio
+            energy += e
+            euler_particle(i, x, v, omega, force, torque, mass, inertia, dt)
+            d2 = 0.0
+            for a in range(3):
+                d = x[i, a] - x_ref[i, a]
+                d2 += d * d
+                xa = x[i, a]
+                if not periodic[a] and (xa < box_lo[a] or xa > box_hi[a]) and first_out < 0:
+                    first_out = i
+            if not (d2 < np.inf and v[i, 0] - v[i, 0] == 0.0 and v[i, 1] - v[i, 1] == 0.0
+                    and v[i, 2] - v[i, 2] == 0.0):
+                d2 = np.inf
+                if first_bad < 0:
+                    first_bad = i
+            if d2 > worst:
+                worst = d2
+        stats[c, STAT_WALL_CONTACTS] = wall_contacts
+        if max_ratio > stats[c, STAT_MAX_OVERLAP]:
+            stats[c, STAT_MAX_OVERLAP] = max_ratio
+        stats[c, STAT_ENERGY] += energy
         out[c, 0] = worst
         out[c, 1] = first_bad
         out[c, 2] = first_out

@@ -10,7 +10,8 @@ import numpy as np
 from numba import prange
 
 from ..jit import cpu_launcher
-from .pair_body import pair_separation, particle_pair, plane_wall_contact
+from .pair_body import pair_separation, particle_pair
+from .particle_body import total_force
 
 STAT_CONTACTS = 0
 STAT_MAX_OVERLAP = 1
@@ -82,61 +83,27 @@ def pair_forces(chunk_bounds, x, v, omega, radius, mass, ptype, table, model, sh
 def particle_forces(n, nchunks, x, v, omega, radius, mass, ptype, wall_table, model, walls,
                     wall_hist_in, wall_hist_out, gravity, dt, pair_buffer, force, torque,
                     stats):
-    """Total force and torque per particle: sum of pair buffers + plane walls + m g.
-
-    ``walls`` rows are (point[3], normal[3], velocity[3], material index); the wall springs are
-    written to ``wall_hist_out``. Adds wall contacts, overlaps and energies to ``stats[c]``.
-    """
-    nbuf = pair_buffer.shape[0]
-    nwalls = walls.shape[0]
+    """Total force and torque per particle (:func:`particle_body.total_force`): sum of pair
+    buffers + plane walls + m g. Adds wall contacts, overlaps and energies to ``stats[c]``."""
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
         wall_contacts = 0
         max_ratio = 0.0
         energy = 0.0
         for i in range(c * step, min(n, (c + 1) * step)):
-            fx = 0.0
-            fy = 0.0
-            fz = 0.0
-            tx = 0.0
-            ty = 0.0
-            tz = 0.0
-            for b in range(nbuf):
-                fx += pair_buffer[b, i, 0]
-                fy += pair_buffer[b, i, 1]
-                fz += pair_buffer[b, i, 2]
-                tx += pair_buffer[b, i, 3]
-                ty += pair_buffer[b, i, 4]
-                tz += pair_buffer[b, i, 5]
-            ti = ptype[i]
-            for w in range(nwalls):
-                (delta, wfx, wfy, wfz, wtx, wty, wtz, hx, hy, hz,
-                 e) = plane_wall_contact(i, x, v, omega, radius, mass,
-                                         wall_table[ti, int(walls[w, 9])], model, walls[w],
-                                         wall_hist_in[i, w, 0], wall_hist_in[i, w, 1],
-                                         wall_hist_in[i, w, 2], dt)
-                wall_hist_out[i, w, 0] = hx
-                wall_hist_out[i, w, 1] = hy
-                wall_hist_out[i, w, 2] = hz
-                if delta > 0.0:
-                    fx += wfx
-                    fy += wfy
-                    fz += wfz
-                    tx += wtx
-                    ty += wty
-                    tz += wtz
-                    wall_contacts += 1
-                    ratio = delta / (2.0 * radius[i])
-                    if ratio > max_ratio:
-                        max_ratio = ratio
-                    energy += e
-            m = mass[i]
-            force[i, 0] = fx + m * gravity[0]
-            force[i, 1] = fy + m * gravity[1]
-            force[i, 2] = fz + m * gravity[2]
+            (fx, fy, fz, tx, ty, tz, nw, ratio,
+             e) = total_force(i, x, v, omega, radius, mass, ptype, wall_table, model, walls,
+                              wall_hist_in, wall_hist_out, gravity, dt, pair_buffer)
+            force[i, 0] = fx
+            force[i, 1] = fy
+            force[i, 2] = fz
             torque[i, 0] = tx
             torque[i, 1] = ty
             torque[i, 2] = tz
+            wall_contacts += nw
+            if ratio > max_ratio:
+                max_ratio = ratio
+            energy += e
         stats[c, STAT_WALL_CONTACTS] = wall_contacts
         if max_ratio > stats[c, STAT_MAX_OVERLAP]:
             stats[c, STAT_MAX_OVERLAP] = max_ratio
