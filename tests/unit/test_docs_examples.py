@@ -30,3 +30,21 @@ def test_example_case_runs_shortened(case, tmp_path):
     sim = build_simulation(load_case(case))
     sim.run(steps=20)
     assert sim.step_count == 20 and sim.state.n > 0
+
+
+def test_case_file_ordering_and_adaptive_scheme_take_effect(tmp_path):
+    """[ordering] installs the reordering hook and scheme = "adaptive" the adaptive integrator;
+    the twin (defaults) has neither."""
+    from grainflow.io.case_loader import build_simulation, load_case_text
+
+    base = (ROOT / "examples" / "settling_bed.toml").read_text()
+    text = base.replace('scheme = "euler"', 'scheme = "adaptive"\ntolerance = 1e-3')
+    text = text.replace('tcoll_ratio = 50                     # dt = t_c / 50', '')
+    text += '\n[ordering]\nmethod = "morton"\nevery = 1\n'
+    sim = build_simulation(load_case_text(text, name="adaptive+morton"))
+    assert sim.integrator is not None and sim.reorderer is not None
+    sim.run(steps=30)
+    d = sim.diagnostics()
+    assert d["steps_accepted"] == 30 and sim.reorderer.reorders >= 1
+    plain = build_simulation(load_case_text(base, name="plain"))
+    assert plain.integrator is None and plain.reorderer is None
