@@ -4,12 +4,12 @@ measured once and evaluated against the true and the perturbed reference.
 
 The issue's target is max |T/T_Haff - 1| <= 3 % up to 3 tau. It is MISSED: grainflow measures
 5.2 % (e = 0.9) and 7.2 % (e = 0.8), the gas cooling slower than Haff's law (commands and
-curves in docs/validation.md). What was measured about the cause (scripts in the closing note
-of issue 2): at this dt a head-on collision dissipates 1.0015 x the hard-sphere energy loss, but
-oblique soft-sphere collisions dissipate less (0.994 x at impact parameter b = 0.5 d, 0.976 x at
-0.9 d, the line of centres turning during the contact), and the collision rate is about 0.98 x
-Enskog's at omega_c t_c = 0.04 (pairs in contact do not collide); together about 3 % slower
-cooling, i.e. about 4.5 % in T at 3 tau. Stiffer contacts shrink it slowly (omega_c t_c
+curves in docs/validation.md). What was measured about the cause (benchmarks/hcs_diagnosis.py):
+at this dt a head-on collision dissipates 1.0015 x the hard-sphere energy loss, but oblique
+soft-sphere collisions dissipate less (0.999 x at impact parameter b = 0.5 d, 0.989 x at
+0.75 d, 0.970 x at 0.9 d: the line of centres turns during the contact), and the collision rate
+is 0.98 x Enskog's at omega_c t_c = 0.04 (pairs in contact do not collide): about 2-3 % slower
+cooling together, which does not explain all of it. Stiffer contacts shrink it slowly (omega_c t_c
 0.04 -> 0.01: 7.2 % -> 5.2 % at e = 0.8, N = 1e4); phi = 0.05 (N = 5000) gives 4.0-4.6 %. LAMMPS
 gran/hooke on the same kind of set-up lags Haff by 2.7 % within 0.65 tau
 (benchmarks/lammps/NOTES.md), as grainflow does (3.5 %). The target test is therefore an
