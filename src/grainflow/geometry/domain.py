@@ -23,22 +23,32 @@ class Domain:
             raise ValueError("domain: lo, hi and periodic need 3 entries each")
         if not np.all(np.isfinite(lo)) or not np.all(np.isfinite(hi)) or np.any(hi <= lo):
             raise ValueError(f"domain: need hi > lo on every axis, got lo={self.lo}, hi={self.hi}")
+        # kernel-ready arrays, built once (read-only: the domain is immutable)
+        per = np.asarray(self.periodic, dtype=np.bool_)
+        for name, arr in (("_lo", lo), ("_hi", hi), ("_length", hi - lo), ("_periodic", per)):
+            arr = np.array(arr)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
 
     @property
     def lo_array(self) -> np.ndarray:
-        return np.asarray(self.lo, dtype=np.float64)
+        """Lower corner [m] as a read-only float64 array."""
+        return self._lo
 
     @property
     def hi_array(self) -> np.ndarray:
-        return np.asarray(self.hi, dtype=np.float64)
+        """Upper corner [m] as a read-only float64 array."""
+        return self._hi
 
     @property
     def length(self) -> np.ndarray:
-        return self.hi_array - self.lo_array
+        """Edge lengths hi - lo [m], read-only."""
+        return self._length
 
     @property
     def periodic_array(self) -> np.ndarray:
-        return np.asarray(self.periodic, dtype=np.bool_)
+        """Periodicity per axis as a read-only bool array."""
+        return self._periodic
 
     @property
     def volume(self) -> float:
