@@ -456,8 +456,9 @@ def validate(
                                  "{\"cases\": {...}, \"passed\": bool} on stdout."),
     out: Path = typer.Option(Path("grainflow-validation"), "--out", "-o",
                              help="Directory for validation.md, validation.json and the plots."),
-    scheme: str = typer.Option("euler", "--scheme", help="Time-integration scheme (only "
-                               "'euler', symplectic Euler, exists so far)."),
+    scheme: str = typer.Option("euler", "--scheme", help="Time-integration scheme: 'euler' "
+                               "(symplectic Euler, dt = t_c / 50) or 'adaptive' (embedded "
+                               "Euler/Heun at its default tolerance 1e-3)."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="List every metric, not only "
                                  "the failing ones."),
 ) -> None:

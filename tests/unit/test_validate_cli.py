@@ -48,8 +48,8 @@ def test_registry_order_and_checks():
     assert registry.check_names(["hertz", "binary", "hertz"]) == ["hertz", "binary"]
     with pytest.raises(ValueError, match="valid: binary, hertz, oblique, hcs"):
         registry.run_cases(["binary", "nope"])
-    with pytest.raises(ValueError, match="adaptive"):
-        registry.run_cases(["hertz"], scheme="adaptive")
+    with pytest.raises(ValueError, match="supported: euler, adaptive"):
+        registry.run_cases(["hertz"], scheme="rk4")
 
 
 def test_run_cases_catch(monkeypatch):
@@ -144,10 +144,10 @@ def test_validate_unknown_case(tmp_path):
 
 
 def test_validate_bad_scheme(tmp_path):
-    result = runner.invoke(app, ["validate", "hertz", "--scheme", "adaptive", "--json",
+    result = runner.invoke(app, ["validate", "hertz", "--scheme", "rk4", "--json",
                                  "--out", str(tmp_path)])
     assert result.exit_code == 2
-    assert "adaptive" in result.stderr and "euler" in result.stderr
+    assert "rk4" in result.stderr and "euler, adaptive" in result.stderr
     assert "Traceback" not in result.output and result.stdout == ""
 
 
@@ -175,3 +175,15 @@ def test_validate_case_that_raises_exits_1(tmp_path, monkeypatch):
     data = json.loads(result.stdout)
     assert data["passed"] is False
     assert "blew up" in data["cases"]["broken"]["info"]["error"]
+
+
+def test_validate_runs_cases_with_the_adaptive_scheme(tmp_path):
+    """--scheme adaptive drives the adaptive integrator (its metrics are named after it) and
+    the Hertz case passes with it; the twin, a 5 % wrong modulus, fails."""
+    from grainflow.cases import binary, hertz
+
+    assert hertz.run(scheme="adaptive").passed
+    assert not hertz.run(scheme="adaptive", perturb=0.05).passed
+    res = binary.run(scheme="adaptive")
+    assert res.info["scheme"] == "adaptive"
+    assert all("(adaptive)" in m.name for m in res.metrics) and len(res.metrics) == 16

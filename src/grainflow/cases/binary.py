@@ -20,6 +20,7 @@ from ..materials import ContactModel, LinearSpringDashpot, Material
 from ..simulation import Simulation
 from . import analytic
 from .metrics import CaseResult
+from .schemes import apply_scheme
 
 DIAMETER = 1.0e-3   # [m]
 DENSITY = 2500.0    # [kg/m^3]
@@ -91,12 +92,11 @@ def discrete_restitution(k_n: float, restitution: float, radius: float, density:
 
 
 def _integrator(scheme: str, sim: Simulation, options: dict):
-    if scheme == "euler":
-        def step(s):
-            s.step()
-            return s._last_dt
-        return step
-    raise ValueError(f"scheme: expected 'euler', got {scheme!r}")
+    apply_scheme(sim, scheme)
+
+    def step(s):
+        s.step()
+    return step
 
 
 def convergence_order(ratios, errors) -> float:
@@ -119,6 +119,8 @@ def run(quick: bool = True, perturb: float = 0.0, scheme: str = "euler") -> Case
     ``perturb`` scales the reference e by (1 + perturb): the must-fail twin.
     """
     res = CaseResult("binary")
+    if scheme != "euler":
+        return _run_other_scheme(res, perturb, scheme)
     table = []
     conv = {}
     ratios = TCOLL_RATIOS
@@ -150,4 +152,24 @@ def run(quick: bool = True, perturb: float = 0.0, scheme: str = "euler") -> Case
     res.curves["table"] = table
     res.info["order_note"] = ("symplectic Euler: first order in dt for e < 1; "
                               "third order for e = 1 (pp, integer tcoll_ratio)")
+    return res
+
+
+def _run_other_scheme(res: CaseResult, perturb: float, scheme: str) -> CaseResult:
+    """The binary case for a scheme that chooses its own dt (adaptive): e and t_c of every
+    collision, pp and pw, within the same tolerances as the fixed scheme at tcoll_ratio 200
+    (0.005 e and 0.005 t_c); the convergence checks over tcoll_ratio do not apply."""
+    table = []
+    for wall in (False, True):
+        kind = "pw" if wall else "pp"
+        for e in RESTITUTIONS:
+            out = collide(e, 50, wall, scheme)
+            table.append((kind, e, scheme, out["restitution"], out["restitution_exact"],
+                          out["contact_time"], out["contact_time_exact"]))
+            e_ref = out["restitution_exact"] * (1 + perturb)
+            res.add(f"{kind} e={e} restitution ({scheme})", out["restitution"], e_ref, 0.005 * e)
+            res.add(f"{kind} e={e} contact_time ({scheme})", out["contact_time"],
+                    out["contact_time_exact"], 0.005 * out["contact_time_exact"], "s")
+    res.curves["table"] = table
+    res.info["scheme"] = scheme
     return res

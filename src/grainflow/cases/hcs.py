@@ -24,6 +24,7 @@ from ..materials import ContactModel, LinearSpringDashpot, Material
 from ..simulation import Simulation
 from . import analytic
 from .metrics import CaseResult
+from .schemes import apply_scheme
 
 DIAMETER = 1.0e-3        # [m]
 DENSITY = 2500.0         # [kg/m^3]
@@ -58,8 +59,9 @@ def build(n: int, phi: float, restitution: float, seed: int = 1,
 
 
 def cool(n: int, phi: float, restitution: float, t_over_tau: float = 3.0, seed: int = 1,
-         threads: int | None = None) -> dict:
-    """Equilibrate elastically, then cool for t_over_tau Haff times; returns the T(t) curve."""
+         threads: int | None = None, scheme: str = "euler") -> dict:
+    """Equilibrate elastically (symplectic Euler), then cool for t_over_tau Haff times with
+    ``scheme``; returns the T(t) curve."""
     elastic = build(n, phi, 1.0, seed, threads)
     dt = None
     t_eq = EQUILIBRATION_COLLISIONS / collision_frequency(phi, T0)
@@ -75,8 +77,12 @@ def cool(n: int, phi: float, restitution: float, t_over_tau: float = 3.0, seed: 
     tau = float(analytic.haff_time_constant(restitution, phi, DIAMETER, T0))
     times = np.linspace(0.0, t_over_tau * tau, SAMPLES)
     temps = [sim.diagnostics()["granular_temperature"]]
+    adaptive = apply_scheme(sim, scheme, norm="relative")
     for t in times[1:]:
-        sim.run(steps=max(0, int(round((t - sim.time) / dt))), dt=dt)
+        if adaptive is None:
+            sim.run(steps=max(0, int(round((t - sim.time) / dt))), dt=dt)
+        else:
+            sim.run(time=t - sim.time)
         temps.append(sim.diagnostics()["granular_temperature"])
     return {"t": times, "T": np.array(temps),
             "tau": tau, "dt": dt, "n": n, "phi": phi, "e": restitution, "seed": seed,
@@ -87,12 +93,11 @@ def measure(quick: bool = True, scheme: str = "euler", threads: int | None = Non
     """The cooling runs of the case: N = 6000 at phi = 0.05 (L/d = 39.8, the largest N that
     keeps L/d <= 40 at this density), e = 0.8 and 0.9, up to 3 tau; the full mode repeats both
     with another random fill (seed)."""
-    if scheme != "euler":
-        raise ValueError(f"scheme: expected 'euler', got {scheme!r}")
     cases = [(6000, 0.05, 0.8, 1), (6000, 0.05, 0.9, 1)]
     if not quick:
         cases += [(6000, 0.05, 0.8, 11), (6000, 0.05, 0.9, 11)]
-    return [cool(n, phi, e, seed=seed, threads=threads) for n, phi, e, seed in cases]
+    return [cool(n, phi, e, seed=seed, threads=threads, scheme=scheme)
+            for n, phi, e, seed in cases]
 
 
 def evaluate(runs: list, perturb: float = 0.0) -> CaseResult:

@@ -15,6 +15,7 @@ from ..materials import ContactModel, HertzMindlin, Material
 from ..simulation import Simulation
 from . import analytic
 from .metrics import CaseResult
+from .schemes import apply_scheme
 
 DIAMETER = 5.0e-3
 SPEED = 3.9
@@ -22,13 +23,14 @@ ALUMINA = Material("alumina", 4000.0, 380e9, 0.23)
 GLASS = Material("glass", 2500.0, 70e9, 0.25)
 
 
-def collide(wall: bool, tcoll_ratio: float = 50.0) -> dict:
+def collide(wall: bool, tcoll_ratio: float = 50.0, scheme: str = "euler") -> dict:
     r = 0.5 * DIAMETER
     params = HertzMindlin(restitution=1.0)
     contacts = ContactModel(params, params, wall_materials=[GLASS])
     walls = [PlaneWall((0.0, 0.0, 0.0), (-1.0, 0.0, 0.0), material="glass")] if wall else []
     sim = Simulation(Domain((-0.05,) * 3, (0.05,) * 3), [ALUMINA], contacts, walls=walls,
                      tcoll_ratio=tcoll_ratio, threads=1, impact_speed=SPEED)
+    apply_scheme(sim, scheme)
     if wall:
         sim.add_particles([[-r, 0, 0]], r, velocities=[[SPEED, 0, 0]])
         e_star = analytic.hertz_effective_modulus(380e9, 0.23, 70e9, 0.25)
@@ -69,11 +71,9 @@ def run(quick: bool = True, perturb: float = 0.0, scheme: str = "euler") -> Case
     """Validation case "hertz": each quantity within 1 % of the closed form at tcoll_ratio 50
     (the issue's tolerance). ``perturb`` scales E* in the references by (1 + perturb)
     (must-fail twin: a 5 % wrong E* moves t_c by 2 % and the peak force by 2 %)."""
-    if scheme != "euler":
-        raise ValueError(f"scheme: expected 'euler', got {scheme!r}")
     res = CaseResult("hertz")
     for wall in (False, True):
-        out = collide(wall)
+        out = collide(wall, scheme=scheme)
         kind = "pw" if wall else "pp"
         s = 1 + perturb
         ref_f = out["peak_force_exact"] * s ** 0.4      # F_max ~ E*^(2/5)

@@ -24,6 +24,7 @@ from ..materials import ContactModel, LinearSpringDashpot, Material
 from ..simulation import Simulation
 from . import analytic
 from .metrics import CaseResult
+from .schemes import apply_scheme
 from .reference_data import oblique_mfix_lsd_particle_wall, oblique_mfix_lsd_reference
 
 DIAMETER = 5.0e-3
@@ -48,8 +49,7 @@ def impact(theta_deg: float, tcoll_ratio: float = 50.0, scheme: str = "euler",
     th = math.radians(theta_deg)
     vt, vn = SPEED * math.sin(th), SPEED * math.cos(th)
     sim.add_particles([[0.0, 0.0, r]], r, velocities=[[vt, 0.0, -vn]])
-    if scheme != "euler":
-        raise ValueError(f"scheme: expected 'euler', got {scheme!r}")
+    apply_scheme(sim, scheme)
     started = False
     for _ in range(100000):
         sim.step()

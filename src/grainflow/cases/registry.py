@@ -12,6 +12,7 @@ from typing import Callable, Iterable, Optional
 
 from . import binary, hcs, hertz, oblique
 from .metrics import CaseResult
+from .schemes import SCHEMES as _SCHEMES
 
 CASES: dict[str, Callable[..., CaseResult]] = {
     "binary": binary.run,
@@ -20,10 +21,8 @@ CASES: dict[str, Callable[..., CaseResult]] = {
     "hcs": hcs.run,
 }
 
-#: Time-integration schemes the cases accept. The adaptive integrator exists
-#: (grainflow.integrators.adaptive) but the validation cases do not drive it yet, so
-#: "adaptive" is refused here rather than silently run with symplectic Euler.
-SCHEMES: tuple[str, ...] = ("euler",)
+#: Time-integration schemes the cases accept (grainflow.cases.schemes).
+SCHEMES: tuple[str, ...] = _SCHEMES
 
 
 def check_names(names: Optional[Iterable[str]]) -> list[str]:
@@ -45,8 +44,7 @@ def check_scheme(scheme: str) -> str:
     """Return ``scheme`` if the cases support it, else raise ValueError listing the supported
     schemes."""
     if scheme not in SCHEMES:
-        raise ValueError(f"unknown scheme {scheme!r}; supported: {', '.join(SCHEMES)} "
-                         f"(the validation cases do not run the adaptive scheme yet)")
+        raise ValueError(f"unknown scheme {scheme!r}; supported: {', '.join(SCHEMES)}")
     return scheme
 
 

@@ -1,0 +1,23 @@
+"""The time-integration schemes the validation cases can run with.
+
+``euler``: the MFiX symplectic Euler step at dt = t_c / tcoll_ratio. ``adaptive``: the embedded
+Euler/Heun integrator (:mod:`grainflow.integrators.adaptive`) at its default tolerance, set as
+``sim.integrator`` so that ``sim.step()`` / ``sim.run()`` take its steps.
+"""
+
+from __future__ import annotations
+
+SCHEMES = ("euler", "adaptive")
+ADAPTIVE_TOLERANCE = 1.0e-3
+"""The adaptive integrator's default tolerance, the one the issue asks the cases to pass at."""
+
+
+def apply_scheme(sim, scheme: str, norm: str = "absolute"):
+    """Configure ``sim`` for ``scheme``; returns the adaptive integrator or None."""
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme: expected one of {', '.join(SCHEMES)}, got {scheme!r}")
+    if scheme == "euler":
+        return None
+    from ..integrators.adaptive import AdaptiveIntegrator
+    sim.integrator = AdaptiveIntegrator(sim, tol=ADAPTIVE_TOLERANCE, norm=norm)
+    return sim.integrator
