@@ -26,41 +26,23 @@ def euler_particle(i, x, v, omega, force, torque, mass, inertia, dt):
         omega[i, a] += torque[i, a] * inv_i * dt
 
 
-@cpu_launcher
-def euler_step_and_scan(n, nchunks, x, v, omega, force, torque, mass, inertia, dt, x_ref,
-                        box_lo, box_hi, periodic):
-    """:func:`euler_particle` over all particles, fused with the post-step scan.
-
-    Returns an (nchunks, 3) array per chunk: the largest squared displacement since the
-    neighbour build [m^2] (inf if non-finite), the first index with a non-finite position or
-    velocity, and the first index outside a non-periodic extent of the domain (-1: none).
-    """
-    out = np.zeros((nchunks, 3))
-    step = (n + nchunks - 1) // nchunks
-    for c in prange(nchunks):
-        worst = 0.0
-        first_bad = -1
-        first_out = -1
-        for i in range(c * step, min(n, (c + 1) * step)):
-            euler_particle(i, x, v, omega, force, torque, mass, inertia, dt)
-            d2 = 0.0
-            for a in range(3):
-                d = x[i, a] - x_ref[i, a]
-                d2 += d * d
-                xa = x[i, a]
-                if not periodic[a] and (xa < box_lo[a] or xa > box_hi[a]) and first_out < 0:
-                    first_out = i
-            if not (d2 < np.inf and v[i, 0] - v[i, 0] == 0.0 and v[i, 1] - v[i, 1] == 0.0
-                    and v[i, 2] - v[i, 2] == 0.0):
-                d2 = np.inf
-                if first_bad < 0:
-                    first_bad = i
-            if d2 > worst:
-                worst = d2
-        out[c, 0] = worst
-        out[c, 1] = first_bad
-        out[c, 2] = first_out
-    return out
+@body
+def scan_particle(i, x, v, x_ref, box_lo, box_hi, periodic):
+    """Post-step checks of particle i: (squared displacement since the neighbour build [m^2],
+    inf if x or v is not finite; True if x or v is not finite; True if outside a non-periodic
+    extent of the box)."""
+    d2 = 0.0
+    outside = False
+    for a in range(3):
+        d = x[i, a] - x_ref[i, a]
+        d2 += d * d
+        if not periodic[a] and (x[i, a] < box_lo[a] or x[i, a] > box_hi[a]):
+            outside = True
+    bad = not (d2 < np.inf and v[i, 0] - v[i, 0] == 0.0 and v[i, 1] - v[i, 1] == 0.0
+               and v[i, 2] - v[i, 2] == 0.0)
+    if bad:
+        d2 = np.inf
+    return d2, bad, outside
 
 
 @cpu_launcher
@@ -69,9 +51,12 @@ def forces_euler_and_scan(n, nchunks, x, v, omega, radius, mass, inertia, ptype,
                           force, torque, stats, x_ref, box_lo, box_hi, periodic):
     """The particle pass of the force evaluation (:func:`total_force` into ``force`` /
     ``torque``, wall statistics into ``stats``) fused with :func:`euler_particle` and the
-    post-step scan, in one parallel region: each particle's total force depends only on the
-    finished pair pass and on the particle itself. Returns the scan as
-    :func:`euler_step_and_scan` does."""
+    post-step scan (:func:`scan_particle`), in one parallel region: each particle's total force
+    depends only on the finished pair pass and on the particle itself.
+
+    Returns an (nchunks, 3) array per chunk: the largest squared displacement since the
+    neighbour build [m^2] (inf if non-finite), the first index with a non-finite position or
+    velocity, and the first index outside a non-periodic extent of the domain (-1: none)."""
     out = np.zeros((nchunks, 3))
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
@@ -96,18 +81,11 @@ def forces_euler_and_scan(n, nchunks, x, v, omega, radius, mass, inertia, ptype,
                 max_ratio = ratio
             energy += e
             euler_particle(i, x, v, omega, force, torque, mass, inertia, dt)
-            d2 = 0.0
-            for a in range(3):
-                d = x[i, a] - x_ref[i, a]
-                d2 += d * d
-                xa = x[i, a]
-                if not periodic[a] and (xa < box_lo[a] or xa > box_hi[a]) and first_out < 0:
-                    first_out = i
-            if not (d2 < np.inf and v[i, 0] - v[i, 0] == 0.0 and v[i, 1] - v[i, 1] == 0.0
-                    and v[i, 2] - v[i, 2] == 0.0):
-                d2 = np.inf
-                if first_bad < 0:
-                    first_bad = i
+            d2, bad, outside = scan_particle(i, x, v, x_ref, box_lo, box_hi, periodic)
+            if bad and first_bad < 0:
+                first_bad = i
+            if outside and first_out < 0:
+                first_out = i
             if d2 > worst:
                 worst = d2
         stats[c, STAT_WALL_CONTACTS] = wall_contacts
