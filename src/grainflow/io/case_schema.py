@@ -402,7 +402,8 @@ class OrderingSpec(_Model):
     method: Literal["none", "cell", "morton", "morton-kdtree", "auto"] = Field(
         default="none", description="Particle memory ordering: none, cell (row-major neighbour "
         "cells), morton (Z-order on a one-diameter grid), morton-kdtree (Z-order of kD-tree "
-        "leaves), auto (timed at run time). Default: 'none'.")
+        "leaves), auto (timed at run time). With reordering on, a restart continues the run "
+        "but not bitwise. Default: 'none'.")
     every: Annotated[int, Field(ge=1)] = Field(default=10, description="Reorder at every N-th "
                                                "neighbour-list rebuild [-], >= 1. Default: 10.")
 
