@@ -141,6 +141,9 @@ def case_hcs(quick):
     n = 1000 if quick else 10000
     t_over_tau = 1.0 if quick else 3.0
     phi, e = 0.1, 0.8
+    # softer contacts than the validation case (omega_c t_c = 0.005 there): this benchmark
+    # compares schemes on one set-up, and 0.04 keeps its sweep affordable
+    hcs.CONTACT_FRACTION = 0.04
     threads = None
     elastic = hcs.build(n, phi, 1.0, seed=1, threads=threads)
     elastic.run(time=hcs.EQUILIBRATION_COLLISIONS / hcs.collision_frequency(phi, hcs.T0))
