@@ -220,7 +220,7 @@ def case_bed(quick):
     def build(ratio=50.0):
         dom = gf.Domain((0, 0, 0), (lx, lx, h), (True, True, False))
         sim = gf.Simulation(dom, [gf.Material("glass", 2500.0)], gf.ContactModel(p, p),
-                            gravity=(0, 0, -9.81), walls=gf.box_walls(dom, axes=("z",)),
+                            gravity=(0, 0, -9.81), walls=gf.box_walls((0, 0, 0), (lx, lx, h), axes=(2,)),
                             tcoll_ratio=ratio)
         sim.add_particles(x0, radius)
         return sim
