@@ -282,6 +282,7 @@ def test_run_time_lands_on_the_end_time_and_monitors():
     assert abs(sim.time - t_end) <= 1e-12 * t_end
     d = integ.diagnostics()
     assert d["steps_accepted"] == integ.accepted and d["adaptive_dt"] > 0
+    # force reuse: about one evaluation per accepted step (2 without reuse), so this can fail
     assert 1.0 <= d["evaluations_per_step"] < 1.5
 
 
