@@ -77,6 +77,7 @@ from numba import prange
 
 from ..jit import body, cpu_launcher
 from .controller import StepController
+from .symplectic_euler import scan_particle
 
 NORMS = ("absolute", "relative")
 
@@ -164,14 +165,10 @@ def heun_correct(n, nchunks, x, v, omega, force, torque, force_s, torque_s, mass
         for i in range(c * step, min(n, (c + 1) * step)):
             err, v2 = heun_correct_particle(i, x, v, omega, force, torque, force_s, torque_s,
                                             mass, inertia, radius, dt, vs, ws, xn, vn, wn)
-            d2 = 0.0
-            for a in range(3):
-                d = xn[i, a] - x_ref[i, a]
-                d2 += d * d
-                if not periodic[a] and (xn[i, a] < box_lo[a] or xn[i, a] > box_hi[a]) \
-                        and first_out < 0:
-                    first_out = i
-            if not (err < np.inf and d2 < np.inf and v2 < np.inf):
+            d2, bad, outside = scan_particle(i, xn, vn, x_ref, box_lo, box_hi, periodic)
+            if outside and first_out < 0:
+                first_out = i
+            if bad or not (err < np.inf and v2 < np.inf):
                 err = np.inf
                 d2 = np.inf
                 if first_bad < 0:
