@@ -3,9 +3,9 @@
 __version__ = "0.1.0"
 
 from .geometry.domain import Domain
-from .geometry.walls import PlaneWall, box_walls
+from .geometry.walls import PlaneWall, RevolvedWall, box_walls
 from .materials import ContactModel, HertzMindlin, LinearSpringDashpot, Material
 from .simulation import Simulation, SimulationError
 
-__all__ = ["Domain", "PlaneWall", "box_walls", "ContactModel", "HertzMindlin",
+__all__ = ["Domain", "PlaneWall", "RevolvedWall", "box_walls", "ContactModel", "HertzMindlin",
            "LinearSpringDashpot", "Material", "Simulation", "SimulationError", "__version__"]

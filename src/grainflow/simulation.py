@@ -28,7 +28,7 @@ import numba
 import numpy as np
 
 from .geometry.domain import Domain
-from .geometry.walls import PlaneWall
+from .geometry.walls import WALL_ROW, PlaneWall, RevolvedWall, mark_joined_rims
 from .integrators.symplectic_euler import forces_euler_and_scan
 from .kernels.cpu_forces import (
     N_STATS, STAT_CONTACTS, STAT_ENERGY, STAT_MAX_OVERLAP, STAT_WALL_CONTACTS, pair_forces,
@@ -97,6 +97,11 @@ class Simulation:
         self.contacts = contacts
         self.gravity = np.asarray(gravity, dtype=np.float64)
         self.walls = list(walls)
+        for k, w in enumerate(self.walls):
+            if not isinstance(w, (PlaneWall, RevolvedWall)):
+                raise TypeError(f"walls[{k}]: expected PlaneWall or RevolvedWall, got "
+                                f"{type(w).__name__}")
+        mark_joined_rims(self.walls)
         self.user_skin = skin
         self.fixed_dt = dt
         self.tcoll_ratio = float(tcoll_ratio)
@@ -108,7 +113,7 @@ class Simulation:
         self.threads = numba.get_num_threads()
         self.pp_table, self.pw_table = contacts.tables(self.materials)
         self.wall_rows = np.array([w.row(contacts.wall_material_index(w.material))
-                                   for w in self.walls]).reshape(len(self.walls), 10)
+                                   for w in self.walls]).reshape(len(self.walls), WALL_ROW)
         self.state = ParticleState(core_schema(), 0, dims={"n_walls": len(self.walls)})
         self.neighbors = NeighborList(skin if skin is not None else 1.0)
         self.time = 0.0
@@ -420,9 +425,8 @@ class Simulation:
             ov /= 2 * np.minimum(st.radius[pairs[:, 0]], st.radius[pairs[:, 1]])
             k = int(np.argmax(ov))
             worst, who = float(ov[k]), int(pairs[k, 0])
-        for w in self.wall_rows:
-            gap = (st.x - w[0:3]) @ w[3:6]
-            ov = (st.radius - gap) / (2 * st.radius)
+        for w in self.walls:
+            ov = w.overlap(st.x, st.radius) / (2 * st.radius)
             k = int(np.argmax(ov))
             if ov[k] > worst:
                 worst, who = float(ov[k]), k

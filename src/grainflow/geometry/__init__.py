@@ -1,6 +1,6 @@
 """Domain box (periodic or bounded per axis), walls, and particle sources."""
 
 from .domain import Domain
-from .walls import PlaneWall
+from .walls import PlaneWall, RevolvedWall
 
-__all__ = ["Domain", "PlaneWall"]
+__all__ = ["Domain", "PlaneWall", "RevolvedWall"]

@@ -520,8 +520,7 @@ def overlap_warnings(sim) -> list[str]:
                        f" and {int(st.id[pairs[k, 1]])}); their first contact forces may launch "
                        f"them (space the sources apart, or use kind = 'random')")
     for w in sim.walls:
-        gap = (x - np.asarray(w.point)) @ np.asarray(w.normal)
-        ov = (r - gap) / (2 * r)
+        ov = w.overlap(x, r) / (2 * r)
         bad = ov > 1e-9
         if np.any(bad):
             k = int(np.argmax(ov))

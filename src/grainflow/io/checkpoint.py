@@ -41,6 +41,7 @@ import warnings
 import h5py
 import numpy as np
 
+from ..geometry.walls import WALL_ROW
 from ..neighbors.verlet import image_shifts
 
 FORMAT_VERSION = 1
@@ -135,7 +136,7 @@ def _write_contents(f: h5py.File, sim, case_text: str) -> None:
     g = f.create_group("walls")
     _put(g, "points", np.array([w.point for w in sim.walls], dtype=np.float64).reshape(-1, 3))
     _put(g, "normals", np.array([w.normal for w in sim.walls], dtype=np.float64).reshape(-1, 3))
-    _put(g, "rows", np.asarray(sim.wall_rows, dtype=np.float64).reshape(-1, 10))
+    _put(g, "rows", np.asarray(sim.wall_rows, dtype=np.float64).reshape(-1, WALL_ROW))
 
     last = sim._last_stats
     if last is not None:

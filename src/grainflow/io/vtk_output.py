@@ -76,18 +76,20 @@ def plane_box_polygon(point, normal, lo, hi, tol: float = 1e-12) -> np.ndarray:
 
 
 def walls_mesh(walls, lo, hi) -> meshio.Mesh:
-    """Triangle mesh of the plane walls clipped to the box [lo, hi] [m]."""
+    """Triangle mesh of the walls: planes clipped to the box [lo, hi] [m], surfaces of
+    revolution as 48-sided polygons, meshes as they are; cell data ``wall`` (index) and
+    ``normal`` (the plane normal, or the axis of a surface of revolution)."""
     points, tris, index, normals = [], [], [], []
     for k, w in enumerate(walls):
-        poly = plane_box_polygon(w.point, w.normal, lo, hi)
-        if poly.shape[0] < 3:
+        pts, tri = w.surface(lo, hi)
+        if tri.shape[0] == 0:
             continue
         base = sum(len(p) for p in points)
-        points.append(poly)
-        for j in range(1, poly.shape[0] - 1):
-            tris.append([base, base + j, base + j + 1])
+        points.append(pts)
+        for t in tri:
+            tris.append([base + int(t[0]), base + int(t[1]), base + int(t[2])])
             index.append(k)
-            normals.append(w.normal)
+            normals.append(getattr(w, "normal", (0.0, 0.0, 0.0)))
     pts = np.concatenate(points) if points else np.zeros((0, 3))
     cells = [("triangle", np.array(tris, dtype=np.int64).reshape(-1, 3))]
     return meshio.Mesh(pts, cells, cell_data={

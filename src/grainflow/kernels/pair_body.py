@@ -97,29 +97,22 @@ def particle_pair(i, j, dx, dy, dz, dist2, x, v, omega, radius, mass, params, mo
 
 
 @body
-def plane_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx, hy, hz, dt):
-    """Contact of particle i with an infinite plane wall.
+def wall_contact(i, nx, ny, nz, delta, ux, uy, uz, v, omega, radius, mass, params, model,
+                 hx, hy, hz, dt):
+    """Contact of particle i with a rigid wall surface of any shape, given the contact.
 
-    ``wall`` = (px, py, pz, nx, ny, nz, ux, uy, uz): a point on the plane [m], its unit normal
-    pointing into the domain, and the wall velocity [m/s]. Returns
-    (delta, fx, fy, fz, tx, ty, tz, hx', hy', hz', energy) for particle i.
+    (nx, ny, nz) is the unit normal from the particle centre towards its closest wall point,
+    delta > 0 [m] the overlap (radius minus the distance to that point) and (ux, uy, uz)
+    [m/s] the wall's velocity there. The wall acts as a partner of infinite mass and radius:
+    m_eff = m_i, R_eff = R_i. Returns (fx, fy, fz, tx, ty, tz, hx', hy', hz', energy) for i.
     """
     ri = radius[i]
-    gap = ((x[i, 0] - wall[0]) * wall[3] + (x[i, 1] - wall[1]) * wall[4]
-           + (x[i, 2] - wall[2]) * wall[5])
-    delta = ri - gap
-    if delta <= 0.0:
-        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    # contact normal from the particle towards the wall
-    nx = -wall[3]
-    ny = -wall[4]
-    nz = -wall[5]
     wx = ri * omega[i, 0]
     wy = ri * omega[i, 1]
     wz = ri * omega[i, 2]
-    vrx = v[i, 0] - wall[6] + (wy * nz - wz * ny)
-    vry = v[i, 1] - wall[7] + (wz * nx - wx * nz)
-    vrz = v[i, 2] - wall[8] + (wx * ny - wy * nx)
+    vrx = v[i, 0] - ux + (wy * nz - wz * ny)
+    vry = v[i, 1] - uy + (wz * nx - wx * nz)
+    vrz = v[i, 2] - uz + (wx * ny - wy * nx)
     m_eff = mass[i]
     k_n, eta_n, k_t, eta_t = law_coefficients(model, params, delta, ri, m_eff)
     fx, fy, fz, fn_mag, hx, hy, hz = contact_force(delta, nx, ny, nz, vrx, vry, vrz,
@@ -132,6 +125,115 @@ def plane_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx, hy
     rx, ry, rz = rolling_torque(omega[i, 0], omega[i, 1], omega[i, 2], params[P_MU_ROLL],
                                 ri, fn_mag)
     energy = elastic_energy(model, k_n, k_t, delta, hx, hy, hz)
-    return (delta, fx, fy, fz,
+    return (fx, fy, fz,
             ri * (ny * ftz - nz * fty) + rx, ri * (nz * ftx - nx * ftz) + ry,
             ri * (nx * fty - ny * ftx) + rz, hx, hy, hz, energy)
+
+
+@body
+def plane_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx, hy, hz, dt):
+    """Contact of particle i with an infinite plane wall.
+
+    ``wall`` = (px, py, pz, nx, ny, nz, ux, uy, uz, ...): a point on the plane [m], its unit
+    normal pointing into the domain, and the wall velocity [m/s]. Returns
+    (delta, fx, fy, fz, tx, ty, tz, hx', hy', hz', energy) for particle i.
+    """
+    gap = ((x[i, 0] - wall[0]) * wall[3] + (x[i, 1] - wall[1]) * wall[4]
+           + (x[i, 2] - wall[2]) * wall[5])
+    delta = radius[i] - gap
+    if delta <= 0.0:
+        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    # contact normal from the particle towards the wall
+    fx, fy, fz, tx, ty, tz, hx, hy, hz, energy = wall_contact(
+        i, -wall[3], -wall[4], -wall[5], delta, wall[6], wall[7], wall[8], v, omega, radius,
+        mass, params, model, hx, hy, hz, dt)
+    return (delta, fx, fy, fz, tx, ty, tz, hx, hy, hz, energy)
+
+
+@body
+def revolved_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx, hy, hz, dt):
+    """Contact of particle i with a surface of revolution (cylinder, cone, disk; see
+    :mod:`grainflow.geometry.walls`).
+
+    ``wall`` = (point[3], axis[3], velocity[3], material, kind, t0, r0, t1, r1, rim flags).
+    In the particle's meridional plane (t along the axis, rho from it) the closest point of the
+    segment (t0, r0) -> (t1, r1) is found; inside the segment the gap is the signed distance
+    to its line (positive on the inner side, so a particle pushed through is pushed back),
+    beyond an end the distance to that rim circle when the rim is an edge (else no contact).
+    Returns (delta, fx, fy, fz, tx, ty, tz, hx', hy', hz', energy) for particle i.
+    """
+    ri = radius[i]
+    dx = x[i, 0] - wall[0]
+    dy = x[i, 1] - wall[1]
+    dz = x[i, 2] - wall[2]
+    ux = wall[3]
+    uy = wall[4]
+    uz = wall[5]
+    t = dx * ux + dy * uy + dz * uz
+    ex = dx - t * ux
+    ey = dy - t * uy
+    ez = dz - t * uz
+    rho = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if rho > 0.0:
+        ex /= rho
+        ey /= rho
+        ez /= rho
+    else:                                   # on the axis: any radial direction
+        if abs(ux) < 0.9:
+            ex, ey, ez = 0.0, uz, -uy       # u x (1, 0, 0)
+        else:
+            ex, ey, ez = -uz, 0.0, ux       # u x (0, 1, 0)
+        norm = math.sqrt(ex * ex + ey * ey + ez * ez)
+        ex /= norm
+        ey /= norm
+        ez /= norm
+    t0 = wall[11]
+    r0 = wall[12]
+    st = wall[13] - t0
+    sr = wall[14] - r0
+    length2 = st * st + sr * sr
+    s = ((t - t0) * st + (rho - r0) * sr) / length2
+    flags = int(wall[15])
+    rim = False
+    if s < 0.0:
+        if (flags & 1) == 0:
+            return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        s = 0.0
+        rim = True
+    elif s > 1.0:
+        if (flags & 2) == 0:
+            return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        s = 1.0
+        rim = True
+    gt = t - (t0 + s * st)                  # from the wall point to the centre, (t, rho)
+    gr = rho - (r0 + s * sr)
+    if rim:
+        dist = math.sqrt(gt * gt + gr * gr)
+        delta = ri - dist
+        if delta <= 0.0 or dist == 0.0:
+            return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        nt = -gt / dist
+        nr = -gr / dist
+    else:
+        length = math.sqrt(length2)
+        nt = -sr / length                   # minus the inner normal (sr, -st) / length
+        nr = st / length
+        delta = ri + (gt * nt + gr * nr)    # ri - signed gap
+        if delta <= 0.0:
+            return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    nx = nt * ux + nr * ex
+    ny = nt * uy + nr * ey
+    nz = nt * uz + nr * ez
+    fx, fy, fz, tx, ty, tz, hx, hy, hz, energy = wall_contact(
+        i, nx, ny, nz, delta, wall[6], wall[7], wall[8], v, omega, radius, mass, params, model,
+        hx, hy, hz, dt)
+    return (delta, fx, fy, fz, tx, ty, tz, hx, hy, hz, energy)
+
+
+@body
+def any_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx, hy, hz, dt):
+    """Dispatch on the wall kind (row entry 10): plane or surface of revolution."""
+    if int(wall[10]) == 1:
+        return revolved_wall_contact(i, x, v, omega, radius, mass, params, model, wall,
+                                     hx, hy, hz, dt)
+    return plane_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx, hy, hz, dt)

@@ -5,16 +5,16 @@ future GPU launcher.
 """
 
 from ..jit import body
-from .pair_body import plane_wall_contact
+from .pair_body import any_wall_contact
 
 
 @body
 def total_force(i, x, v, omega, radius, mass, ptype, wall_table, model, walls, wall_hist_in,
                 wall_hist_out, gravity, dt, pair_buffer):
     """Force [N] and torque [N m] on particle i: the per-thread pair buffers summed in chunk
-    order, the plane walls (springs advanced into ``wall_hist_out``) and gravity m g.
+    order, the walls (springs advanced into ``wall_hist_out``) and gravity m g.
 
-    ``walls`` rows are (point[3], normal[3], velocity[3], material index). Returns
+    ``walls`` rows: :data:`grainflow.geometry.walls.WALL_ROW` (kind at entry 10). Returns
     (fx, fy, fz, tx, ty, tz, wall contacts, max wall overlap / diameter, wall spring energy [J]).
     """
     fx = 0.0
@@ -36,10 +36,10 @@ def total_force(i, x, v, omega, radius, mass, ptype, wall_table, model, walls, w
     energy = 0.0
     for w in range(walls.shape[0]):
         (delta, wfx, wfy, wfz, wtx, wty, wtz, hx, hy, hz,
-         e) = plane_wall_contact(i, x, v, omega, radius, mass,
-                                 wall_table[ti, int(walls[w, 9])], model, walls[w],
-                                 wall_hist_in[i, w, 0], wall_hist_in[i, w, 1],
-                                 wall_hist_in[i, w, 2], dt)
+         e) = any_wall_contact(i, x, v, omega, radius, mass,
+                               wall_table[ti, int(walls[w, 9])], model, walls[w],
+                               wall_hist_in[i, w, 0], wall_hist_in[i, w, 1],
+                               wall_hist_in[i, w, 2], dt)
         wall_hist_out[i, w, 0] = hx
         wall_hist_out[i, w, 1] = hy
         wall_hist_out[i, w, 2] = hz
