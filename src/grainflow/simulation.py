@@ -127,6 +127,16 @@ class Simulation:
         self._last_dt: float | None = None
         self._last_stats: np.ndarray | None = None
         self._list_still_valid = False
+        self.added_count = 0
+        self.added_mass = 0.0
+        self.removed_count = 0
+        self.removed_mass = 0.0
+        """Particles (and their mass [kg]) ever added and removed: the mass balance is
+        ``state.n == added_count - removed_count``."""
+        self.components: dict = {}
+        self._expected_radii: dict[int, list[float]] = {}
+        """Named run-time components with state (sources, outlets): objects with
+        ``state_dict()`` -> JSON-able dict and ``load_state_dict(d)``, saved in checkpoints."""
         self.integrator = None
         self.reorderer = None
         """The spatial-reordering hook installed by :func:`grainflow.ordering.install`, if any."""
@@ -162,18 +172,34 @@ class Simulation:
         if omega is not None:
             values["omega"] = np.asarray(omega, dtype=np.float64).reshape(n, 3)
         ids = self.state.append(values, n)
+        self.added_count += n
+        self.added_mass += float(m.sum())
         self._resize_scratch()
         self.neighbors.invalidate()
         self._dt_cache = None
         return ids
 
+    def expect_particles(self, radius: float, material: str | None = None) -> None:
+        """Declare that particles of ``radius`` [m] and ``material`` will be inserted later
+        (by a source), so the default dt accounts for them before they exist."""
+        t = self.material_index(material) if material is not None else 0
+        self._expected_radii.setdefault(t, []).append(float(radius))
+        self._dt_cache = None
+
     def remove_particles(self, mask_remove: np.ndarray) -> int:
-        """Remove the particles where ``mask_remove`` is True; returns how many."""
+        """Remove the particles where ``mask_remove`` is True; returns how many. The
+        neighbour list stays valid (no rebuild is forced), the removed count and mass are
+        added to :attr:`removed_count` / :attr:`removed_mass`."""
         mask_remove = np.asarray(mask_remove, dtype=bool)
+        count = int(mask_remove.sum())
+        if count == 0:
+            return 0
+        self.removed_count += count
+        self.removed_mass += float(self.state.mass[mask_remove].sum())
         self.state.keep(~mask_remove)
         self._resize_scratch()
-        self.neighbors.invalidate()
-        return int(mask_remove.sum())
+        self.neighbors.remove(~mask_remove, self.threads)
+        return count
 
     def permute(self, perm: np.ndarray) -> None:
         """Reorder particle memory (new index k holds old index perm[k]); physics unchanged."""
@@ -188,10 +214,14 @@ class Simulation:
     # -- time step -------------------------------------------------------------------------
     @property
     def skin(self) -> float:
-        """Neighbour skin [m]: the user's, else 0.1 x the largest diameter."""
+        """Neighbour skin [m]: the user's, else 0.1 x the largest diameter (of the particles
+        present and of those declared by :meth:`expect_particles`)."""
         if self.user_skin is not None:
             return float(self.user_skin)
-        return 0.1 * 2.0 * float(self.state.radius.max()) if self.state.n else 1.0
+        radii = [r for rs in self._expected_radii.values() for r in rs]
+        if self.state.n:
+            radii.append(float(self.state.radius.max()))
+        return 0.1 * 2.0 * max(radii) if radii else 1.0
 
     def collision_times(self) -> dict[str, float]:
         """Collision time [s] of every pp and pw pair type present (smallest particle of each)."""
@@ -204,6 +234,10 @@ class Simulation:
             if np.any(sel):
                 min_mass[t] = st.mass[sel].min()
                 min_radius[t] = st.radius[sel].min()
+            for rt in self._expected_radii.get(t, ()):      # particles sources will insert
+                mt = self.materials[t].density * 4.0 / 3.0 * np.pi * rt ** 3
+                if min_mass[t] == 0 or mt < min_mass[t]:
+                    min_mass[t], min_radius[t] = mt, rt
         speed = self.impact_speed
         if speed is None:
             vmax = float(np.sqrt((st.v ** 2).sum(1)).max()) if st.n else 0.0
@@ -462,6 +496,12 @@ class Simulation:
             "neighbor_rebuilds": self.neighbors.rebuilds, "particles": n,
             "force_evaluations": self.force_evaluations,
         }
+        out["added_count"] = self.added_count
+        out["removed_count"] = self.removed_count
+        out["removed_mass"] = self.removed_mass
+        for obj in self.components.values():
+            if hasattr(obj, "diagnostics"):
+                out.update(obj.diagnostics())
         if self.integrator is not None:
             out.update(self.integrator.diagnostics())
         return out

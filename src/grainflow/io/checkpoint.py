@@ -116,6 +116,13 @@ def _write_contents(f: h5py.File, sim, case_text: str) -> None:
     f.attrs["rng_state"] = json.dumps(sim.rng.bit_generator.state)
     f.attrs["materials"] = json.dumps([m.name for m in sim.materials])
     f.attrs["n_walls"] = len(sim.walls)
+    f.attrs["balance"] = json.dumps({"added_count": int(sim.added_count),
+                                     "added_mass": float(sim.added_mass),
+                                     "removed_count": int(sim.removed_count),
+                                     "removed_mass": float(sim.removed_mass)})
+    f.create_dataset("components", data=json.dumps({name: obj.state_dict() for name, obj
+                                                    in sim.components.items()}),
+                     dtype=h5py.string_dtype("utf-8"))
     f.attrs["domain"] = json.dumps({"lo": list(map(float, sim.domain.lo)),
                                     "hi": list(map(float, sim.domain.hi)),
                                     "periodic": list(map(bool, sim.domain.periodic))})
@@ -227,6 +234,9 @@ def _load(path: str, sim) -> dict:
         for key in ("step_count", "force_evaluations", "threads"):
             out[key] = int(_attr(f, key, path))
         out["rng_state"] = json.loads(_attr(f, "rng_state", path))
+        out["balance"] = json.loads(f.attrs["balance"]) if "balance" in f.attrs else None
+        comp = f["components"][()] if "components" in f else b"{}"
+        out["components"] = json.loads(comp.decode() if isinstance(comp, bytes) else comp)
 
         if "particles" not in f:
             raise CheckpointError(f"checkpoint '{path}': missing group '/particles'")
@@ -389,6 +399,18 @@ def restore_checkpoint(path, sim) -> None:
 
     sim.time = data["time"]
     sim.step_count = data["step_count"]
+    if data["balance"] is not None:
+        for key, value in data["balance"].items():
+            setattr(sim, key, value)
+    else:
+        sim.added_count, sim.added_mass = sim.state.n, float(sim.state.mass.sum())
+        sim.removed_count, sim.removed_mass = 0, 0.0
+    for name, obj in sim.components.items():
+        if name not in data["components"]:
+            raise CheckpointError(f"checkpoint '{path}' has no state for '{name}' (it holds "
+                                  f"{sorted(data['components']) or 'none'}): it was written by "
+                                  f"a case without it")
+        obj.load_state_dict(data["components"][name])
     sim.force_evaluations = data["force_evaluations"]
     sim._last_dt = _unopt(data["last_dt"])
     fixed = _unopt(data["fixed_dt"])

@@ -236,6 +236,27 @@ def _max_displacement2(x, x_ref, n, nchunks):
     return out
 
 
+@cpu_launcher
+def _compact_rows(keep, new_index, partners, images, count, hist, out_partners, out_images,
+                  out_count, out_hist):
+    """Rows and pairs of the kept particles, renumbered by ``new_index`` (order preserved)."""
+    for i in prange(keep.shape[0]):
+        if not keep[i]:
+            continue
+        r = new_index[i]
+        k2 = 0
+        for k in range(count[i]):
+            j = partners[i, k]
+            if keep[j]:
+                out_partners[r, k2] = new_index[j]
+                out_images[r, k2] = images[i, k]
+                out_hist[r, k2, 0] = hist[i, k, 0]
+                out_hist[r, k2, 1] = hist[i, k, 1]
+                out_hist[r, k2, 2] = hist[i, k, 2]
+                k2 += 1
+        out_count[r] = k2
+
+
 def _balanced_bounds(count: np.ndarray, nchunks: int) -> np.ndarray:
     """Chunk boundaries over particle indices with about equal numbers of pairs per chunk."""
     n = count.shape[0]
@@ -300,7 +321,7 @@ class NeighborList:
         n = x.shape[0]
         cutoff = 2.0 * float(radius.max()) + self.skin if n else self.skin
         for a in range(3):
-            if periodic[a] and box_len[a] < 2.0 * cutoff:
+            if n and periodic[a] and box_len[a] < 2.0 * cutoff:
                 raise ValueError(
                     f"periodic box length along axis {'xyz'[a]} is {box_len[a]:.4g} m, below "
                     f"twice the neighbour cutoff (2 r_max + skin = {cutoff:.4g} m): enlarge the box")
@@ -341,6 +362,29 @@ class NeighborList:
         self.chunk_bounds = _balanced_bounds(count, nchunks)
         self.rebuilds += 1
         self.valid = True
+
+    def remove(self, keep: np.ndarray, nchunks: int) -> None:
+        """Drop the particles where ``keep`` is False from a valid list without a rebuild:
+        the remaining pairs are still every pair within reach (a Verlet list of a subset is
+        the subset's list), renumbered like :meth:`ParticleState.keep` (order preserved), with
+        their springs."""
+        keep = np.ascontiguousarray(keep, dtype=np.bool_)
+        if not self.valid or keep.shape[0] != self.count.shape[0]:
+            self.invalidate()
+            return
+        n_new = int(keep.sum())
+        new_index = (np.cumsum(keep) - 1).astype(np.int64)
+        partners = np.zeros((n_new, self.capacity), dtype=self.partners.dtype)
+        images = np.zeros((n_new, self.capacity), dtype=self.images.dtype)
+        count = np.zeros(n_new, dtype=self.count.dtype)
+        hist = np.zeros((n_new, self.capacity, 3))
+        _compact_rows(keep, new_index, self.partners, self.images, self.count, self.history,
+                      partners, images, count, hist)
+        self.partners, self.images, self.count, self.history = partners, images, count, hist
+        self.history_next = np.zeros_like(hist)
+        self.x_ref = np.ascontiguousarray(self.x_ref[keep])
+        self.ids_at_build = np.ascontiguousarray(self.ids_at_build[keep])
+        self.chunk_bounds = _balanced_bounds(count, nchunks)
 
     def commit_history(self) -> None:
         """Make the springs written by the last force evaluation the current ones (swap)."""
