@@ -28,7 +28,11 @@ import numba
 import numpy as np
 
 from .geometry.domain import Domain
+from .geometry.mesh import MeshWall
 from .geometry.walls import WALL_ROW, PlaneWall, RevolvedWall, mark_joined_rims
+from .kernels.cpu_mesh import (MESH_N_STATS, MESH_STAT_CONTACTS, MESH_STAT_ENERGY,
+                               MESH_STAT_MAX_OVERLAP, MESH_STAT_OVERFLOW, mesh_forces)
+from .kernels.mesh_body import MESH_SLOTS
 from .integrators.symplectic_euler import forces_euler_and_scan
 from .kernels.cpu_forces import (
     N_STATS, STAT_CONTACTS, STAT_ENERGY, STAT_MAX_OVERLAP, STAT_WALL_CONTACTS, pair_forces,
@@ -36,9 +40,28 @@ from .kernels.cpu_forces import (
 )
 from .materials import ContactModel, Material
 from .neighbors.verlet import NeighborList
-from .state import ParticleState, core_schema
+from .state import FieldSpec, ParticleState, core_schema
 
 MAX_OVERLAP_RATIO = 0.5
+
+
+MESH_HISTORY_FIELD = FieldSpec(
+    "mesh_history", np.float64, ("n_mesh_slots", 4), -1.0, unit="m",
+    doc="mesh contact slots: (feature key, tangential spring[3]); key -1 = empty")
+"""Registered only by simulations with triangle-mesh walls."""
+
+
+class _MeshPosition:
+    """Checkpoint adapter: the position of a (possibly moving) mesh wall."""
+
+    def __init__(self, mesh):
+        self.mesh = mesh
+
+    def state_dict(self) -> dict:
+        return {"first_vertex": [float(c) for c in self.mesh.vertices[0]]}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.mesh.translate(np.asarray(d["first_vertex"]) - self.mesh.vertices[0])
 
 
 class SimulationError(RuntimeError):
@@ -96,12 +119,20 @@ class Simulation:
         self.materials = list(materials)
         self.contacts = contacts
         self.gravity = np.asarray(gravity, dtype=np.float64)
-        self.walls = list(walls)
-        for k, w in enumerate(self.walls):
-            if not isinstance(w, (PlaneWall, RevolvedWall)):
-                raise TypeError(f"walls[{k}]: expected PlaneWall or RevolvedWall, got "
+        for k, w in enumerate(walls):
+            if not isinstance(w, (PlaneWall, RevolvedWall, MeshWall)):
+                raise TypeError(f"walls[{k}]: expected PlaneWall, RevolvedWall or MeshWall, got "
                                 f"{type(w).__name__}")
+        self.walls = [w for w in walls if not isinstance(w, MeshWall)]
+        """The analytic walls (planes, surfaces of revolution), in kernel-row order."""
+        self.meshes = [w for w in walls if isinstance(w, MeshWall)]
+        """The triangle-mesh walls; each has MESH_SLOTS contact slots per particle."""
         mark_joined_rims(self.walls)
+        self.components: dict = {}
+        """Named run-time components with state (sources, outlets, moving meshes): objects
+        with ``state_dict()`` -> JSON-able dict and ``load_state_dict(d)``, checkpointed."""
+        for k, m in enumerate(self.meshes):
+            self.components[f"mesh:{m.name or k}"] = _MeshPosition(m)
         self.user_skin = skin
         self.fixed_dt = dt
         self.tcoll_ratio = float(tcoll_ratio)
@@ -114,7 +145,13 @@ class Simulation:
         self.pp_table, self.pw_table = contacts.tables(self.materials)
         self.wall_rows = np.array([w.row(contacts.wall_material_index(w.material))
                                    for w in self.walls]).reshape(len(self.walls), WALL_ROW)
-        self.state = ParticleState(core_schema(), 0, dims={"n_walls": len(self.walls)})
+        schema = core_schema()
+        if self.meshes:
+            schema.register(MESH_HISTORY_FIELD)
+        self.state = ParticleState(schema, 0, dims={"n_walls": len(self.walls),
+                                                    "n_mesh_slots": MESH_SLOTS * len(self.meshes)})
+        self._mesh_history_next = np.zeros((0, MESH_SLOTS * len(self.meshes), 4))
+        self._mesh_stats = np.zeros((self.threads, MESH_N_STATS))
         self.neighbors = NeighborList(skin if skin is not None else 1.0)
         self.time = 0.0
         self.step_count = 0
@@ -133,10 +170,7 @@ class Simulation:
         self.removed_mass = 0.0
         """Particles (and their mass [kg]) ever added and removed: the mass balance is
         ``state.n == added_count - removed_count``."""
-        self.components: dict = {}
         self._expected_radii: dict[int, list[float]] = {}
-        """Named run-time components with state (sources, outlets): objects with
-        ``state_dict()`` -> JSON-able dict and ``load_state_dict(d)``, saved in checkpoints."""
         self.integrator = None
         self.reorderer = None
         """The spatial-reordering hook installed by :func:`grainflow.ordering.install`, if any."""
@@ -210,6 +244,8 @@ class Simulation:
         n = self.state.n
         self._pair_buffer = np.zeros((self.threads, n, 6))
         self._wall_history_next = np.zeros((n, len(self.walls), 3))
+        if self.meshes:
+            self._mesh_history_next = np.full((n, MESH_SLOTS * len(self.meshes), 4), -1.0)
 
     # -- time step -------------------------------------------------------------------------
     @property
@@ -243,7 +279,7 @@ class Simulation:
             vmax = float(np.sqrt((st.v ** 2).sum(1)).max()) if st.n else 0.0
             speed = max(2.0 * vmax, 1.0)
         return self.contacts.collision_times(self.materials, min_mass, min_radius, speed,
-                                             with_walls=bool(self.walls))
+                                             with_walls=bool(self.walls or self.meshes))
 
     @property
     def dt(self) -> float:
@@ -322,6 +358,7 @@ class Simulation:
         particle_forces(st.n, self.threads, x, v, omega, st.radius, st.mass, st.type,
                         self.pw_table, self.contacts.model, self.wall_rows, wall_in, wall_out,
                         self.gravity, dt, self._pair_buffer, force, torque, stats)
+        self._merge_mesh_stats(stats)
         self.force_evaluations += 1
         return stats
 
@@ -332,7 +369,52 @@ class Simulation:
         pair_forces(nl.chunk_bounds, x, v, omega, st.radius, st.mass, st.type, self.pp_table,
                     self.contacts.model, nl.shifts, nl.partners, nl.images, nl.count,
                     history_in, history_out, dt, self._pair_buffer, self._stats)
+        if self.meshes:
+            self._mesh_pass(dt, x, v, omega)
         return self._stats
+
+    def _mesh_pass(self, dt, x, v, omega) -> None:
+        """Mesh-wall contacts added into the first pair buffer (so the particle pass sums
+        them), springs from the committed ``mesh_history`` into the scratch copy."""
+        st = self.state
+        if st.n == 0:
+            return
+        cell = float(st.radius.max())
+        hist_in = st.arrays["mesh_history"]
+        self._mesh_stats[:] = 0.0
+        part = np.zeros((self.threads, MESH_N_STATS))
+        for m, mesh in enumerate(self.meshes):
+            arrays = mesh.kernel_arrays(max(cell, getattr(mesh, "_cell_size", None) or 0.0))
+            sl = slice(m * MESH_SLOTS, (m + 1) * MESH_SLOTS)
+            mesh_forces(st.n, self.threads, x, v, omega, st.radius, st.mass, st.type,
+                        self.pw_table, self.contacts.model,
+                        self.contacts.wall_material_index(mesh.material),
+                        np.asarray(mesh.velocity, dtype=np.float64), *arrays, hist_in[:, sl],
+                        self._mesh_history_next[:, sl], dt, self._pair_buffer[0], part)
+            s = self._mesh_stats
+            s[:, MESH_STAT_CONTACTS] += part[:, MESH_STAT_CONTACTS]
+            s[:, MESH_STAT_ENERGY] += part[:, MESH_STAT_ENERGY]
+            s[:, MESH_STAT_OVERFLOW] += part[:, MESH_STAT_OVERFLOW]
+            s[:, MESH_STAT_MAX_OVERLAP] = np.maximum(s[:, MESH_STAT_MAX_OVERLAP],
+                                                     part[:, MESH_STAT_MAX_OVERLAP])
+
+    def _merge_mesh_stats(self, stats: np.ndarray) -> None:
+        """Add the mesh pass's contacts, overlap and energy to the force statistics; raise if a
+        particle had more simultaneous mesh contacts than it has slots."""
+        if not self.meshes:
+            return
+        s = self._mesh_stats
+        stats[:, STAT_WALL_CONTACTS] += s[:, MESH_STAT_CONTACTS]
+        stats[:, STAT_ENERGY] += s[:, MESH_STAT_ENERGY]
+        stats[:, STAT_MAX_OVERLAP] = np.maximum(stats[:, STAT_MAX_OVERLAP],
+                                                s[:, MESH_STAT_MAX_OVERLAP])
+        if s[:, MESH_STAT_OVERFLOW].sum() > 0:
+            raise SimulationError(
+                f"{int(s[:, MESH_STAT_OVERFLOW].sum())} mesh contacts beyond the {MESH_SLOTS} "
+                f"slots per particle and mesh at t = {self.time:.6g} s (step "
+                f"{self.step_count}): a particle touches more than {MESH_SLOTS} mesh features "
+                f"at once (a mesh much finer than the particles, or a deep overlap). "
+                f"Coarsen the mesh or reduce dt.")
 
     def commit_springs(self) -> None:
         """Make the springs of the last force evaluation current (after an accepted step)."""
@@ -340,12 +422,18 @@ class Simulation:
         st = self.state
         st.arrays["wall_history"], self._wall_history_next = (self._wall_history_next,
                                                               st.arrays["wall_history"])
+        if self.meshes:
+            st.arrays["mesh_history"], self._mesh_history_next = (self._mesh_history_next,
+                                                                  st.arrays["mesh_history"])
 
     def _advance_walls(self, dt: float) -> None:
         for k, w in enumerate(self.walls):
             if any(w.velocity):
                 w.point = tuple(np.asarray(w.point) + dt * np.asarray(w.velocity))
                 self.wall_rows[k, 0:3] = w.point
+        for m in self.meshes:
+            if any(m.velocity):
+                m.translate(dt * np.asarray(m.velocity))
 
     def step(self, dt: float | None = None) -> None:
         """Advance by one symplectic Euler step of ``dt`` [s] (default :attr:`dt`), or by one
@@ -371,6 +459,7 @@ class Simulation:
                                      self._pair_buffer, st.force, st.torque, stats, nl.x_ref,
                                      self.domain.lo_array, self.domain.hi_array,
                                      self.domain.periodic_array)
+        self._merge_mesh_stats(stats)
         self.force_evaluations += 1
         self.commit_springs()
         self._advance_walls(dt)

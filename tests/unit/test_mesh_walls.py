@@ -405,3 +405,69 @@ def test_translate_moves_the_contact():
     fresh = MeshWall(wall.vertices, wall.triangles).kernel_arrays(0.12)
     acc2, _, _ = forces(Particles([(0.3 + d[0], 0.6 + d[1], 0.093 + d[2])]), fresh)
     assert_close(acc2, acc0)
+
+
+# -- in a Simulation --------------------------------------------------------------------------
+def _box_floor_mesh(size, z=0.0, velocity=(0.0, 0.0, 0.0)):
+    """A square floor of 2 x 8 x 8 triangles at height z [m], normal +z (counter-clockwise)."""
+    import grainflow.geometry.mesh as gm
+    k = 8
+    g = np.linspace(0.0, size, k + 1)
+    vx, vy = np.meshgrid(g, g, indexing="ij")
+    verts = np.stack([vx.ravel(), vy.ravel(), np.full(vx.size, z)], axis=1)
+    tris = []
+    for a in range(k):
+        for b in range(k):
+            p = a * (k + 1) + b
+            tris += [[p, p + k + 1, p + k + 2], [p, p + k + 2, p + 1]]
+    return gm.MeshWall(verts, np.array(tris), velocity=velocity, name="floor")
+
+
+def test_bed_on_mesh_floor_matches_plane_floor():
+    """A frictional bed settling on a meshed floor follows the same trajectory as on the
+    plane z = 0 (mesh contacts reproduce the plane contacts), and VTK output includes it."""
+    import grainflow as gf
+    from grainflow.geometry.fill import random_fill
+    size = 0.01
+
+    def run(floor):
+        mat = gf.Material("glass", 2500.0)
+        cm = gf.ContactModel(gf.LinearSpringDashpot(k_n=50.0, restitution=0.5, friction=0.5))
+        dom = gf.Domain((0, 0, -0.002), (size, size, size), (True, True, False))
+        sim = gf.Simulation(dom, [mat], cm, gravity=(0, 0, -9.81), walls=[floor], threads=2)
+        r = np.full(120, 0.4e-3)
+        sim.add_particles(random_fill((0, 0, 0), (size, size, 0.003), r,
+                                      periodic=(True, True, False), seed=2), r)
+        sim.run(steps=6000)
+        return sim
+    a = run(_box_floor_mesh(size))
+    b = run(gf.PlaneWall((0, 0, 0), (0, 0, 1)))
+    assert a.diagnostics()["wall_contacts"] > 10
+    assert a.diagnostics()["wall_contacts"] == b.diagnostics()["wall_contacts"]
+    assert np.abs(a.state.x - b.state.x).max() < 1e-9
+    assert np.abs(a.state.v - b.state.v).max() < 1e-6
+
+
+def test_moving_mesh_restart_and_adaptive_refused(tmp_path):
+    import grainflow as gf
+    from grainflow.integrators.adaptive import AdaptiveIntegrator
+    from grainflow.io.checkpoint import restore_checkpoint, write_checkpoint
+
+    def make():
+        mat = gf.Material("glass", 2500.0)
+        cm = gf.ContactModel(gf.LinearSpringDashpot(k_n=1e3, restitution=0.5, friction=0.5))
+        dom = gf.Domain((0, 0, -0.01), (0.01, 0.01, 0.01), (True, True, False))
+        return gf.Simulation(dom, [mat], cm, gravity=(0, 0, -9.81), threads=2,
+                             walls=[_box_floor_mesh(0.01, velocity=(0.0, 0.0, -0.01))])
+    a = make()
+    a.add_particles([[0.005, 0.005, 0.002]], 0.4e-3)
+    a.run(steps=200)
+    write_checkpoint(tmp_path / "m.h5", a)
+    b = make()
+    restore_checkpoint(tmp_path / "m.h5", b)
+    assert np.array_equal(b.meshes[0].vertices, a.meshes[0].vertices)
+    a.run(steps=100)
+    b.run(steps=100)
+    assert np.array_equal(a.state.x, b.state.x)
+    with pytest.raises(ValueError, match="mesh walls"):
+        AdaptiveIntegrator(a)

@@ -233,6 +233,10 @@ class MeshWall:
         """(points (nv, 3) [m], triangles (nt, 3) int64) for VTK output (copies)."""
         return self.vertices.copy(), self.triangles.copy()
 
+    def surface(self, lo=None, hi=None) -> tuple[np.ndarray, np.ndarray]:
+        """Same as :meth:`surface_mesh` (the walls' common output interface)."""
+        return self.surface_mesh()
+
     def translate(self, displacement) -> None:
         """Move the mesh rigidly by ``displacement`` (3,) [m]: vertices, and in place the
         cached kernel arrays (triangle corners and grid origin; the cell lists stay valid)."""

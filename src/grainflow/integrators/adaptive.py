@@ -227,6 +227,10 @@ class AdaptiveIntegrator:
                  dt_max: float | None = None, dt_min_tcoll: float = 1.0e4,
                  dt_max_tcoll: float = 5.0, skin_fraction: float = 0.25,
                  reuse_force: bool = True, spring_order: int = 2):
+        if getattr(sim, "meshes", None):
+            raise ValueError("scheme 'adaptive' does not support triangle-mesh walls yet (their "
+                             "keyed contact slots are not extrapolated by the corrector); use "
+                             "scheme 'euler', or analytic walls (plane, cylinder, cone, disk)")
         if norm not in NORMS:
             raise ValueError(f"norm: expected one of {NORMS}, got {norm!r}")
         if spring_order not in (1, 2):

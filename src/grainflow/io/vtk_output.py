@@ -185,7 +185,8 @@ class VtkWriter:
         self.entries: list[tuple[float, str]] = []
         self.wall_entries: list[tuple[float, str]] = []
         self.frame = 0
-        self._moving_walls = any(any(w.velocity) for w in sim.walls)
+        self._all_walls = list(sim.walls) + list(getattr(sim, 'meshes', []))
+        self._moving_walls = any(any(w.velocity) for w in self._all_walls)
         if append and os.path.exists(self.pvd_path):
             tol = 1e-12 * max(1.0, abs(sim.time))
             self.entries = [e for e in read_pvd(self.pvd_path) if e[0] <= sim.time + tol]
@@ -193,9 +194,9 @@ class VtkWriter:
                 self.wall_entries = [e for e in read_pvd(self.walls_pvd_path)
                                      if e[0] <= sim.time + tol]
             self.frame = 1 + max((self._frame_of(name) for _, name in self.entries), default=-1)
-        if sim.walls:
+        if self._all_walls:
             _atomic_write_mesh(self.walls_path,
-                               walls_mesh(sim.walls, sim.domain.lo, sim.domain.hi))
+                               walls_mesh(self._all_walls, sim.domain.lo, sim.domain.hi))
 
     @staticmethod
     def _frame_of(name: str) -> int:
@@ -225,10 +226,10 @@ class VtkWriter:
         _atomic_write_mesh(path, self.particle_mesh(sim))
         self.entries.append((float(sim.time), name))
         write_pvd(self.pvd_path, self.entries)
-        if self._moving_walls and sim.walls:
+        if self._moving_walls:
             wname = f"walls_{self.frame:06d}.vtu"
             _atomic_write_mesh(os.path.join(self.directory, wname),
-                               walls_mesh(sim.walls, sim.domain.lo, sim.domain.hi))
+                               walls_mesh(self._all_walls, sim.domain.lo, sim.domain.hi))
             self.wall_entries.append((float(sim.time), wname))
             write_pvd(self.walls_pvd_path, self.wall_entries)
         self.frame += 1
