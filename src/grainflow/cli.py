@@ -131,6 +131,12 @@ class _Runner:
         self.last_written["monitors"] = sim.time
         self._every("monitors", mon.write, o.monitor_every or self.case.time.end_time / 100)
         self.files.append(self.monitor_path)
+        from .geometry.outlets import Outlet
+        for comp in sim.components.values():
+            if isinstance(comp, Outlet):
+                path = self.out / f"outlet_{comp.name}.csv"
+                comp.start_csv(str(path), append=self.restarted)
+                self.files.append(path)
         self.vtk = None
         if o.vtk_every is not None:
             from .io.vtk_output import VtkWriter

@@ -426,10 +426,26 @@ class Simulation:
             st.arrays["mesh_history"], self._mesh_history_next = (self._mesh_history_next,
                                                                   st.arrays["mesh_history"])
 
-    def _advance_walls(self, dt: float) -> None:
+    def sync_wall_velocities(self) -> None:
+        """Set each moving wall's kernel velocity for the coming step: its ``velocity`` once
+        ``time`` >= its ``motion_start``, zero before (a gate that opens at a set time)."""
+        tol = 1e-12 * max(1.0, abs(self.time))
+        revolved_moving = False
         for k, w in enumerate(self.walls):
             if any(w.velocity):
-                w.point = tuple(np.asarray(w.point) + dt * np.asarray(w.velocity))
+                active = self.time >= getattr(w, "motion_start", 0.0) - tol
+                self.wall_rows[k, 6:9] = w.velocity if active else (0.0, 0.0, 0.0)
+                revolved_moving |= active and isinstance(w, RevolvedWall)
+        if revolved_moving:          # joints of moving surfaces of revolution may open
+            mark_joined_rims(self.walls)
+            for k, w in enumerate(self.walls):
+                if isinstance(w, RevolvedWall):
+                    self.wall_rows[k, 15] = w.row(0)[15]
+
+    def _advance_walls(self, dt: float) -> None:
+        for k, w in enumerate(self.walls):
+            if self.wall_rows[k, 6:9].any():
+                w.point = tuple(np.asarray(w.point) + dt * self.wall_rows[k, 6:9])
                 self.wall_rows[k, 0:3] = w.point
         for m in self.meshes:
             if any(m.velocity):
@@ -447,6 +463,7 @@ class Simulation:
         dt = self.dt if dt is None else float(dt)
         st = self.state
         self._run_hooks("pre_force")
+        self.sync_wall_velocities()
         self.ensure_neighbors(known_valid=self._list_still_valid)
         # forces at x^n (pair pass, then per particle: sum, walls, gravity) fused with the
         # Euler update and the scan; same arithmetic as compute_forces + euler_particle

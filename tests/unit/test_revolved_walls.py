@@ -137,12 +137,17 @@ def test_disk_face_and_orifice_rim():
     assert _contact(wall.row(0), np.array([0.0, 0.0, 0.0]), VEL, SPIN, HIST)[0] == 0.0
 
 
-def test_particle_pushed_through_is_pushed_back():
-    wall = RevolvedWall.cylinder((0, 0, 0), (0, 0, 1), 5e-3, 0.02)
-    centre = np.array([5e-3 + 0.2 * RADIUS, 0.0, 0.01])      # centre beyond the surface
-    got = _contact(wall.row(0), centre, (0, 0, 0), (0, 0, 0), (0, 0, 0))
-    assert got[0] == pytest.approx(1.2 * RADIUS, rel=1e-12)
-    assert got[1] < 0.0                                       # force towards the axis
+def test_thin_shell_is_solid_from_both_sides():
+    """A particle under an orifice plate (it has left through the hole) is pushed down, away
+    from the plate, by the same contact as from above."""
+    plate = RevolvedWall.disk((0, 0, 0), (0, 0, 1), 0.02, 3e-3)
+    above = _contact(plate.row(0), np.array([6e-3, 0.0, 0.8 * RADIUS]), (0, 0, 0), (0, 0, 0),
+                     (0, 0, 0))
+    below = _contact(plate.row(0), np.array([6e-3, 0.0, -0.8 * RADIUS]), (0, 0, 0), (0, 0, 0),
+                     (0, 0, 0))
+    assert above[0] == pytest.approx(0.2 * RADIUS, rel=1e-12) and above[3] > 0.0
+    assert below[0] == pytest.approx(0.2 * RADIUS, rel=1e-12)
+    assert below[3] == pytest.approx(-above[3], rel=1e-12)
 
 
 def test_numpy_overlap_twin_matches_kernel():
@@ -217,3 +222,24 @@ def test_moving_plane_piston_pushes_particle():
     # the piston has moved 1 cm and carries the particle on its face
     assert sim.walls[0].point[2] == pytest.approx(-0.01, abs=1e-9 + 0.05 * sim.dt)
     assert sim.state.x[0, 2] > -0.01 + 0.9 * RADIUS
+
+
+def test_gate_closes_orifice_then_opens_at_motion_start():
+    """A disk gate filling the orifice of an annulus (a flat joint: no rim edge, so a particle
+    on the seam feels one contact) drops away from motion_start on; the rim is an edge again
+    and the particle falls through."""
+    z = (0.0, 0.0, 1.0)
+    plate = RevolvedWall.disk((0, 0, 0), z, 0.02, 3e-3)
+    gate = RevolvedWall.disk((0, 0, 0), z, 3e-3, velocity=(0.0, 0.0, -0.5), motion_start=0.05)
+    sim = _sim([plate, gate], (0.0, 0.0, -9.81))
+    sim.add_particles([[3e-3, 0.0, RADIUS + 1e-4], [0.0, 0.0, RADIUS + 1e-4]], RADIUS)
+    assert plate.rim_edges == (False, True) and gate.rim_edges == (True, False)
+    sim.run(time=0.04)
+    m = sim.state.mass[0]
+    # both rest at depth m g / k_n; the one on the seam does not feel a double force
+    assert np.allclose(sim.state.x[:, 2], RADIUS - m * 9.81 / 1.0e4, rtol=0, atol=1e-3 * RADIUS)
+    assert gate.point == (0.0, 0.0, 0.0)
+    sim.run(time=0.06)
+    assert plate.rim_edges == (True, True)
+    assert gate.point[2] < -0.004
+    assert sim.state.x[1, 2] < -RADIUS                # the centre one fell through the hole

@@ -254,7 +254,50 @@ def plot_hcs(res: CaseResult, out_dir: Path) -> list[Path]:
     return [_save(fig, out_dir / "hcs_cooling.png")]
 
 
-PLOTTERS = {"binary": plot_binary, "oblique": plot_oblique, "hcs": plot_hcs}
+def plot_hopper(res: CaseResult, out_dir: Path) -> list[Path]:
+    """hopper_discharge.png: discharged mass against time per orifice (left) and the
+    Beverloo plot W^(2/5) against D0 with the correlation at C = 0.58, k = 1.4 (right)."""
+    orifices = res.info.get("orifices")
+    curves = {k: c for k, c in res.curves.items() if isinstance(c, dict) and "mass_kg" in c}
+    if not orifices or not curves:
+        return []
+    fig = _figure((12, 5))
+    left, right = fig.subplots(1, 2)
+    window = res.info.get("window_tau")
+    tau = res.info.get("tau_s", 1.0)
+    for k, (key, c) in enumerate(curves.items()):
+        left.plot(np.asarray(c["t_s"]) / tau, 1e3 * np.asarray(c["mass_kg"]), "-",
+                  color=f"C{k}", label=key)
+    if window:
+        left.axvspan(window[0], window[1], color="0.9", zorder=0, label="fit window")
+    left.set_xlabel("t / tau [-] (tau = sqrt(d / g))")
+    left.set_ylabel("discharged mass [g]")
+    left.legend(fontsize="x-small", loc="best")
+    d0 = np.array([o["orifice_m"] for o in orifices]) * 1e3
+    w = np.array([o["discharge_rate_kg_s"] for o in orifices])
+    wb = np.array([o["beverloo_kg_s"] for o in orifices])
+    right.plot(d0, w ** 0.4, "o", label="grainflow")
+    grid = np.linspace(0.0, d0.max() * 1.1, 50)
+    # the correlation is a straight line in W^(2/5): through the Beverloo points
+    slope, intercept = np.polyfit(d0, wb ** 0.4, 1)
+    right.plot(grid, np.maximum(slope * grid + intercept, 0.0), "-", color="k",
+               label="Beverloo C = 0.58, k = 1.4")
+    fit = np.polyfit(d0, w ** 0.4, 1)
+    right.plot(grid, np.maximum(np.polyval(fit, grid), 0.0), "--", color="C0",
+               label=f"fit: C = {res.info.get('fitted_C', float('nan')):.3f}, "
+                     f"k = {res.info.get('fitted_k', float('nan')):.2f}")
+    right.set_xlabel("orifice diameter D0 [mm]")
+    right.set_ylabel("W^(2/5) [(kg/s)^(2/5)]")
+    right.legend(fontsize="x-small", loc="best")
+    for ax in (left, right):
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(f"silo discharge, {res.info.get('particles', '?')} spheres, rho_b = "
+                 f"{res.info.get('bulk_density_kg_m3', float('nan')):.0f} kg/m^3 (measured)")
+    return [_save(fig, out_dir / "hopper_discharge.png")]
+
+
+PLOTTERS = {"binary": plot_binary, "oblique": plot_oblique, "hcs": plot_hcs,
+            "hopper": plot_hopper}
 
 
 # -- extra tables ------------------------------------------------------------------------------

@@ -50,10 +50,25 @@ class Outlet:
     def attach(self, sim) -> "Outlet":
         sim.add_hook(self.apply, "post_step")
         sim.components[f"outlet:{self.name}"] = self
-        if self.csv_path is not None and not os.path.exists(self.csv_path):
-            with open(self.csv_path, "w") as fh:
-                fh.write("time,count,mass,removed_count,removed_mass\n")
+        if self.csv_path is not None:
+            self.start_csv(self.csv_path, append=os.path.exists(self.csv_path))
         return self
+
+    def start_csv(self, path: str, append: bool = False) -> None:
+        """Record the removal events in ``path`` from now on (``append``: continue a file of
+        a run being restarted, dropping rows after the restart time)."""
+        self.csv_path = path
+        if append and os.path.exists(path):
+            t_now = self.times[-1] if self.times else -np.inf
+            with open(path) as fh:
+                lines = fh.readlines()
+            keep = [lines[0]] + [ln for ln in lines[1:]
+                                 if ln.strip() and float(ln.split(",")[0]) <= t_now]
+            with open(path, "w") as fh:
+                fh.writelines(keep)
+            return
+        with open(path, "w") as fh:
+            fh.write("time,count,mass,removed_count,removed_mass\n")
 
     def selects(self, x: np.ndarray) -> np.ndarray:
         """True where a particle centre at ``x`` (n, 3) [m] is in the outlet."""

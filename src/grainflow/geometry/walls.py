@@ -10,10 +10,11 @@ t the coordinate along the unit axis from ``point`` and rho the distance from th
 round the axis: (t0, r0) -> (t1, r1). A cylinder has r0 = r1, a cone/frustum r0 != r1 (a full
 cone when one radius is 0), a disk or annulus t0 = t1. The side that holds the particles (the
 "inner" side) is to the left of the segment direction, i.e. along (r1 - r0, -(t1 - t0)):
-towards the axis for a cylinder, above a disk whose segment runs outwards. Where the
-particle's closest point is in the segment interior the contact is the one-sided plane-like
-contact (a particle pushed past the surface is pushed back, not through); beyond either end it
-is an edge contact with the rim circle (an orifice edge). Rims shared with another wall of the
+towards the axis for a cylinder, above a disk whose segment runs outwards; it decides which
+rim joints are concave. The surface is a thin shell, solid from both sides (particles leaving
+an orifice may pass under the plate or outside the funnel): where the particle's closest point
+is in the segment interior the contact is the plane-like contact with the tangent plane;
+beyond either end it is an edge contact with the rim circle (an orifice edge). Rims shared with another wall of the
 same axis where the two surfaces meet concavely (a cone under a cylinder, a silo bottom plate
 inside a cylinder) are not edges: :func:`mark_joined_rims` switches them off so a particle in
 the corner feels only the two faces.
@@ -46,14 +47,16 @@ def _unit(vec, what: str) -> tuple[float, float, float]:
 @dataclass
 class PlaneWall:
     """Plane through ``point`` [m] with ``normal`` pointing into the domain (normalised here).
-    ``velocity`` [m/s] moves the wall rigidly (the point advances each step); ``material`` names
-    a wall material of the contact model."""
+    ``velocity`` [m/s] moves the wall rigidly from ``motion_start`` [s] on (the point advances
+    each step); ``material`` names a wall material of the contact model."""
 
     point: tuple[float, float, float]
     normal: tuple[float, float, float]
     material: str = "wall"
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     name: str = ""
+    motion_start: float = 0.0
+    """Time [s] from which the wall moves with ``velocity`` (before it, it is at rest)."""
 
     def __post_init__(self):
         self.normal = _unit(self.normal, "normal")
@@ -99,6 +102,8 @@ class RevolvedWall:
     name: str = ""
     shape: str = "revolved"
     rim_edges: tuple[bool, bool] = (True, True)
+    motion_start: float = 0.0
+    """Time [s] from which the wall moves with ``velocity`` (before it, it is at rest)."""
 
     def __post_init__(self):
         self.axis = _unit(self.axis, "axis")
@@ -177,7 +182,7 @@ class RevolvedWall:
         gt = t - (self.t0 + sc * st)
         gr = rho - (self.r0 + sc * sr)
         length = math.sqrt(length2)
-        face = (sr * gt - st * gr) / length
+        face = np.abs(sr * gt - st * gr) / length
         rim = np.sqrt(gt * gt + gr * gr)
         out = np.where((s >= 0) & (s <= 1), radius - face, radius - rim)
         out = np.where((s < 0) & (not self.rim_edges[0]), -np.inf, out)
@@ -207,10 +212,14 @@ class RevolvedWall:
 
 
 def mark_joined_rims(walls, tol: float = 1e-9) -> None:
-    """Switch off the rim edge of every revolved wall whose rim coincides with a rim of another
-    revolved wall on the same axis line where the two surfaces meet concavely (seen from the
-    particles' side). ``tol`` is relative to the walls' size."""
+    """Set the rim flags of every revolved wall: a rim is an edge unless it coincides with a
+    rim of another revolved wall on the same axis line where the two surfaces meet concavely
+    or flat (seen from the particles' side), so that the neighbouring face covers it (a gate
+    disk filling an orifice, a cone under a cylinder). ``tol`` is relative to the walls'
+    size. Re-evaluated every step while a revolved wall moves."""
     rev = [w for w in walls if isinstance(w, RevolvedWall)]
+    for w in rev:
+        w.rim_edges = (True, True)
     scale = max([max(abs(w.t1 - w.t0), w.r0, w.r1) for w in rev] + [1e-300])
     for a in rev:
         flags = list(a.rim_edges)
@@ -230,7 +239,7 @@ def mark_joined_rims(walls, tol: float = 1e-9) -> None:
                     joint_r = (a.r0, a.r1)[end]
                     inner = ((a.r1 - a.r0) * (far_t - joint_t)
                              - (a.t1 - a.t0) * (far_r - joint_r))
-                    if inner > tol * scale * scale:
+                    if inner > -tol * scale * scale:     # concave or flat: not an edge
                         flags[end] = False
         a.rim_edges = tuple(flags)
 

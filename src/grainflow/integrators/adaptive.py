@@ -448,9 +448,9 @@ class AdaptiveIntegrator:
                             self.wh_in)
         # walls at t + dt for the corrector force
         wall_rows0 = sim.wall_rows.copy()
-        for k, w in enumerate(sim.walls):
-            if any(w.velocity):
-                sim.wall_rows[k, 0:3] = wall_rows0[k, 0:3] + dt * np.asarray(w.velocity)
+        for k in range(len(sim.walls)):
+            if wall_rows0[k, 6:9].any():
+                sim.wall_rows[k, 0:3] = wall_rows0[k, 0:3] + dt * wall_rows0[k, 6:9]
         try:
             stats = self._evaluate(s, self.xs, self.vs, self.ws, self.fs, self.ts,
                                    self.h_in, self.wh_in, nl.history_next,
@@ -474,6 +474,7 @@ class AdaptiveIntegrator:
         ``dt_limit`` [s] caps this step only (e.g. to land on an output time)."""
         sim = self.sim
         sim._run_hooks("pre_force")
+        sim.sync_wall_velocities()
         self.prepare()
         ctrl = self.controller
         dt = min(self.dt, self.dt_max_now())

@@ -316,9 +316,30 @@ def _contact_model(case: Case, materials: list):
 
 
 def _walls(case: Case):
-    from ..geometry.walls import PlaneWall, box_walls
-    walls = [PlaneWall(tuple(w.point), tuple(w.normal), w.material, tuple(w.velocity),
-                       name=f"walls[{k}]") for k, w in enumerate(case.walls)]
+    from ..geometry.mesh import MeshWall
+    from ..geometry.walls import PlaneWall, RevolvedWall, box_walls
+    walls = []
+    for k, w in enumerate(case.walls):
+        kw = dict(material=w.material, velocity=tuple(w.velocity), name=f"walls[{k}]")
+        if w.type != "mesh":
+            kw["motion_start"] = w.motion_start
+        if w.type == "plane":
+            walls.append(PlaneWall(tuple(w.point), tuple(w.normal), **kw))
+        elif w.type == "cylinder":
+            walls.append(RevolvedWall.cylinder(tuple(w.base), tuple(w.axis), w.radius, w.length,
+                                               **kw))
+        elif w.type == "cone":
+            walls.append(RevolvedWall.cone(tuple(w.base), tuple(w.axis), w.radius_base,
+                                           w.radius_top, w.length, **kw))
+        elif w.type == "disk":
+            walls.append(RevolvedWall.disk(tuple(w.center), tuple(w.normal), w.radius,
+                                           w.hole_radius, **kw))
+        else:
+            try:
+                walls.append(MeshWall.from_stl(w.path, scale=w.scale, **kw))
+            except ValueError as exc:
+                raise CaseError([f"{case.source_path or '<case>'}: walls[{k}].path: {exc}"]) \
+                    from None
     if case.box_walls is not None:
         axes = case.box_walls.axes
         if axes is None:
@@ -327,6 +348,27 @@ def _walls(case: Case):
             idx = [AXES.index(a) for a in axes]
         walls += box_walls(case.domain.lo, case.domain.hi, idx, case.box_walls.material)
     return walls
+
+
+def _cylinder_region(spec):
+    from ..geometry.regions import CylinderRegion
+    return CylinderRegion(tuple(spec.base), tuple(spec.axis), spec.radius, spec.length)
+
+
+def _inlets_and_outlets(sim, case: Case) -> None:
+    from ..geometry.outlets import Outlet
+    from ..geometry.regions import BoxRegion
+    from ..geometry.sources import PourSource
+    for k, s in enumerate(case.inlets):
+        region = (BoxRegion(tuple(s.region.lo), tuple(s.region.hi)) if s.region is not None
+                  else _cylinder_region(s.cylinder))
+        PourSource(s.name, region, s.rate, radius=s.radius, radius_min=s.radius_min,
+                   radius_max=s.radius_max, material=s.material, velocity=tuple(s.velocity),
+                   start=s.start, stop=s.stop, count=s.count, interval=s.interval,
+                   seed=s.seed).attach(sim)
+    for o in case.outlets:
+        region = None if o.region is None else BoxRegion(tuple(o.region.lo), tuple(o.region.hi))
+        Outlet(o.name, point=o.point, normal=o.normal, region=region).attach(sim)
 
 
 def _region(src, case: Case):
@@ -367,11 +409,15 @@ def source_particles(src, case: Case, where: str, density: float):
     lo, hi = _region(src, case)
     v_file = None
     if isinstance(src, LatticeSource):
-        from ..geometry.fill import cubic_lattice
-        x = cubic_lattice(lo, hi, src.spacing, src.radius)
+        from ..geometry.regions import BoxRegion, lattice_in_region
+        x = lattice_in_region(BoxRegion(tuple(lo), tuple(hi)), src.radius,
+                              solid_fraction=src.solid_fraction, spacing=src.spacing)
+        if src.cylinder is not None:
+            x = x[_cylinder_region(src.cylinder).contains(x, src.radius)]
         r = np.full(x.shape[0], src.radius)
         if x.shape[0] == 0:
             raise CaseError([f"{where}: the lattice region {lo.tolist()} .. {hi.tolist()} m "
+                             f"{'and cylinder ' if src.cylinder is not None else ''}"
                              f"holds no sphere of radius {src.radius} m"])
     elif isinstance(src, RandomSource):
         from ..geometry.fill import random_fill
@@ -453,6 +499,7 @@ def build_simulation(case: Case, threads: int | None = None, particles: bool = T
         sim.integrator = AdaptiveIntegrator(sim, tol=t.tolerance or 1e-3,
                                             norm=t.norm or "absolute", dt_min=t.dt_min,
                                             dt_max=t.dt_max)
+    _inlets_and_outlets(sim, case)
     if not particles:
         return sim
     for k, src in enumerate(case.particles):

@@ -200,26 +200,123 @@ class ContactsSpec(_Model):
 
 
 # -- walls ---------------------------------------------------------------------------------
-class PlaneWallSpec(_Model):
-    """[[walls]]: an infinite plane wall."""
+_WALL_MATERIAL = Field(default="wall", description="Wall material: 'wall' (built in: rigid "
+                      "for lsd, E = 200 GPa, nu = 0.3 for hertz_mindlin) or a name from "
+                      "[materials]. Default: 'wall'.")
+_WALL_VELOCITY = Field(default=[0.0, 0.0, 0.0], description="Rigid translation velocity "
+                       "[m/s]; the wall advances every step. Default: [0, 0, 0].")
+_WALL_MOTION_START = Field(default=0.0, ge=0, description="Time [s] from which the wall moves "
+                           "with its velocity (a gate that slides open after the bed has "
+                           "settled); at rest before. Default: 0.")
 
-    type: Literal["plane"] = Field(description="Wall type; 'plane' is the only one so far. "
+
+def _nonzero_vector(v):
+    if not math.sqrt(sum(c * c for c in v)) > 0:
+        raise ValueError(f"must be a non-zero vector, got {v}")
+    return v
+
+
+NonZeroVec3 = Annotated[Vec3, AfterValidator(_nonzero_vector)]
+
+
+class PlaneWallSpec(_Model):
+    """[[walls]] type = "plane": an infinite plane wall."""
+
+    type: Literal["plane"] = Field(description="Wall type: plane, cylinder, cone, disk or mesh. "
                                                "Required.")
     point: Vec3 = Field(description="A point on the plane [m]. Required.")
-    normal: Vec3 = Field(description="Normal [-] pointing into the domain (normalised on "
-                                     "loading; must be non-zero). Required.")
-    material: str = Field(default="wall", description="Wall material: 'wall' (built in: rigid "
-                          "for lsd, E = 200 GPa, nu = 0.3 for hertz_mindlin) or a name from "
-                          "[materials]. Default: 'wall'.")
-    velocity: Vec3 = Field(default=[0.0, 0.0, 0.0], description="Rigid translation velocity "
-                           "[m/s]; the point advances every step. Default: [0, 0, 0].")
+    normal: NonZeroVec3 = Field(description="Normal [-] pointing into the domain (normalised "
+                                            "on loading; must be non-zero). Required.")
+    material: str = _WALL_MATERIAL
+    velocity: Vec3 = _WALL_VELOCITY
+    motion_start: float = _WALL_MOTION_START
 
-    @field_validator("normal")
+
+class CylinderWallSpec(_Model):
+    """[[walls]] type = "cylinder": the inner surface of a finite cylinder, open at both ends
+    (rims are edge contacts unless another wall joins them)."""
+
+    type: Literal["cylinder"] = Field(description="Wall type. Required.")
+    base: Vec3 = Field(description="Centre of the start circle [m]. Required.")
+    axis: NonZeroVec3 = Field(description="Axis direction [-] (normalised). Required.")
+    radius: Positive = Field(description="Radius [m], > 0. Required.")
+    length: Positive = Field(description="Length along the axis [m], > 0. Required.")
+    material: str = _WALL_MATERIAL
+    velocity: Vec3 = _WALL_VELOCITY
+    motion_start: float = _WALL_MOTION_START
+
+
+class ConeWallSpec(_Model):
+    """[[walls]] type = "cone": the inner surface of a cone or frustum (a hopper funnel)."""
+
+    type: Literal["cone"] = Field(description="Wall type. Required.")
+    base: Vec3 = Field(description="Centre of the start circle [m]. Required.")
+    axis: NonZeroVec3 = Field(description="Axis direction [-] (normalised). Required.")
+    radius_base: NonNegative = Field(description="Radius at base [m], >= 0. Required.")
+    radius_top: NonNegative = Field(description="Radius at base + length * axis [m], >= 0, "
+                                                "different from radius_base. Required.")
+    length: Positive = Field(description="Length along the axis [m], > 0. Required.")
+    material: str = _WALL_MATERIAL
+    velocity: Vec3 = _WALL_VELOCITY
+    motion_start: float = _WALL_MOTION_START
+
+    @model_validator(mode="after")
+    def _not_a_cylinder(self):
+        if self.radius_base == self.radius_top:
+            raise case_check(("radius_top",), f"equals radius_base = {self.radius_base:g} m: "
+                                              f"that is a cylinder; use type = 'cylinder'")
+        return self
+
+
+class DiskWallSpec(_Model):
+    """[[walls]] type = "disk": a flat disk, or an annulus with a central hole (a silo bottom
+    with a circular orifice; the hole's rim is an edge contact)."""
+
+    type: Literal["disk"] = Field(description="Wall type. Required.")
+    center: Vec3 = Field(description="Centre [m]. Required.")
+    normal: NonZeroVec3 = Field(description="Normal [-] towards the particles' side. Required.")
+    radius: Positive = Field(description="Outer radius [m], > 0. Required.")
+    hole_radius: NonNegative = Field(default=0.0, description="Radius of the central hole [m], "
+                                     ">= 0 and < radius. Default: 0 (no hole).")
+    material: str = _WALL_MATERIAL
+    velocity: Vec3 = _WALL_VELOCITY
+    motion_start: float = _WALL_MOTION_START
+
+    @model_validator(mode="after")
+    def _hole_inside(self):
+        if self.hole_radius >= self.radius:
+            raise case_check(("hole_radius",), f"must be < radius = {self.radius:g} m, got "
+                                               f"{self.hole_radius:g} m")
+        return self
+
+
+class MeshWallSpec(_Model):
+    """[[walls]] type = "mesh": a triangle mesh read from an STL file (binary or ASCII), with
+    face, edge and vertex contacts; both sides of each triangle are solid."""
+
+    type: Literal["mesh"] = Field(description="Wall type. Required.")
+    path: str = Field(description="STL file, relative to the case file's directory. Required.")
+    scale: Positive = Field(default=1.0, description="Factor applied to the STL coordinates "
+                            "to get metres [-] (e.g. 0.001 for a file in mm). Default: 1.")
+    material: str = _WALL_MATERIAL
+    velocity: Vec3 = _WALL_VELOCITY
+
+    @field_validator("path")
     @classmethod
-    def _nonzero(cls, v):
-        if not math.sqrt(sum(c * c for c in v)) > 0:
-            raise ValueError(f"must be a non-zero vector, got {v}")
-        return v
+    def _exists(cls, v: str, info: ValidationInfo) -> str:
+        base = (info.context or {}).get("base_dir")
+        p = Path(v).expanduser()
+        if not p.is_absolute() and base is not None:
+            p = Path(base) / p
+        if p.suffix.lower() != ".stl":
+            raise ValueError(f"must end in '.stl', got '{v}'")
+        if not p.is_file():
+            raise ValueError(f"file not found: '{p}'")
+        return str(p.resolve())
+
+
+WallSpec = Annotated[Union[PlaneWallSpec, CylinderWallSpec, ConeWallSpec, DiskWallSpec,
+                           MeshWallSpec], Field(discriminator="type")]
 
 
 class BoxWallsSpec(_Model):
@@ -254,6 +351,15 @@ class Region(_Model):
         return self
 
 
+class CylinderRegionSpec(_Model):
+    """A solid cylinder [m] (e.g. the inside of a silo), for sources and outlets."""
+
+    base: Vec3 = Field(description="Centre of the start circle [m]. Required.")
+    axis: NonZeroVec3 = Field(description="Axis direction [-] (normalised). Required.")
+    radius: Positive = Field(description="Radius [m], > 0. Required.")
+    length: Positive = Field(description="Length along the axis [m], > 0. Required.")
+
+
 class _Source(_Model):
     material: str | None = Field(default=None, description="Material name from [materials]. "
                                  "Default: the only material (required if there are several).")
@@ -271,13 +377,23 @@ class LatticeSource(_Source):
 
     kind: Literal["lattice"] = Field(description="Source kind. Required.")
     radius: Positive = Field(description="Particle radius [m], > 0. Required.")
-    spacing: Positive = Field(description="Lattice pitch [m], >= 2 radius. Required.")
+    spacing: Positive | None = Field(default=None, description="Lattice pitch [m], >= 2 "
+                                     "radius. Give spacing or solid_fraction.")
+    solid_fraction: Annotated[float, *_interval(0.0, math.pi / 6, True, False)] | None = Field(
+        default=None, description="Solid fraction of the lattice [-], in (0, pi/6]: pitch = "
+                                  "2 radius (pi / (6 solid_fraction))^(1/3). Give spacing or "
+                                  "solid_fraction.")
     region: Region | None = Field(default=None, description="Box filled by the lattice (spheres "
                                   "stay inside it). Default: the whole domain.")
+    cylinder: CylinderRegionSpec | None = Field(
+        default=None, description="Keep only the spheres wholly inside this cylinder (fill a "
+                                  "silo). Default: none.")
 
     @model_validator(mode="after")
     def _spacing_fits(self):
-        if self.spacing < 2 * self.radius:
+        if (self.spacing is None) == (self.solid_fraction is None):
+            raise case_check(("spacing",), "give exactly one of spacing or solid_fraction")
+        if self.spacing is not None and self.spacing < 2 * self.radius:
             raise case_check(("spacing",), f"must be >= the diameter 2 radius = "
                                            f"{2 * self.radius:g} m, got {self.spacing:g} m")
         return self
@@ -345,6 +461,78 @@ class FileSource(_Source):
 
 
 Source = Annotated[Union[LatticeSource, RandomSource, FileSource], Field(discriminator="kind")]
+
+
+# -- run-time sources and outlets -----------------------------------------------------------
+class PourInletSpec(_Model):
+    """[[inlets]] kind = "pour": insert particles at a rate into a region (a slab under the
+    lid of a silo), at random positions without overlaps; what finds no room is inserted
+    later."""
+
+    kind: Literal["pour"] = Field(description="Inlet kind. Required.")
+    name: str = Field(default="inlet", description="Name used in the monitors. Default: "
+                                                   "'inlet'.")
+    region: Region | None = Field(default=None, description="Box particles are inserted into. "
+                                  "Give region or cylinder.")
+    cylinder: CylinderRegionSpec | None = Field(default=None, description="Cylinder particles "
+                                                "are inserted into. Give region or cylinder.")
+    rate: Positive = Field(description="Insertion rate [particles/s], > 0. Required.")
+    radius: Positive | None = Field(default=None, description="Radius [m] of every particle. "
+                                    "Give radius, or radius_min and radius_max.")
+    radius_min: Positive | None = Field(default=None, description="Smallest radius [m] of a "
+                                        "uniform distribution. Default: none.")
+    radius_max: Positive | None = Field(default=None, description="Largest radius [m] of a "
+                                        "uniform distribution. Default: none.")
+    material: str | None = Field(default=None, description="Material name from [materials]. "
+                                 "Default: the only material.")
+    velocity: Vec3 = Field(default=[0.0, 0.0, 0.0], description="Initial velocity [m/s]. "
+                           "Default: [0, 0, 0].")
+    start: NonNegative = Field(default=0.0, description="Start time [s]. Default: 0.")
+    stop: Positive | None = Field(default=None, description="Stop time [s]. Default: never.")
+    count: Annotated[int, Field(gt=0)] | None = Field(default=None, description="Stop after "
+                                                      "this many particles [-]. Default: none.")
+    interval: Positive = Field(default=1e-3, description="Time between insertions [s]. "
+                               "Default: 1e-3.")
+    seed: int = Field(default=0, description="Random seed [-]. Default: 0.")
+
+    @model_validator(mode="after")
+    def _checks(self):
+        if (self.region is None) == (self.cylinder is None):
+            raise case_check(("region",), "give exactly one of region or cylinder")
+        dist = (self.radius_min is not None) or (self.radius_max is not None)
+        if (self.radius is None) == (not dist) or (dist and (self.radius_min is None
+                                                              or self.radius_max is None)):
+            raise case_check(("radius",), "give radius, or radius_min and radius_max")
+        if dist and self.radius_max < self.radius_min:
+            raise case_check(("radius_max",), f"must be >= radius_min = {self.radius_min:g} m")
+        if self.stop is not None and self.stop <= self.start:
+            raise case_check(("stop",), f"must be > start = {self.start:g} s")
+        return self
+
+
+class OutletSpec(_Model):
+    """[[outlets]]: removes the particles whose centre passes a plane (or enters a box), and
+    records removed count and mass against time (monitor columns and outlet_NAME.csv)."""
+
+    name: str = Field(default="outlet", description="Name (monitor columns, CSV file name). "
+                                                    "Default: 'outlet'.")
+    point: Vec3 | None = Field(default=None, description="A point of the outlet plane [m]. "
+                               "Give point and normal, or region.")
+    normal: NonZeroVec3 | None = Field(default=None, description="Normal [-] pointing out of "
+                                       "the domain: particles with (x - point) . normal > 0 "
+                                       "are removed. Give point and normal, or region.")
+    region: Region | None = Field(default=None, description="Box whose particles are removed. "
+                                  "Give point and normal, or region.")
+
+    @model_validator(mode="after")
+    def _plane_or_region(self):
+        plane = (self.point is not None, self.normal is not None)
+        if plane[0] != plane[1]:
+            raise case_check(("normal" if plane[0] else "point",), "point and normal go "
+                                                                   "together")
+        if plane[0] == (self.region is not None):
+            raise case_check(("point",), "give a plane (point and normal) or a region")
+        return self
 
 
 # -- time, output --------------------------------------------------------------------------
@@ -460,12 +648,18 @@ class Case(_Model):
         description="Particle (and wall) materials by name; their order gives the particle type "
                     "index. At least one. Required.")
     contacts: ContactsSpec = Field(description="Contact law and parameters. Required.")
-    walls: list[PlaneWallSpec] = Field(default=[], description="Plane walls. Default: none.")
+    walls: list[WallSpec] = Field(default=[], description="Walls: plane, cylinder, cone, disk "
+                                  "(or annulus), STL mesh. Default: none.")
     box_walls: BoxWallsSpec | None = Field(
         default=None, description="Walls on the faces of the domain box, added after [[walls]]. "
                                   "Default: none.")
-    particles: Annotated[list[Source], Field(min_length=1)] = Field(
-        description="Particle sources, added in order. At least one. Required.")
+    particles: list[Source] = Field(
+        default=[], description="Initial particle sources, added in order. At least one, "
+                                "unless there are [[inlets]].")
+    inlets: list[PourInletSpec] = Field(default=[], description="Run-time particle sources. "
+                                        "Default: none.")
+    outlets: list[OutletSpec] = Field(default=[], description="Outlets that remove particles. "
+                                      "Default: none.")
     time: TimeSpec = Field(description="Time integration. Required (end_time).")
     ordering: OrderingSpec = Field(default_factory=OrderingSpec, description="Spatial "
                                    "reordering of particle memory. Default: none.")
@@ -523,6 +717,19 @@ class Case(_Model):
             if name not in wall_known:
                 raise case_check(where, f"unknown wall material '{name}' (known: "
                                         f"{', '.join(repr(n) for n in wall_known)})")
+        if not self.particles and not self.inlets:
+            raise case_check(("particles",), "at least one [[particles]] source (or an "
+                                             "[[inlets]] entry) is required")
+        names_out = [o.name for o in self.outlets]
+        if len(set(names_out)) != len(names_out):
+            raise case_check(("outlets",), f"names must be unique, got {names_out}")
+        for k, s in enumerate(self.inlets):
+            if s.material is None and len(names) > 1:
+                raise case_check(("inlets", k, "material"), f"is required when there are "
+                                 f"several materials (known: {known})")
+            if s.material is not None and s.material not in self.materials:
+                raise case_check(("inlets", k, "material"),
+                                 f"unknown material '{s.material}' (known: {known})")
         lo, hi = self.domain.lo, self.domain.hi
         for k, s in enumerate(self.particles):
             if s.material is None and len(names) > 1:

@@ -157,9 +157,10 @@ def revolved_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx,
 
     ``wall`` = (point[3], axis[3], velocity[3], material, kind, t0, r0, t1, r1, rim flags).
     In the particle's meridional plane (t along the axis, rho from it) the closest point of the
-    segment (t0, r0) -> (t1, r1) is found; inside the segment the gap is the signed distance
-    to its line (positive on the inner side, so a particle pushed through is pushed back),
-    beyond an end the distance to that rim circle when the rim is an edge (else no contact).
+    segment (t0, r0) -> (t1, r1) is found; inside the segment the gap is the distance to its
+    line (a thin shell, solid from both sides: particles leaving an orifice may pass under a
+    plate or outside a funnel), beyond an end the distance to that rim circle when the rim is
+    an edge (else no contact).
     Returns (delta, fx, fy, fz, tx, ty, tz, hx', hy', hz', energy) for particle i.
     """
     ri = radius[i]
@@ -218,7 +219,12 @@ def revolved_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx,
         length = math.sqrt(length2)
         nt = -sr / length                   # minus the inner normal (sr, -st) / length
         nr = st / length
-        delta = ri + (gt * nt + gr * nr)    # ri - signed gap
+        gap = -(gt * nt + gr * nr)          # signed: > 0 on the inner side
+        if gap < 0.0:                       # the other side of the shell: mirror normal
+            gap = -gap
+            nt = -nt
+            nr = -nr
+        delta = ri - gap
         if delta <= 0.0:
             return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     nx = nt * ux + nr * ex
