@@ -1,0 +1,34 @@
+"""Silo discharge against Beverloo (issue 6): three orifices D0/d = 6, 8, 10 under one settled
+bed of about 7,500 spheres (quick mode, about 3 minutes on two cores; full mode: D0/d = 6, 9,
+12, 15 in a 40 d silo). Measured once, evaluated against the true and a perturbed answer.
+
+Tolerances (justified in grainflow.cases.hopper): the rate within 15 % of Beverloo at C = 0.58,
+k = 1.4 with the measured bulk density; the two halves of the fit window within 10 % of each
+other (independence from fill height); the fitted C and k inside the published ranges; the
+particle count balance exact at every step.
+"""
+
+import pytest
+
+from grainflow.cases import hopper
+
+
+@pytest.fixture(scope="module")
+def data(full_mode):
+    return hopper.measure(quick=not full_mode)
+
+
+def test_discharge_follows_beverloo(data):
+    res = hopper.evaluate(data)
+    assert res.passed, [(m.name, m.value, m.reference) for m in res.failures()]
+    assert res.info["mass_balance_error_particles"] == 0
+    assert 0.55 < res.info["bulk_solid_fraction"] < 0.65
+
+
+@pytest.mark.parametrize("perturb", [0.25, -0.25])
+def test_twin_rates_off_by_a_quarter_fail(data, perturb):
+    """Rates 25 % off fail every per-orifice Beverloo check (and the fitted C)."""
+    twin = hopper.evaluate(data, perturb=perturb)
+    beverloo = [m for m in twin.metrics if "vs Beverloo" in m.name]
+    assert beverloo and all(not m.passed for m in beverloo)
+    assert not [m for m in twin.metrics if m.name.startswith("fitted C")][0].passed
