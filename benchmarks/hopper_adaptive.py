@@ -1,6 +1,6 @@
 """Hopper discharge with the adaptive scheme against fixed-step symplectic Euler (issue 6).
 
-    python benchmarks/hopper_adaptive.py [--orifice 8] [--tau 15] [--json] [--plot PATH]
+    python benchmarks/hopper_adaptive.py [--orifice 8] [--tau 15] [--tol 1e-3] [--json] [--plot PATH]
 
 The validation case's silo (grainflow.cases.hopper: 24 d silo, bed of about 7,500 spheres
 settled to 15 d) discharges through one orifice for ``--tau`` time units tau = sqrt(d / g):
@@ -24,9 +24,10 @@ import numpy as np
 from grainflow.cases import hopper as hp
 
 
-def _discharge(bed, orifice, t_end, scheme):
+def _discharge(bed, orifice, t_end, scheme, tolerance=None):
     start = time.perf_counter()
-    run = hp.discharge(bed, hp.QUICK["silo_d"], orifice, t_end, scheme=scheme)
+    run = hp.discharge(bed, hp.QUICK["silo_d"], orifice, t_end, scheme=scheme,
+                       tolerance=tolerance)
     run["wall_s"] = time.perf_counter() - start
     run["rate_kg_s"] = hp.discharge_rate(run["t"], run["mass"], hp.QUICK["t_start"] * hp.TAU,
                                          t_end * hp.TAU)
@@ -37,6 +38,7 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--orifice", type=float, default=8.0, help="D0 / d")
     ap.add_argument("--tau", type=float, default=15.0, help="discharge time / tau")
+    ap.add_argument("--tol", type=float, default=None, help="adaptive tolerance (default 1e-3)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--plot", default=None, help="PNG path for the discharge curves")
     a = ap.parse_args(argv)
@@ -44,11 +46,12 @@ def main(argv=None) -> dict:
     hp.discharge(beds[1], hp.QUICK["silo_d"], a.orifice, 0.5, scheme="adaptive")  # JIT warm-up
     fixed1 = _discharge(beds[1], a.orifice, a.tau, "euler")
     fixed2 = _discharge(beds[2], a.orifice, a.tau, "euler")
-    adaptive = _discharge(beds[1], a.orifice, a.tau, "adaptive")
+    adaptive = _discharge(beds[1], a.orifice, a.tau, "adaptive", a.tol)
     scatter = float(np.abs(fixed2["mass"] - fixed1["mass"]).max())
     deviation = float(np.abs(adaptive["mass"] - fixed1["mass"]).max())
     out = {
         "orifice_over_d": a.orifice, "discharge_tau": a.tau, "particles": beds[1]["n"],
+        "tolerance": a.tol if a.tol is not None else 1e-3,
         "scatter_kg": scatter, "adaptive_deviation_kg": deviation,
         "curve_matches": bool(deviation <= scatter),
         "rate_fixed_seed1_kg_s": fixed1["rate_kg_s"], "rate_fixed_seed2_kg_s": fixed2["rate_kg_s"],
@@ -66,7 +69,7 @@ def main(argv=None) -> dict:
         import matplotlib.pyplot as plt
         fig, ax = plt.subplots(figsize=(7, 4.5))
         for run, label in ((fixed1, "fixed dt = t_c/50, fill 1"), (fixed2, "fixed, fill 2"),
-                           (adaptive, "adaptive tol 1e-3, fill 1")):
+                           (adaptive, f"adaptive tol {a.tol or 1e-3:g}, fill 1")):
             ax.plot(run["t"] / hp.TAU, 1e3 * run["mass"], label=label)
         ax.set_xlabel("t / tau [-]")
         ax.set_ylabel("discharged mass [g]")

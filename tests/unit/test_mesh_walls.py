@@ -471,3 +471,58 @@ def test_moving_mesh_restart_and_adaptive_refused(tmp_path):
     assert np.array_equal(a.state.x, b.state.x)
     with pytest.raises(ValueError, match="mesh walls"):
         AdaptiveIntegrator(a)
+
+
+def test_case_file_with_stl_funnel_runs(tmp_path):
+    """A case file with a meshed funnel (written here as an ASCII STL in mm, scale 0.001):
+    particles poured in fall onto it, touch it and none leaves the domain; the outlet removes
+    what falls through."""
+    from grainflow.io.case_loader import build_simulation, load_case_text
+    k = 24
+    ang = np.linspace(0, 2 * np.pi, k, endpoint=False)
+    top = np.stack([10 * np.cos(ang), 10 * np.sin(ang), np.full(k, 10.0)], 1)
+    bot = np.stack([3 * np.cos(ang), 3 * np.sin(ang), np.zeros(k)], 1)
+    tris = []
+    for a in range(k):
+        b = (a + 1) % k
+        tris += [[bot[a], bot[b], top[b]], [bot[a], top[b], top[a]]]
+    data = stl_mesh.Mesh(np.zeros(len(tris), dtype=stl_mesh.Mesh.dtype))
+    data.vectors[:] = np.array(tris)
+    data.save(str(tmp_path / "funnel.stl"), mode=Mode.ASCII)
+    text = f"""
+gravity = [0.0, 0.0, -9.81]
+[domain]
+lo = [-0.012, -0.012, -0.006]
+hi = [0.012, 0.012, 0.014]
+periodic = [false, false, false]
+[materials.glass]
+density = 2500.0
+[contacts.particle_particle]
+k_n = 50.0
+restitution = 0.5
+friction = 0.3
+[[walls]]
+type = "mesh"
+path = "funnel.stl"
+scale = 0.001
+[[inlets]]
+kind = "pour"
+rate = 20000.0
+radius = 0.0005
+cylinder = {{ base = [0.0, 0.0, 0.008], axis = [0.0, 0.0, 1.0], radius = 0.007, length = 0.004 }}
+velocity = [0.0, 0.0, -0.3]
+interval = 0.002
+[[outlets]]
+point = [0.0, 0.0, -0.004]
+normal = [0.0, 0.0, -1.0]
+[time]
+end_time = 0.05
+"""
+    sim = build_simulation(load_case_text(text, name="funnel", base_dir=tmp_path))
+    assert len(sim.meshes) == 1 and sim.meshes[0].n_triangles == 2 * k
+    touched = []
+    sim.add_hook(lambda s: touched.append(s.diagnostics()["wall_contacts"]), "post_step",
+                 every_steps=50)
+    sim.run(time=0.05)
+    assert sim.added_count > 500 and max(touched) > 0
+    assert sim.state.n == sim.added_count - sim.removed_count
