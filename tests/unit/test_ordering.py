@@ -98,7 +98,7 @@ def test_kdtree_leaves_equal_counts_contiguous_and_compact(axis):
 
 # -- invariance ---------------------------------------------------------------------------------
 N_INV = 300
-STEPS = 500
+STEPS = 500           # at 1000 steps (the length) cell order reaches 1.8-2.5e-12: docs/reordering.md
 
 
 def _invariance_case(seed=5):

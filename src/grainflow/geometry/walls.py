@@ -44,6 +44,17 @@ def _unit(vec, what: str) -> tuple[float, float, float]:
     return tuple(float(c) for c in n / norm)
 
 
+def _row(point, direction, velocity, material_index: int, kind: int) -> np.ndarray:
+    """The part of a kernel row every wall kind shares (see :data:`WALL_ROW`)."""
+    r = np.zeros(WALL_ROW)
+    r[0:3] = point
+    r[3:6] = direction
+    r[6:9] = velocity
+    r[9] = material_index
+    r[10] = kind
+    return r
+
+
 @dataclass
 class PlaneWall:
     """Plane through ``point`` [m] with ``normal`` pointing into the domain (normalised here).
@@ -64,13 +75,7 @@ class PlaneWall:
         self.velocity = tuple(float(u) for u in self.velocity)
 
     def row(self, material_index: int) -> np.ndarray:
-        r = np.zeros(WALL_ROW)
-        r[0:3] = self.point
-        r[3:6] = self.normal
-        r[6:9] = self.velocity
-        r[9] = material_index
-        r[10] = KIND_PLANE
-        return r
+        return _row(self.point, self.normal, self.velocity, material_index, KIND_PLANE)
 
     def overlap(self, x: np.ndarray, radius: np.ndarray) -> np.ndarray:
         """Overlap [m] of spheres at ``x`` (n, 3) with the wall (<= 0: not touching)."""
@@ -158,12 +163,7 @@ class RevolvedWall:
 
     # -- kernel row and geometry -------------------------------------------------------------
     def row(self, material_index: int) -> np.ndarray:
-        r = np.zeros(WALL_ROW)
-        r[0:3] = self.point
-        r[3:6] = self.axis
-        r[6:9] = self.velocity
-        r[9] = material_index
-        r[10] = KIND_REVOLVED
+        r = _row(self.point, self.axis, self.velocity, material_index, KIND_REVOLVED)
         r[11:15] = (self.t0, self.r0, self.t1, self.r1)
         r[15] = (1 if self.rim_edges[0] else 0) + (2 if self.rim_edges[1] else 0)
         return r

@@ -399,6 +399,7 @@ def restore_checkpoint(path, sim) -> None:
 
     sim.time = data["time"]
     sim.step_count = data["step_count"]
+    sim.sync_wall_velocities()       # moving walls' kernel velocities and rim flags at t
     if data["balance"] is not None:
         for key, value in data["balance"].items():
             setattr(sim, key, value)
