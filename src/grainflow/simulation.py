@@ -151,6 +151,7 @@ class Simulation:
         self.state = ParticleState(schema, 0, dims={"n_walls": len(self.walls),
                                                     "n_mesh_slots": MESH_SLOTS * len(self.meshes)})
         self._mesh_history_next = np.zeros((0, MESH_SLOTS * len(self.meshes), 4))
+        self._mesh_moving = [False] * len(self.meshes)
         self._mesh_stats = np.zeros((self.threads, MESH_N_STATS))
         self.neighbors = NeighborList(skin if skin is not None else 1.0)
         self.time = 0.0
@@ -386,10 +387,12 @@ class Simulation:
         for m, mesh in enumerate(self.meshes):
             arrays = mesh.kernel_arrays(max(cell, getattr(mesh, "_cell_size", None) or 0.0))
             sl = slice(m * MESH_SLOTS, (m + 1) * MESH_SLOTS)
+            velocity = (np.asarray(mesh.velocity, dtype=np.float64) if self._mesh_moving[m]
+                        else np.zeros(3))
             mesh_forces(st.n, self.threads, x, v, omega, st.radius, st.mass, st.type,
                         self.pw_table, self.contacts.model,
-                        self.contacts.wall_material_index(mesh.material),
-                        np.asarray(mesh.velocity, dtype=np.float64), *arrays, hist_in[:, sl],
+                        self.contacts.wall_material_index(mesh.material), velocity,
+                        *arrays, hist_in[:, sl],
                         self._mesh_history_next[:, sl], dt, self._pair_buffer[0], part)
             s = self._mesh_stats
             s[:, MESH_STAT_CONTACTS] += part[:, MESH_STAT_CONTACTS]
@@ -427,8 +430,8 @@ class Simulation:
                                                                   st.arrays["mesh_history"])
 
     def sync_wall_velocities(self) -> None:
-        """Set each moving wall's kernel velocity for the coming step: its ``velocity`` once
-        ``time`` >= its ``motion_start``, zero before (a gate that opens at a set time)."""
+        """Set each moving wall's (and mesh's) velocity for the coming step: its ``velocity``
+        once ``time`` >= its ``motion_start``, zero before (a gate that opens at a set time)."""
         tol = 1e-12 * max(1.0, abs(self.time))
         revolved_moving = False
         for k, w in enumerate(self.walls):
@@ -436,6 +439,9 @@ class Simulation:
                 active = self.time >= getattr(w, "motion_start", 0.0) - tol
                 self.wall_rows[k, 6:9] = w.velocity if active else (0.0, 0.0, 0.0)
                 revolved_moving |= active and isinstance(w, RevolvedWall)
+        self._mesh_moving = [bool(any(m.velocity))
+                             and self.time >= getattr(m, "motion_start", 0.0) - tol
+                             for m in self.meshes]
         if revolved_moving:          # joints of moving surfaces of revolution may open
             mark_joined_rims(self.walls)
             for k, w in enumerate(self.walls):
@@ -447,8 +453,8 @@ class Simulation:
             if self.wall_rows[k, 6:9].any():
                 w.point = tuple(np.asarray(w.point) + dt * self.wall_rows[k, 6:9])
                 self.wall_rows[k, 0:3] = w.point
-        for m in self.meshes:
-            if any(m.velocity):
+        for m, moving in zip(self.meshes, self._mesh_moving):
+            if moving:
                 m.translate(dt * np.asarray(m.velocity))
 
     def step(self, dt: float | None = None) -> None:

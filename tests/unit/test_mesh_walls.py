@@ -526,3 +526,19 @@ end_time = 0.05
     sim.run(time=0.05)
     assert sim.added_count > 500 and max(touched) > 0
     assert sim.state.n == sim.added_count - sim.removed_count
+
+
+def test_mesh_motion_start():
+    import grainflow as gf
+    mat = gf.Material("glass", 2500.0)
+    cm = gf.ContactModel(gf.LinearSpringDashpot(k_n=1e3, restitution=0.5, friction=0.5))
+    dom = gf.Domain((0, 0, -0.01), (0.01, 0.01, 0.01), (True, True, False))
+    floor = _box_floor_mesh(0.01, velocity=(0.0, 0.0, -0.01))
+    floor.motion_start = 1e-3
+    sim = gf.Simulation(dom, [mat], cm, threads=2, walls=[floor])
+    sim.add_particles([[0.005, 0.005, 0.005]], 0.4e-3)
+    z0 = float(floor.vertices[:, 2].max())
+    sim.run(time=0.9e-3)
+    assert float(floor.vertices[:, 2].max()) == z0            # at rest before motion_start
+    sim.run(time=1.1e-3)
+    assert float(floor.vertices[:, 2].max()) < z0 - 0.9e-5     # then it moves

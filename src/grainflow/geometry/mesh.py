@@ -107,7 +107,7 @@ def _fill_cells(i_lo, i_hi, shape):
 class MeshWall:
     """A rigid triangulated wall: ``vertices`` (nv, 3) [m], ``triangles`` (nt, 3) int64 corner
     indices, ``material`` (a wall material of the contact model), ``velocity`` (3,) [m/s] of
-    its rigid translation, ``name``.
+    its rigid translation from ``motion_start`` [s] on, ``name``.
 
     On construction the input is validated (finite vertices, indices in range, no
     zero-area triangle: ValueError naming the triangle), coincident vertices are welded
@@ -121,6 +121,8 @@ class MeshWall:
     material: str = "wall"
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     name: str = ""
+    motion_start: float = 0.0
+    """Time [s] from which the mesh moves with ``velocity`` (at rest before)."""
     edges: np.ndarray = field(init=False, repr=False)
     triangle_edges: np.ndarray = field(init=False, repr=False)
 
@@ -190,7 +192,7 @@ class MeshWall:
 
     @classmethod
     def from_stl(cls, path, material: str = "wall", velocity=(0.0, 0.0, 0.0),
-                 scale: float = 1.0, name: str = "") -> MeshWall:
+                 scale: float = 1.0, name: str = "", motion_start: float = 0.0) -> MeshWall:
         """Read a binary or ASCII STL file (numpy-stl); coordinates are multiplied by
         ``scale`` (e.g. 1e-3 for a file in mm) to give [m]. Raises ValueError naming the path
         and the reason when the file is missing, unreadable, empty or invalid."""
@@ -212,7 +214,7 @@ class MeshWall:
         try:
             return cls(vectors.reshape(-1, 3) * scale,
                        np.arange(3 * nt, dtype=np.int64).reshape(nt, 3), material=material,
-                       velocity=velocity, name=name or p.stem)
+                       velocity=velocity, name=name or p.stem, motion_start=motion_start)
         except ValueError as exc:
             raise ValueError(f"STL file '{p}': {exc}") from exc
 

@@ -320,9 +320,8 @@ def _walls(case: Case):
     from ..geometry.walls import PlaneWall, RevolvedWall, box_walls
     walls = []
     for k, w in enumerate(case.walls):
-        kw = dict(material=w.material, velocity=tuple(w.velocity), name=f"walls[{k}]")
-        if w.type != "mesh":
-            kw["motion_start"] = w.motion_start
+        kw = dict(material=w.material, velocity=tuple(w.velocity), name=f"walls[{k}]",
+                  motion_start=w.motion_start)
         if w.type == "plane":
             walls.append(PlaneWall(tuple(w.point), tuple(w.normal), **kw))
         elif w.type == "cylinder":

@@ -300,6 +300,7 @@ class MeshWallSpec(_Model):
                             "to get metres [-] (e.g. 0.001 for a file in mm). Default: 1.")
     material: str = _WALL_MATERIAL
     velocity: Vec3 = _WALL_VELOCITY
+    motion_start: float = _WALL_MOTION_START
 
     @field_validator("path")
     @classmethod
