@@ -35,14 +35,13 @@ from .kernels.cpu_mesh import (MESH_N_STATS, MESH_STAT_CONTACTS, MESH_STAT_ENERG
 from .kernels.mesh_body import MESH_SLOTS
 from .integrators.symplectic_euler import forces_euler_and_scan
 from .kernels.cpu_forces import (
-    N_STATS, STAT_CONTACTS, STAT_ENERGY, STAT_MAX_OVERLAP, STAT_WALL_CONTACTS, pair_forces,
-    particle_forces, scan_state,
+    MAX_OVERLAP_RATIO, N_STATS, STAT_CONTACTS, STAT_ENERGY, STAT_MAX_OVERLAP, STAT_WALL_CONTACTS,
+    pair_forces, particle_forces, scan_state,
 )
 from .materials import ContactModel, Material
 from .neighbors.verlet import NeighborList
 from .state import FieldSpec, ParticleState, core_schema
 
-MAX_OVERLAP_RATIO = 0.5
 
 
 MESH_HISTORY_FIELD = FieldSpec(
@@ -237,9 +236,10 @@ class Simulation:
         return count
 
     def permute(self, perm: np.ndarray) -> None:
-        """Reorder particle memory (new index k holds old index perm[k]); physics unchanged."""
+        """Reorder particle memory (new index k holds old index perm[k]); physics unchanged.
+        A valid neighbour list is renumbered with the particles (no rebuild)."""
         self.state.permute(perm)
-        self.neighbors.invalidate()
+        self.neighbors.permute(perm, self.threads)
 
     def _resize_scratch(self) -> None:
         n = self.state.n

@@ -304,7 +304,6 @@ def test_controller_law_and_limits():
 def test_sim_integrator_delegation_patch():
     sim = wall_sim(restitution=0.9)
     integ = AdaptiveIntegrator(sim, tol=1e-3)
-    assert integ._explicit_history_in
     sim.integrator = integ
     sim.run(time=0.5 * wall_tc(sim))
     sim.step()

@@ -90,11 +90,51 @@ def test_history_follows_the_pair_through_a_random_permutation():
     assert len(before) > 20
     perm = np.random.default_rng(5).permutation(sim.state.n)
     sim.permute(perm)
+    sim.neighbors.invalidate()
     sim.ensure_neighbors()        # rebuild: history carried over by persistent id
     after = springs_by_pair(sim)
     assert before.keys() == after.keys()
     for key, h in before.items():
         assert np.array_equal(after[key], h), key
+
+
+def pairs_by_id(sim):
+    ids = sim.state.id
+    return {tuple(sorted((int(ids[a]), int(ids[b])))) for a, b in sim.neighbors.pairs()}
+
+
+def test_permute_renumbers_a_valid_list_without_rebuild():
+    sim = sheared_bed()
+    before, pairs_before = springs_by_pair(sim), pairs_by_id(sim)
+    rebuilds, x_ref = sim.neighbors.rebuilds, sim.neighbors.x_ref.copy()
+    ids = sim.state.id.copy()
+    perm = np.random.default_rng(5).permutation(sim.state.n)
+    sim.permute(perm)
+    nl = sim.neighbors
+    assert nl.valid and nl.rebuilds == rebuilds
+    assert np.array_equal(nl.x_ref, x_ref[perm]) and np.array_equal(nl.ids_at_build, ids[perm])
+    assert pairs_by_id(sim) == pairs_before
+    after = springs_by_pair(sim)
+    assert after.keys() == before.keys()
+    assert all(np.array_equal(after[k], h) for k, h in before.items())
+    # the renumbered list gives the forces of a freshly built one (sums in another order)
+    sim.compute_forces(sim.dt)
+    f_remap = sim.state.force.copy()
+    sim.neighbors.invalidate()
+    sim.ensure_neighbors()
+    assert sim.neighbors.rebuilds == rebuilds + 1
+    sim.compute_forces(sim.dt)
+    assert np.abs(f_remap - sim.state.force).max() <= 1e-12 * np.abs(sim.state.force).max()
+
+
+def test_twin_permute_with_partners_left_unrenumbered_is_detected():
+    sim = sheared_bed()
+    pairs_before = pairs_by_id(sim)
+    perm = np.random.default_rng(5).permutation(sim.state.n)
+    old_partners = sim.neighbors.partners.copy()
+    sim.permute(perm)
+    sim.neighbors.partners[:] = old_partners[perm]      # rows moved, partners not renumbered
+    assert pairs_by_id(sim) != pairs_before
 
 
 def test_twin_history_keyed_by_index_would_be_misassigned():
@@ -105,6 +145,7 @@ def test_twin_history_keyed_by_index_would_be_misassigned():
     perm = np.random.default_rng(5).permutation(sim.state.n)
     old_history = sim.neighbors.history.copy()
     sim.permute(perm)
+    sim.neighbors.invalidate()
     sim.ensure_neighbors()
     k = min(old_history.shape[0], sim.neighbors.history.shape[0])
     c = min(old_history.shape[1], sim.neighbors.history.shape[1])

@@ -98,7 +98,7 @@ def test_kdtree_leaves_equal_counts_contiguous_and_compact(axis):
 
 # -- invariance ---------------------------------------------------------------------------------
 N_INV = 300
-STEPS = 500           # at 1000 steps (the length) cell order reaches 1.8-2.5e-12: docs/reordering.md
+STEPS = 1000          # the length; the gas's speed is chosen in docs/reordering.md
 
 
 def _invariance_case(seed=5):
@@ -106,8 +106,11 @@ def _invariance_case(seed=5):
     r = rng.uniform(0.4e-3, 0.6e-3, N_INV)
     length = (np.sum(4 / 3 * np.pi * r ** 3) / 0.35) ** (1 / 3)
     x = random_fill((0.0,) * 3, (length,) * 3, r, periodic=(True,) * 3, seed=seed)
-    v = gaussian_velocities(N_INV, 3.0, seed=seed + 1)
-    omega = rng.normal(0, 300.0, (N_INV, 3))
+    # 1 m/s: at 3 m/s one random permutation at t = 0, without any reordering, already
+    # differs from the reference by 0.7-0.9e-12 after 1000 steps (collisions amplify the
+    # round-off of another summation order), so the test could not tell reordering from chaos
+    v = gaussian_velocities(N_INV, 1.0, seed=seed + 1)
+    omega = rng.normal(0, 100.0, (N_INV, 3))
     return x, r, v, omega, length
 
 
@@ -145,7 +148,8 @@ def reference():
     return case, dt, _by_id(sim), sim.neighbors.rebuilds
 
 
-@pytest.mark.parametrize("method,when", [("morton", "before_rebuild"),
+@pytest.mark.parametrize("method,when", [("morton", "before_rebuild"), ("morton", "after_rebuild"),
+                                         ("cell", "before_rebuild"),
                                          ("morton-kdtree", "before_rebuild"),
                                          ("cell", "after_rebuild")])
 def test_reordering_every_rebuild_does_not_change_the_physics(reference, method, when):
@@ -157,11 +161,8 @@ def test_reordering_every_rebuild_does_not_change_the_physics(reference, method,
     assert r.reorders >= 10
     assert not np.array_equal(sim.state.id, np.sort(sim.state.id))
     assert _difference(_by_id(sim), ref, case[4]) < 1e-12
-    if when == "after_rebuild":   # each reordering costs one extra rebuild (the last maybe not yet)
-        assert r.reorders - 1 <= r.extra_rebuilds <= r.reorders
-        assert sim.neighbors.rebuilds > rebuilds
-    else:                         # before the rebuild: no extra rebuild at all
-        assert r.extra_rebuilds == 0 and sim.neighbors.rebuilds == rebuilds
+    # no extra rebuild in either mode: the list is renumbered with the particles
+    assert sim.neighbors.rebuilds == rebuilds
 
 
 def _broken_permute(sim, perm):

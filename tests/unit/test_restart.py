@@ -229,3 +229,65 @@ def test_killed_write_keeps_previous_checkpoint(reference, tmp_path, monkeypatch
     write_checkpoint(path, s)             # and the next write replaces both
     assert not (tmp_path / "ck.h5.tmp").exists()
     assert _restored(path).step_count == s.step_count
+
+
+# -- the adaptive integrator continues bitwise too ------------------------------------------------
+def _adaptive(sim):
+    from grainflow.integrators.adaptive import AdaptiveIntegrator
+    sim.integrator = AdaptiveIntegrator(sim, tol=1e-3)
+    return sim
+
+
+def test_adaptive_bitwise_restart(tmp_path):
+    steps = 120
+    a = _adaptive(build())
+    a.run(steps=2 * steps)
+    b = _adaptive(build())
+    b.run(steps=steps)
+    assert b.integrator.rejected > 0 and b.integrator.accepted == steps   # dt varied
+    path = tmp_path / "ad.h5"
+    write_checkpoint(path, b)
+    with h5py.File(path, "r") as f:
+        assert "integrator" in f and f["integrator/h_prev"].shape == b.neighbors.history.shape
+    c = _adaptive(build(add=False))            # as the case loader: integrator before particles
+    restore_checkpoint(path, c)
+    assert c.integrator.dt == b.integrator.dt
+    c.run(steps=steps)
+    for name in ("x", "v", "omega", "wall_history"):
+        assert np.array_equal(a.state.arrays[name], c.state.arrays[name]), name
+    assert (a.time, a.step_count, a.force_evaluations) == (c.time, c.step_count,
+                                                           c.force_evaluations)
+    assert a.integrator.diagnostics() == c.integrator.diagnostics()
+
+
+def test_adaptive_restart_without_integrator_state_differs(tmp_path):
+    """Twin: dropping the integrator group (start afresh: a^n recomputed, dt = sim.dt, spring
+    rate unknown) must break the bitwise continuation that the test above checks."""
+    steps = 120
+    a = _adaptive(build())
+    a.run(steps=2 * steps)
+    b = _adaptive(build())
+    b.run(steps=steps)
+    path = tmp_path / "ad.h5"
+    write_checkpoint(path, b)
+    with h5py.File(path, "r+") as f:
+        del f["integrator"]
+    c = _adaptive(build(add=False))
+    restore_checkpoint(path, c)
+    assert c.integrator.dt is None
+    c.run(steps=steps)
+    assert not np.array_equal(a.state.x, c.state.x)
+
+
+def test_adaptive_checkpoint_with_wrong_integrator_arrays_is_refused(tmp_path):
+    b = _adaptive(build())
+    b.run(steps=20)
+    path = tmp_path / "ad.h5"
+    write_checkpoint(path, b)
+    with h5py.File(path, "r+") as f:
+        del f["integrator/wh_prev"]
+        f["integrator"].create_dataset("wh_prev", data=np.zeros((3, 3)))
+    c = _adaptive(build(add=False))
+    with pytest.raises(CheckpointError, match="wh_prev"):
+        restore_checkpoint(path, c)
+    assert c.state.n == 0                     # nothing changed

@@ -7,8 +7,10 @@ Euler/Heun integrator (:mod:`grainflow.integrators.adaptive`) at its default tol
 
 from __future__ import annotations
 
+from ..integrators.adaptive import DEFAULT_TOLERANCE
+
 SCHEMES = ("euler", "adaptive")
-ADAPTIVE_TOLERANCE = 1.0e-3
+ADAPTIVE_TOLERANCE = DEFAULT_TOLERANCE
 """The adaptive integrator's default tolerance, the one the issue asks the cases to pass at."""
 
 

@@ -76,13 +76,18 @@ import numpy as np
 from numba import prange
 
 from ..jit import body, cpu_launcher
+from ..kernels.cpu_forces import MAX_OVERLAP_RATIO, STAT_ENERGY, STAT_MAX_OVERLAP, STAT_WALL_CONTACTS
+from ..kernels.particle_body import total_force
 from .controller import StepController
 from .symplectic_euler import scan_particle
 
 NORMS = ("absolute", "relative")
+DEFAULT_TOLERANCE = 3.0e-4
+"""Default ``tol`` [-]: the largest round tolerance at which every engine validation case
+passes with this scheme (docs/adaptive.md; at 1e-3 the 5 deg oblique impact misses)."""
 
 # columns of the corrector's per-chunk scan
-C_ERR, C_VMAX2, C_VSUM2, C_DISP2, C_BAD, C_OUT = range(6)
+C_ERR, C_VMAX2, C_VSUM2, C_DISP2, C_BAD, C_OUT, C_OVERLAP = range(7)
 
 
 @body
@@ -123,15 +128,23 @@ def heun_correct_particle(i, x, v, omega, force, torque, force_s, torque_s, mass
 
 
 @cpu_launcher
-def heun_predict(n, nchunks, x, v, omega, force, torque, mass, inertia, dt, xs, vs, ws,
-                 x_ref):
-    """:func:`heun_predict_particle` over all particles; returns per chunk the largest squared
-    displacement of x* from the neighbour list's reference positions [m^2] (inf: non-finite)."""
+def predict_and_extrapolate(n, nchunks, x, v, omega, force, torque, mass, inertia, dt, xs, vs,
+                            ws, x_ref, count, hist, hist_prev, hist_out, wall_hist,
+                            wall_hist_prev, wall_hist_out, c):
+    """The predictor (:func:`heun_predict_particle`) fused with the corrector's input springs,
+    in one pass over the particles.
+
+    Springs: out = hist + c (hist - prev) over the used pair slots k < count[i] and every wall
+    slot of particle i [m]: the spring half-advanced with the previous step's rate
+    (c = dt / (2 s_prev), module docstring); c = 0 copies. Returns per chunk the largest squared
+    displacement of x* from the neighbour list's reference positions ``x_ref`` [m^2]
+    (inf: non-finite), reduced over the chunks."""
     out = np.zeros(nchunks)
     step = (n + nchunks - 1) // nchunks
-    for c in prange(nchunks):
+    nw = wall_hist.shape[1]
+    for ch in prange(nchunks):
         worst = 0.0
-        for i in range(c * step, min(n, (c + 1) * step)):
+        for i in range(ch * step, min(n, (ch + 1) * step)):
             heun_predict_particle(i, x, v, omega, force, torque, mass, inertia, dt, xs, vs, ws)
             d2 = 0.0
             for a in range(3):
@@ -141,21 +154,38 @@ def heun_predict(n, nchunks, x, v, omega, force, torque, mass, inertia, dt, xs, 
                 d2 = np.inf
             if d2 > worst:
                 worst = d2
-        out[c] = worst
-    return out
+            for k in range(count[i]):
+                for a in range(3):
+                    h = hist[i, k, a]
+                    hist_out[i, k, a] = h + c * (h - hist_prev[i, k, a])
+            for w in range(nw):
+                for a in range(3):
+                    h = wall_hist[i, w, a]
+                    wall_hist_out[i, w, a] = h + c * (h - wall_hist_prev[i, w, a])
+        out[ch] = worst
+    return out.max()
 
 
 @cpu_launcher
-def heun_correct(n, nchunks, x, v, omega, force, torque, force_s, torque_s, mass, inertia,
-                 radius, dt, vs, ws, xn, vn, wn, x_ref, box_lo, box_hi, periodic):
-    """:func:`heun_correct_particle` over all particles, fused with the post-step scan.
+def forces_heun_and_scan(n, nchunks, xs, vs, ws, radius, mass, inertia, ptype, wall_table,
+                         model, walls, wall_hist_in, wall_hist_out, gravity, s, pair_buffer,
+                         force_s, torque_s, stats, x, v, omega, force, torque, dt, xn, vn, wn,
+                         x_ref, box_lo, box_hi, periodic):
+    """The particle pass of the corrector's force evaluation at (x*, v*, w*) (:func:`total_force`
+    with spring step ``s`` into ``force_s`` / ``torque_s``, wall statistics into ``stats``)
+    fused with the trapezoidal corrector (:func:`heun_correct_particle`, step ``dt``) and the
+    post-step scan, in one parallel region (as the fixed scheme's ``forces_euler_and_scan``).
 
-    Returns (nchunks, 6) per chunk: largest error [m/s] (inf if non-finite), largest |v'|^2,
-    sum of |v'|^2 [m^2/s^2], largest squared displacement from the list reference [m^2], first
-    index with a non-finite value, first index outside a non-periodic extent (-1: none)."""
+    Returns a length-7 array reduced over the chunks (indices ``C_*``): largest error [m/s]
+    (inf if non-finite), largest |v'|^2, sum of |v'|^2 [m^2/s^2], largest squared displacement
+    from the list reference [m^2], 1 if a value is non-finite, 1 if a particle is outside a
+    non-periodic extent (else 0), largest overlap / diameter of the evaluation."""
     out = np.zeros((nchunks, 6))
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
+        wall_contacts = 0
+        max_ratio = 0.0
+        energy = 0.0
         emax = 0.0
         vmax2 = 0.0
         vsum2 = 0.0
@@ -163,6 +193,19 @@ def heun_correct(n, nchunks, x, v, omega, force, torque, force_s, torque_s, mass
         first_bad = -1
         first_out = -1
         for i in range(c * step, min(n, (c + 1) * step)):
+            (fx, fy, fz, tx, ty, tz, nw, ratio,
+             e) = total_force(i, xs, vs, ws, radius, mass, ptype, wall_table, model, walls,
+                              wall_hist_in, wall_hist_out, gravity, s, pair_buffer)
+            force_s[i, 0] = fx
+            force_s[i, 1] = fy
+            force_s[i, 2] = fz
+            torque_s[i, 0] = tx
+            torque_s[i, 1] = ty
+            torque_s[i, 2] = tz
+            wall_contacts += nw
+            if ratio > max_ratio:
+                max_ratio = ratio
+            energy += e
             err, v2 = heun_correct_particle(i, x, v, omega, force, torque, force_s, torque_s,
                                             mass, inertia, radius, dt, vs, ws, xn, vn, wn)
             d2, bad, outside = scan_particle(i, xn, vn, x_ref, box_lo, box_hi, periodic)
@@ -177,34 +220,38 @@ def heun_correct(n, nchunks, x, v, omega, force, torque, force_s, torque_s, mass
             vmax2 = max(vmax2, v2)
             vsum2 += v2
             dmax2 = max(dmax2, d2)
+        stats[c, STAT_WALL_CONTACTS] = wall_contacts
+        if max_ratio > stats[c, STAT_MAX_OVERLAP]:
+            stats[c, STAT_MAX_OVERLAP] = max_ratio
+        stats[c, STAT_ENERGY] += energy
         out[c, C_ERR] = emax
         out[c, C_VMAX2] = vmax2
         out[c, C_VSUM2] = vsum2
         out[c, C_DISP2] = dmax2
         out[c, C_BAD] = first_bad
         out[c, C_OUT] = first_out
-    return out
-
-
-@cpu_launcher
-def extrapolate_springs(n, count, hist, prev, c, out):
-    """out = hist + c (hist - prev) over the used slots k < count[i] of each particle i [m]:
-    the spring half-advanced with the previous step's rate (c = dt / (2 s_prev)); c = 0 copies."""
-    for i in prange(n):
-        for k in range(count[i]):
-            for a in range(3):
-                h = hist[i, k, a]
-                out[i, k, a] = h + c * (h - prev[i, k, a])
+    red = np.zeros(7)
+    for c in range(nchunks):
+        red[C_ERR] = max(red[C_ERR], out[c, C_ERR])
+        red[C_VMAX2] = max(red[C_VMAX2], out[c, C_VMAX2])
+        red[C_VSUM2] += out[c, C_VSUM2]
+        red[C_DISP2] = max(red[C_DISP2], out[c, C_DISP2])
+        if out[c, C_BAD] >= 0:
+            red[C_BAD] = 1.0
+        if out[c, C_OUT] >= 0:
+            red[C_OUT] = 1.0
+        red[C_OVERLAP] = max(red[C_OVERLAP], stats[c, STAT_MAX_OVERLAP])
+    return red
 
 
 class AdaptiveIntegrator:
     """Embedded symplectic-Euler / trapezoidal (Heun) integrator with step-size control.
 
-    ``AdaptiveIntegrator(sim, tol=1e-3)`` then ``.step()`` or ``.run(time=... [s])``.
+    ``AdaptiveIntegrator(sim, tol=3e-4)`` then ``.step()`` or ``.run(time=... [s])``.
 
     Parameters: ``sim`` (:class:`~grainflow.simulation.Simulation`), ``tol`` [-] (target of the
-    dimensionless error estimate, default 1e-3: a velocity error per step of 0.1 % of the
-    velocity scale), ``controller`` (a :class:`StepController`; default one with ``tol``),
+    dimensionless error estimate, default :data:`DEFAULT_TOLERANCE` = 3e-4: a velocity
+    error per step of 0.03 % of the velocity scale), ``controller`` (a :class:`StepController`; default one with ``tol``),
     ``norm`` ("absolute" | "relative", see the module docstring), ``velocity_scale`` U [m/s],
     ``dt`` [s] (first trial step; default ``sim.dt``, i.e. t_c / tcoll_ratio), ``adaptive``
     (False: fixed dt, every step accepted, for order studies), ``dt_min`` / ``dt_max`` [s]
@@ -221,7 +268,7 @@ class AdaptiveIntegrator:
     II.1 and II.4).
     """
 
-    def __init__(self, sim, tol: float = 1.0e-3, controller: StepController | None = None,
+    def __init__(self, sim, tol: float = DEFAULT_TOLERANCE, controller: StepController | None = None,
                  norm: str = "absolute", velocity_scale: float | None = None,
                  dt: float | None = None, adaptive: bool = True, dt_min: float | None = None,
                  dt_max: float | None = None, dt_min_tcoll: float = 1.0e4,
@@ -271,8 +318,6 @@ class AdaptiveIntegrator:
         self._force_key = None        # what the stored start force belongs to
         self._spring_key = None       # what the stored spring rate belongs to
         self._s_prev = 0.0
-        import inspect
-        self._explicit_history_in = "history_in" in inspect.signature(sim.compute_forces).parameters
         self._alloc()
 
     # -- bookkeeping ---------------------------------------------------------------------------
@@ -283,7 +328,6 @@ class AdaptiveIntegrator:
         self.xn, self.vn, self.wn = (np.zeros((n, 3)) for _ in range(3))
         self.fs, self.ts = np.zeros((n, 3)), np.zeros((n, 3))
         self.wh_in, self.wh_prev = np.zeros((n, nw, 3)), np.zeros((n, nw, 3))
-        self._wall_count = np.full(n, nw, dtype=np.int32)
         self._alloc_pairs()
 
     def _alloc_pairs(self) -> None:
@@ -351,26 +395,12 @@ class AdaptiveIntegrator:
 
     # -- force evaluation with an explicit input spring ------------------------------------------
     def _evaluate(self, s, x, v, w, force, torque, h_in, wh_in, h_out, wh_out):
-        """``sim.compute_forces(s, ...)`` reading the springs ``h_in`` / ``wh_in`` instead of the
-        committed ones (swapped in for the call, then restored; nothing committed changes)."""
-        sim = self.sim
-        nl, st = sim.neighbors, sim.state
-        if self._explicit_history_in:
-            stats = sim.compute_forces(s, x, v, w, force, torque, history_out=h_out,
-                                       wall_history_out=wh_out, history_in=h_in,
-                                       wall_history_in=wh_in)
-            self.force_evaluations += 1
-            return stats
-        saved_h, saved_wh = nl.history, st.arrays["wall_history"]
-        try:
-            if h_in is not None:
-                nl.history = h_in
-            if wh_in is not None:
-                st.arrays["wall_history"] = wh_in
-            stats = sim.compute_forces(s, x, v, w, force, torque, history_out=h_out,
-                                       wall_history_out=wh_out)
-        finally:
-            nl.history, st.arrays["wall_history"] = saved_h, saved_wh
+        """``sim.compute_forces(s, ...)`` reading the springs ``h_in`` / ``wh_in`` (None: the
+        committed ones) and writing the advanced ones to ``h_out`` / ``wh_out``; nothing
+        committed changes."""
+        stats = self.sim.compute_forces(s, x, v, w, force, torque, history_out=h_out,
+                                        wall_history_out=wh_out, history_in=h_in,
+                                        wall_history_in=wh_in)
         self.force_evaluations += 1
         return stats
 
@@ -414,6 +444,24 @@ class AdaptiveIntegrator:
         if self._spring_state_key() != self._spring_key or self.spring_order == 1:
             self._spring_key = None
 
+    def _spring_step(self, dt: float) -> tuple[float, float]:
+        """(c, s) of the corrector's input spring H = xi + c (xi - H_prev) advanced by s
+        (module docstring): (dt / (2 s_prev), dt / 2) when the previous step's spring rate is
+        known, else (0, dt)."""
+        if self._spring_key is not None and self._s_prev > 0:
+            return 0.5 * dt / self._s_prev, 0.5 * dt
+        return 0.0, dt
+
+    def _predict(self, dt: float, c: float) -> float:
+        """Predictor and corrector input springs; returns the largest squared displacement of
+        x* from the list's reference positions [m^2]."""
+        sim = self.sim
+        st, nl = sim.state, sim.neighbors
+        return predict_and_extrapolate(
+            st.n, sim.threads, st.x, st.v, st.omega, st.force, st.torque, st.mass, st.inertia,
+            dt, self.xs, self.vs, self.ws, nl.x_ref, nl.count, nl.history, self.h_prev,
+            self.h_in, st.wall_history, self.wh_prev, self.wh_in, c)
+
     def attempt(self, dt: float) -> tuple[bool, float]:
         """One try of a step of ``dt`` [s] from the committed state (call :meth:`prepare`
         first). Commits it if the controller accepts it; returns (accepted, error [-]).
@@ -421,9 +469,8 @@ class AdaptiveIntegrator:
         sim = self.sim
         st = sim.state
         half_skin2 = (0.5 * sim.neighbors.skin) ** 2
-        disp = heun_predict(st.n, sim.threads, st.x, st.v, st.omega, st.force, st.torque,
-                            st.mass, st.inertia, dt, self.xs, self.vs, self.ws,
-                            sim.neighbors.x_ref).max()
+        c, s = self._spring_step(dt)
+        disp = self._predict(dt, c)
         if not disp <= half_skin2:
             # rebuild at the committed x^n (history carried by id), then predict again
             sim.neighbors.invalidate()
@@ -432,36 +479,31 @@ class AdaptiveIntegrator:
             if sim.neighbors.history.shape != self.h_in.shape:
                 self._alloc_pairs()
             self._spring_key = None
-            disp = heun_predict(st.n, sim.threads, st.x, st.v, st.omega, st.force, st.torque,
-                                st.mass, st.inertia, dt, self.xs, self.vs, self.ws,
-                                sim.neighbors.x_ref).max()
+            c, s = self._spring_step(dt)
+            disp = self._predict(dt, c)
             if not disp <= half_skin2 and np.isfinite(disp) and dt > self.dt_min:
                 return False, math.inf      # a step longer than skin / 2: shrink it
         nl = sim.neighbors
-        # corrector springs: H = xi + c (xi - H_prev), advanced by s (module docstring)
-        if self._spring_key is not None and self._s_prev > 0:
-            c, s = 0.5 * dt / self._s_prev, 0.5 * dt
-        else:
-            c, s = 0.0, dt
-        extrapolate_springs(st.n, nl.count, nl.history, self.h_prev, c, self.h_in)
-        extrapolate_springs(st.n, self._wall_count, st.wall_history, self.wh_prev, c,
-                            self.wh_in)
-        # walls at t + dt for the corrector force
-        wall_rows0 = sim.wall_rows.copy()
-        for k in range(len(sim.walls)):
-            if wall_rows0[k, 6:9].any():
-                sim.wall_rows[k, 0:3] = wall_rows0[k, 0:3] + dt * wall_rows0[k, 6:9]
+        dom = sim.domain
+        moving = sim.wall_rows[:, 6:9].any()
+        if moving:                          # walls at t + dt for the corrector force
+            wall_rows0 = sim.wall_rows.copy()
+            sim.wall_rows[:, 0:3] += dt * wall_rows0[:, 6:9]
         try:
-            stats = self._evaluate(s, self.xs, self.vs, self.ws, self.fs, self.ts,
-                                   self.h_in, self.wh_in, nl.history_next,
-                                   sim._wall_history_next)
+            stats = sim._pair_pass(s, self.xs, self.vs, self.ws, self.h_in, nl.history_next)
+            scan = forces_heun_and_scan(
+                st.n, sim.threads, self.xs, self.vs, self.ws, st.radius, st.mass, st.inertia,
+                st.type, sim.pw_table, sim.contacts.model, sim.wall_rows, self.wh_in,
+                sim._wall_history_next, sim.gravity, s, sim._pair_buffer, self.fs, self.ts,
+                stats, st.x, st.v, st.omega, st.force, st.torque, dt, self.xn, self.vn,
+                self.wn, nl.x_ref, dom.lo_array, dom.hi_array, dom.periodic_array)
         finally:
-            sim.wall_rows[:] = wall_rows0
-        scan = heun_correct(st.n, sim.threads, st.x, st.v, st.omega, st.force, st.torque,
-                            self.fs, self.ts, st.mass, st.inertia, st.radius, dt, self.vs,
-                            self.ws, self.xn, self.vn, self.wn, nl.x_ref,
-                            sim.domain.lo_array, sim.domain.hi_array, sim.domain.periodic_array)
-        err = float(scan[:, C_ERR].max()) / self._scale()
+            if moving:
+                sim.wall_rows[:] = wall_rows0
+        sim._merge_mesh_stats(stats)
+        sim.force_evaluations += 1
+        self.force_evaluations += 1
+        err = scan[C_ERR] / self._scale()
         if not self.controller.accept(dt, err, self.dt_min):
             return False, err
         if self.controller.enabled and err > self.controller.reject_factor * self.controller.tol:
@@ -486,8 +528,8 @@ class AdaptiveIntegrator:
             if accepted:
                 break
             self.rejected += 1
-            dt = min(ctrl.propose(dt, err, self.dt_min, self.dt_max_now()), 0.5 * dt
-                     if not math.isfinite(err) else 0.9 * dt)
+            dt = min(ctrl.propose(dt, err, self.dt_min, self.dt_max_now(), rejected=True),
+                     0.5 * dt if not math.isfinite(err) else 0.9 * dt)
         self.last_error = err
         self.last_dt = dt
         if ctrl.enabled:
@@ -498,11 +540,14 @@ class AdaptiveIntegrator:
         return dt
 
     def _commit(self, dt, stats, scan, s) -> None:
+        """Make the accepted try current. The new x, v, w (and, with force reuse, the corrector
+        force) are swapped in, not copied: the integrator's arrays become scratch."""
         sim = self.sim
         st = sim.state
-        np.copyto(st.x, self.xn)
-        np.copyto(st.v, self.vn)
-        np.copyto(st.omega, self.wn)
+        arr = st.arrays
+        arr["x"], self.xn = self.xn, arr["x"]
+        arr["v"], self.vn = self.vn, arr["v"]
+        arr["omega"], self.wn = self.wn, arr["omega"]
         sim.commit_springs()
         self.h_prev, self.h_in = self.h_in, self.h_prev
         self.wh_prev, self.wh_in = self.wh_in, self.wh_prev
@@ -513,19 +558,19 @@ class AdaptiveIntegrator:
         sim._last_stats = stats.copy()
         sim._last_dt = dt
         n = max(st.n, 1)
-        self._vmax = math.sqrt(float(scan[:, C_VMAX2].max()))
-        self._vrms = math.sqrt(float(scan[:, C_VSUM2].sum()) / n)
-        self._list_valid = bool(scan[:, C_DISP2].max() <= (0.5 * sim.neighbors.skin) ** 2)
+        self._vmax = math.sqrt(scan[C_VMAX2])
+        self._vrms = math.sqrt(scan[C_VSUM2] / n)
+        self._list_valid = bool(scan[C_DISP2] <= (0.5 * sim.neighbors.skin) ** 2)
         sim._list_still_valid = self._list_valid
         self.accepted += 1
         if self.reuse_force:
-            np.copyto(st.force, self.fs)
-            np.copyto(st.torque, self.ts)
+            arr["force"], self.fs = self.fs, arr["force"]
+            arr["torque"], self.ts = self.ts, arr["torque"]
             self._force_key = self._state_key()
         else:
             self._force_key = None
         self._spring_key = self._spring_state_key()
-        if (scan[:, C_BAD:] >= 0).any() or stats[:, 1].max() > 0.5:
+        if scan[C_BAD] > 0 or scan[C_OUT] > 0 or scan[C_OVERLAP] > MAX_OVERLAP_RATIO:
             sim.check_state(stats)
 
     def run(self, time: float | None = None, steps: int | None = None) -> None:
@@ -552,6 +597,83 @@ class AdaptiveIntegrator:
             if limit is not None and (not self.controller.enabled
                                       or self.last_error <= self.controller.tol):
                 self.dt = max(self.dt, trial)
+
+    # -- checkpoint ---------------------------------------------------------------------------------
+    CHECKPOINT_ARRAYS = ("force", "torque", "h_prev", "wh_prev")
+
+    def checkpoint_state(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """(scalars, arrays) that let a restart continue this integrator bitwise: the next trial
+        dt, counters, velocity scale, the previous spring step s_prev and whether the stored
+        start force and spring rate are current; arrays: the start force and torque a^n
+        (reused by the next step) and the previous input springs H_prev (pair slots of the
+        checkpointed neighbour list, and wall slots). Written by
+        :func:`grainflow.io.checkpoint.write_checkpoint` under ``/integrator``."""
+        st = self.sim.state
+        force_valid = self._force_key is not None and self._force_key == self._state_key()
+        spring_valid = (self._spring_key is not None
+                        and self._spring_key == self._spring_state_key()
+                        and self.h_prev.shape == self.sim.neighbors.history.shape)
+        scalars = {"scheme": "adaptive", "dt": self.dt, "accepted": self.accepted,
+                   "rejected": self.rejected, "forced": self.forced,
+                   "force_evaluations": self.force_evaluations,
+                   "skin_rebuilds": self.skin_rebuilds, "last_error": self.last_error,
+                   "last_dt": self.last_dt, "velocity_scale": self._velocity_scale,
+                   "s_prev": self._s_prev, "vmax": self._vmax, "vrms": self._vrms,
+                   "list_valid": bool(self._list_valid), "force_valid": bool(force_valid),
+                   "spring_valid": bool(spring_valid)}
+        arrays = {"force": st.force[: st.n], "torque": st.torque[: st.n],
+                  "h_prev": self.h_prev, "wh_prev": self.wh_prev}
+        return scalars, arrays
+
+    def check_checkpoint_state(self, scalars: dict, arrays: dict, n: int,
+                               history_shape: tuple) -> str | None:
+        """Why ``(scalars, arrays)`` cannot be restored into a state of ``n`` particles whose
+        neighbour history has ``history_shape``; None if it can."""
+        if scalars.get("scheme") != "adaptive":
+            return f"integrator state of scheme {scalars.get('scheme')!r}, expected 'adaptive'"
+        missing = [k for k in self.CHECKPOINT_ARRAYS if k not in arrays]
+        if missing:
+            return f"integrator arrays {missing} missing"
+        nw = len(self.sim.walls)
+        want = {"force": (n, 3), "torque": (n, 3), "h_prev": tuple(history_shape),
+                "wh_prev": (n, nw, 3)}
+        for k, shape in want.items():
+            if tuple(arrays[k].shape) != shape:
+                return f"integrator array {k!r} has shape {tuple(arrays[k].shape)}, expected {shape}"
+        return None
+
+    def restore_checkpoint_state(self, scalars: dict, arrays: dict) -> None:
+        """Inverse of :meth:`checkpoint_state`, called after the simulation state, neighbour
+        list, time and step count are restored (checked by :meth:`check_checkpoint_state`)."""
+        st = self.sim.state
+        self._alloc()
+        self._tc = None
+        self.dt = scalars["dt"]
+        for k in ("accepted", "rejected", "forced", "force_evaluations", "skin_rebuilds"):
+            setattr(self, k, int(scalars[k]))
+        self.last_error, self.last_dt = scalars["last_error"], scalars["last_dt"]
+        if self.user_velocity_scale is None:
+            self._velocity_scale = scalars["velocity_scale"]
+        self._s_prev = scalars["s_prev"]
+        self._vmax, self._vrms = scalars["vmax"], scalars["vrms"]
+        self._list_valid = bool(scalars["list_valid"])
+        np.copyto(self.h_prev, arrays["h_prev"])
+        np.copyto(self.wh_prev, arrays["wh_prev"])
+        if scalars["force_valid"]:
+            np.copyto(st.force[: st.n], arrays["force"])
+            np.copyto(st.torque[: st.n], arrays["torque"])
+            self._force_key = self._state_key()
+        else:
+            self._force_key = None
+        self._spring_key = self._spring_state_key() if scalars["spring_valid"] else None
+
+    def restore_checkpoint_state_fresh(self) -> None:
+        """After restoring a checkpoint that holds no integrator state: start afresh (first
+        trial step ``sim.dt``, start force and spring rate recomputed), counters kept."""
+        self._alloc()
+        self.invalidate()
+        self._tc = None
+        self.dt = None
 
     def diagnostics(self) -> dict[str, float]:
         """Monitor columns: adaptive_dt [s] (next trial step), last_error [-], accepted,

@@ -494,8 +494,8 @@ def build_simulation(case: Case, threads: int | None = None, particles: bool = T
         sim.reorderer = install(sim, ReorderPolicy(case.ordering.method,
                                                    every_rebuilds=case.ordering.every))
     if t.scheme == "adaptive":
-        from ..integrators.adaptive import AdaptiveIntegrator
-        sim.integrator = AdaptiveIntegrator(sim, tol=t.tolerance or 1e-3,
+        from ..integrators.adaptive import DEFAULT_TOLERANCE, AdaptiveIntegrator
+        sim.integrator = AdaptiveIntegrator(sim, tol=t.tolerance or DEFAULT_TOLERANCE,
                                             norm=t.norm or "absolute", dt_min=t.dt_min,
                                             dt_max=t.dt_max)
     _inlets_and_outlets(sim, case)

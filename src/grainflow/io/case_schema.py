@@ -543,13 +543,13 @@ class TimeSpec(_Model):
     scheme: Literal["euler", "adaptive"] = Field(
         default="euler", description="Time integrator: 'euler' (symplectic Euler, the MFiX "
                                      "default) or 'adaptive' (embedded Euler/Heun with error "
-                                     "control, docs/adaptive.md; a restart continues it but "
-                                     "not bitwise). Default: 'euler'.")
+                                     "control, docs/adaptive.md; a restart continues it "
+                                     "bitwise, as the Euler scheme). Default: 'euler'.")
     tolerance: Positive | None = Field(default=None, description="Adaptive scheme: error "
                                        "tolerance on max |v_Heun - v_Euler| [m/s] (norm "
                                        "'absolute': scaled by the initial largest speed, so "
                                        "dimensionless [-]). Only with scheme = 'adaptive'. "
-                                       "Default: 1e-3.")
+                                       "Default: 3e-4.")
     norm: Literal["absolute", "relative"] | None = Field(
         default=None, description="Adaptive scheme: error norm, 'absolute' (velocity scale = "
                                   "largest initial speed) or 'relative' (current rms speed, for "

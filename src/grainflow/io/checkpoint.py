@@ -28,7 +28,16 @@ Layout (format version 1)::
     /walls/points     (n_walls, 3) current wall points [m]
     /walls/normals    (n_walls, 3) unit normals (checked on restore)
     /last_stats       (chunks, N_STATS) statistics of the last step (absent before any step)
+    /integrator/...   only when ``sim.integrator`` (the adaptive scheme) is set: attr "state"
+                      (JSON scalars: next trial dt, counters, velocity scale, flags) and the
+                      arrays of :meth:`AdaptiveIntegrator.checkpoint_state` (the reused start
+                      force, the previous input springs), so that it too continues bitwise
     /case_text        the case file text (variable-length UTF-8 string)
+
+A checkpoint without ``/integrator`` restored into a simulation with an adaptive integrator
+(e.g. one written by a fixed-step run) starts the integrator afresh (first trial step
+``sim.dt``, start force recomputed); one with ``/integrator`` restored into a fixed-step
+simulation ignores it.
 """
 
 from __future__ import annotations
@@ -148,6 +157,13 @@ def _write_contents(f: h5py.File, sim, case_text: str) -> None:
     last = sim._last_stats
     if last is not None:
         _put(f, "last_stats", np.asarray(last, dtype=np.float64))
+    integ = getattr(sim, "integrator", None)
+    if integ is not None and hasattr(integ, "checkpoint_state"):
+        scalars, arrays = integ.checkpoint_state()
+        g = f.create_group("integrator")
+        g.attrs["state"] = json.dumps(scalars)
+        for name, arr in arrays.items():
+            _put(g, name, np.asarray(arr, dtype=np.float64))
     f.create_dataset("case_text", data=str(case_text), dtype=h5py.string_dtype("utf-8"))
     f.attrs["complete"] = 1
 
@@ -291,6 +307,17 @@ def _load(path: str, sim) -> dict:
                     f"{tuple(normals[k])} in the checkpoint, {w.normal} in the simulation")
         out["wall_points"] = points
         out["last_stats"] = f["last_stats"][()] if "last_stats" in f else None
+        out["integrator"] = None
+        integ = getattr(sim, "integrator", None)
+        if "integrator" in f and integ is not None and hasattr(integ, "checkpoint_state"):
+            gi = f["integrator"]
+            scalars = json.loads(_attr(gi, "state", path, "/integrator"))
+            arrays = {name: np.ascontiguousarray(gi[name][()], dtype=np.float64)
+                      for name in gi.keys()}
+            why = integ.check_checkpoint_state(scalars, arrays, n, nl["history"].shape)
+            if why is not None:
+                raise CheckpointError(f"checkpoint '{path}': {why}")
+            out["integrator"] = (scalars, arrays)
         ct = _read(f, "case_text", "/", path)
         out["case_text"] = ct.decode() if isinstance(ct, bytes) else str(ct)
     return out
@@ -422,3 +449,9 @@ def restore_checkpoint(path, sim) -> None:
     sim._dt_cache = _unopt(data["dt_cache"])
     sim._last_stats = (None if data["last_stats"] is None
                        else np.asarray(data["last_stats"], dtype=np.float64))
+    integ = getattr(sim, "integrator", None)
+    if integ is not None and hasattr(integ, "checkpoint_state"):
+        if data["integrator"] is not None:       # last: it keys on the restored arrays
+            integ.restore_checkpoint_state(*data["integrator"])
+        else:
+            integ.restore_checkpoint_state_fresh()

@@ -18,6 +18,8 @@ STAT_MAX_OVERLAP = 1
 STAT_ENERGY = 2
 STAT_WALL_CONTACTS = 3
 N_STATS = 4
+MAX_OVERLAP_RATIO = 0.5
+"""Overlap / diameter above which a state is unphysical (the run stops with an error)."""
 
 
 @cpu_launcher

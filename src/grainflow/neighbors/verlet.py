@@ -1,8 +1,9 @@
 """Verlet (half) neighbour list with skin, automatic capacity growth and contact history.
 
 The list is explicit state (DESIGN.md practice 3): reference positions, skin, per-particle
-capacity with an overflow check, a rebuild counter. Pairs (i, j) are stored once, with
-i < j in array order, as ``partners[i, k] = j`` for k < ``count[i]``; slot (i, k) also holds the
+capacity with an overflow check, a rebuild counter. Pairs (i, j) are stored once, built with
+i < j in array order (a permutation without rebuild, :meth:`NeighborList.permute`, may leave
+i > j until the next build), as ``partners[i, k] = j`` for k < ``count[i]``; slot (i, k) also holds the
 tangential spring of that pair, seen from i. A pair is listed when its centre distance is below
 r_i + r_j + skin; the list stays exact while no particle has moved more than skin / 2 since the
 build. On overflow the capacity grows and the build is redone: a caller never sees it.
@@ -257,6 +258,23 @@ def _compact_rows(keep, new_index, partners, images, count, hist, out_partners, 
         out_count[r] = k2
 
 
+@cpu_launcher
+def _permute_rows(perm, inv, partners, images, count, hist, out_partners, out_images,
+                  out_count, out_hist):
+    """Row k of the output is old row perm[k], its partners renumbered by ``inv`` (the inverse
+    permutation); slot order, image codes and springs unchanged."""
+    for k in prange(perm.shape[0]):
+        i = perm[k]
+        c = count[i]
+        out_count[k] = c
+        for s in range(c):
+            out_partners[k, s] = inv[partners[i, s]]
+            out_images[k, s] = images[i, s]
+            out_hist[k, s, 0] = hist[i, s, 0]
+            out_hist[k, s, 1] = hist[i, s, 1]
+            out_hist[k, s, 2] = hist[i, s, 2]
+
+
 def _balanced_bounds(count: np.ndarray, nchunks: int) -> np.ndarray:
     """Chunk boundaries over particle indices with about equal numbers of pairs per chunk."""
     n = count.shape[0]
@@ -386,12 +404,39 @@ class NeighborList:
         self.ids_at_build = np.ascontiguousarray(self.ids_at_build[keep])
         self.chunk_bounds = _balanced_bounds(count, nchunks)
 
+    def permute(self, perm: np.ndarray, nchunks: int) -> None:
+        """Follow a permutation of particle memory (new index k holds old index perm[k], as
+        :meth:`ParticleState.permute`) without a rebuild: rows, partners, springs, reference
+        positions and ids are renumbered, so the list stays exact and the rebuild schedule
+        is the one the unpermuted run has. Afterwards an owner may have a higher index than
+        its partner (until the next build, which restores owner < partner); the kernels do
+        not depend on it. An invalid list stays invalid."""
+        perm = np.ascontiguousarray(perm, dtype=np.int64)
+        n = self.count.shape[0]
+        if not self.valid or perm.shape[0] != n:
+            self.invalidate()
+            return
+        inv = np.empty(n, dtype=np.int64)
+        inv[perm] = np.arange(n)
+        partners = np.zeros_like(self.partners)
+        images = np.zeros_like(self.images)
+        count = np.zeros_like(self.count)
+        hist = np.zeros_like(self.history)
+        _permute_rows(perm, inv, self.partners, self.images, self.count, self.history,
+                      partners, images, count, hist)
+        self.partners, self.images, self.count, self.history = partners, images, count, hist
+        self.history_next = np.zeros_like(hist)
+        self.x_ref = np.ascontiguousarray(self.x_ref[perm])
+        self.ids_at_build = np.ascontiguousarray(self.ids_at_build[perm])
+        self.chunk_bounds = _balanced_bounds(count, nchunks)
+
     def commit_history(self) -> None:
         """Make the springs written by the last force evaluation the current ones (swap)."""
         self.history, self.history_next = self.history_next, self.history
 
     def pairs(self) -> np.ndarray:
-        """All listed pairs as an (m, 2) array of indices (i < j), for tests and analysis."""
+        """All listed pairs as an (m, 2) array of indices (owner, partner), for tests and
+        analysis (owner < partner except after :meth:`permute`)."""
         rows = np.repeat(np.arange(self.count.shape[0]), self.count)
         cols = np.concatenate([self.partners[i, :c] for i, c in enumerate(self.count)]) \
             if self.count.shape[0] else np.zeros(0, np.int64)

@@ -9,8 +9,10 @@ rebuilds, the method ``auto`` chose). Two timings:
   displacement above skin/2, or the list is invalid), so the rebuild that follows is the one
   that uses the new order and the reordering costs no extra rebuild;
 - ``when="after_rebuild"``: a ``post_step`` hook watching ``sim.neighbors.rebuilds`` permutes
-  right after a rebuild happened; :meth:`Simulation.permute` invalidates the list, so the next
-  step rebuilds once more than it would have (counted in ``extra_rebuilds``).
+  right after a rebuild happened (the order of the grid the list was just built on);
+  :meth:`Simulation.permute` renumbers the valid list with the particles
+  (:meth:`NeighborList.permute`), so this costs no extra rebuild either and the rebuild
+  schedule is the unpermuted run's.
 
 ``auto`` times each candidate ordering for ``trial_rebuilds`` rebuild cycles (``trial_rounds``
 times, interleaved, keeping each candidate's best), scores it as wall seconds per step plus its
@@ -97,8 +99,7 @@ def distribution_signature(x: np.ndarray, domain) -> tuple[np.ndarray, np.ndarra
 
 class Reorderer:
     """The installed policy's state. Counts: ``reorders``, ``seconds`` (wall time spent
-    computing and applying permutations [s]), ``extra_rebuilds`` (forced by after_rebuild
-    reorderings), ``method`` (the ordering in use; for auto the current choice), ``log``
+    computing and applying permutations [s]), ``method`` (the ordering in use; for auto the current choice), ``log``
     (per reordering: step, method, seconds; for auto trials also the score [s/step])."""
 
     def __init__(self, sim, policy: ReorderPolicy):
@@ -106,7 +107,6 @@ class Reorderer:
         self.policy = policy
         self.reorders = 0
         self.seconds = 0.0
-        self.extra_rebuilds = 0
         self.log: list[dict] = []
         self.auto = policy.method == "auto"
         self.method = policy.candidates[0] if self.auto else policy.method
@@ -115,7 +115,6 @@ class Reorderer:
         self._rebuilds_at_last = 0
         self._seen = sim.neighbors.rebuilds
         self._natural_since = 0
-        self._forced_pending = False
         self._tick = time.perf_counter()
         # auto state
         self._phase = "trial" if self.auto else "fixed"
@@ -139,18 +138,12 @@ class Reorderer:
         if r == self._seen and self.reorders:
             return
         natural = r - self._seen
-        if self._forced_pending and natural > 0:
-            self.extra_rebuilds += 1
-            natural -= 1
-            self._forced_pending = False
         self._seen = r
         self._natural_since += natural
         if (self.reorders == 0 and r > 0) or (natural > 0 and
                                               self._should_reorder(sim, self._natural_since)):
             self._event(sim)
             self._natural_since = 0
-            self._forced_pending = True
-            self._seen = sim.neighbors.rebuilds
 
     # -- decisions ---------------------------------------------------------------------------
     def _interval(self) -> int:
@@ -224,7 +217,7 @@ class Reorderer:
 
     def summary(self) -> dict:
         return {"method": self.policy.method, "in_use": self.method, "reorders": self.reorders,
-                "reorder_seconds": self.seconds, "extra_rebuilds": self.extra_rebuilds,
+                "reorder_seconds": self.seconds,
                 "choices": self.choices}
 
 
