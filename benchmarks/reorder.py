@@ -117,13 +117,17 @@ def _timed_euler(*a, **k):
 simulation_module.forces_euler_and_scan = _timed_euler    # the step calls it by module name
 
 
+AUTO_TRIALS = {"trial_rebuilds": 1, "trial_rounds": 1}
+"""auto's trial settings in these runs (``--trial-rebuilds``, ``--trial-rounds``)."""
+
+
 def run_method(method: str, state: dict, phi: float, threads: int, steps: int, every: int,
                seed: int) -> dict:
     n = state["x"].shape[0]
     sim = build(n, phi, threads, seed, state=state)
     reorderer = None
     if method != "none":
-        policy = ReorderPolicy(method, every_rebuilds=every, trial_rebuilds=1)
+        policy = ReorderPolicy(method, every_rebuilds=every, **AUTO_TRIALS)
         reorderer = install(sim, policy)
     dt = sim.dt
     sim.run(steps=WARMUP, dt=dt)
@@ -193,7 +197,7 @@ def profile(n: int, phi: float, case: str, threads: int, steps: int, every: int 
         state = bed_state(n, seed) if case == "bed" else initial_state(n, phi, seed)
     res = {"case": case, "n": n, "phi": phi if case == "uniform" else "0.3 / 0.03",
            "threads": threads, "steps": steps, "every_rebuilds": every, "repeat": repeat,
-           "clock": "wall" if CLOCK is time.perf_counter else "cpu",
+           "clock": "wall" if CLOCK is time.perf_counter else "cpu", "auto_trials": dict(AUTO_TRIALS),
            "machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores (shared)",
            "methods": {}}
     for _ in range(repeat):              # interleaved repetitions; keep each method's fastest
@@ -265,7 +269,12 @@ def main(argv=None) -> int:
     ap.add_argument("--out", help="with --sweep: also write all results to this JSON file")
     ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                     help="wall time, or process CPU time of all threads")
+    ap.add_argument("--trial-rebuilds", type=int, default=1,
+                    help="auto: rebuild cycles per candidate trial (default 1)")
+    ap.add_argument("--trial-rounds", type=int, default=1,
+                    help="auto: interleaved trial rounds (default 1)")
     a = ap.parse_args(argv)
+    AUTO_TRIALS.update(trial_rebuilds=a.trial_rebuilds, trial_rounds=a.trial_rounds)
     global CLOCK
     CLOCK = time.perf_counter if a.clock == "wall" else time.process_time
     if "none" not in a.methods or "cell" not in a.methods:

@@ -183,9 +183,25 @@ class _Runner:
 
         sim = self.sim
         end = self.case.time.end_time
-        dt = sim.dt
         t0, step0 = sim.time, sim.step_count
-        n_steps = max(0, int(math.ceil((end - t0) / dt - 1e-9)))
+        integrator = sim.integrator
+        if integrator is None:            # fixed dt: the number of steps is known
+            dt = sim.dt
+            n_steps = max(0, int(math.ceil((end - t0) / dt - 1e-9)))
+
+            def advance(k):
+                if k >= n_steps:
+                    return False
+                sim.step(dt)
+                return True
+        else:                             # adaptive: accepted steps until t lands on end
+            eps = 1e-12 * max(1.0, abs(end))
+
+            def advance(k):
+                if sim.time >= end - eps:
+                    return False
+                integrator.step_toward(end)
+                return True
         progress = Progress(
             TextColumn("t = {task.fields[t]:.4g} / " + f"{end:.4g} s"), BarColumn(bar_width=16),
             TaskProgressColumn(), TimeElapsedColumn(), TextColumn("ETA"),
@@ -208,9 +224,10 @@ class _Runner:
         stop = _StopFlag()
         try:
             with stop, progress:
-                for k in range(n_steps):
-                    sim.step(dt)
-                    if k == 0:
+                k = 0
+                while advance(k):
+                    k += 1
+                    if k == 1:
                         self.first_step_done = time.perf_counter()
                     if stop.reason is not None:
                         break
@@ -270,8 +287,14 @@ class _Runner:
                                        if self.case.description else ""))
         row("status", status)
         row("particles", f"{sim.state.n:,}")
-        row("steps", f"{steps:,} (dt = {sim.dt:.4g} s)" + (f", {sim.step_count:,} in all"
-                                                             if self.step0 else ""))
+        if sim.integrator is None:
+            how = f"dt = {sim.dt:.4g} s"
+        else:
+            i = sim.integrator
+            how = (f"adaptive, tol {i.controller.tol:g}, last dt = {i.last_dt:.4g} s, "
+                   f"{i.rejected:,} rejected in all")
+        row("steps", f"{steps:,} ({how})" + (f", {sim.step_count:,} in all"
+                                             if self.step0 else ""))
         row("simulated time", f"{self.t0:.6g} -> {sim.time:.6g} s")
         row("wall time", f"{self.wall:.2f} s")
         first = getattr(self, "first_step_done", None)

@@ -380,3 +380,25 @@ def test_docs_are_generated_from_the_current_schema():
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     assert mod.render() == DOCS.read_text(), "run python docs/gen_case_docs.py"
+
+
+def test_adaptive_run_restarted_from_a_checkpoint_ends_bitwise_like_an_uninterrupted_one(tmp_path):
+    import h5py
+    import numpy as np
+    case = _tiny_case(tmp_path, '\n[output]\ncheckpoint_every = 1e-4\n')
+    case.write_text(case.read_text().replace("end_time = 2e-4", 'end_time = 2e-4\nscheme = "adaptive"'))
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    result = runner.invoke(app, ["run", str(case), "--out", str(whole), "--threads", "1", "-q"])
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(app, ["run", str(case), "--out", str(parts), "--threads", "1", "-q",
+                                 "--max-wall", "0.000001"])
+    assert result.exit_code == 0, result.output
+    with h5py.File(parts / "checkpoint.h5") as f:
+        assert "integrator" in f and f.attrs["time"] < 2e-4      # stopped early
+    result = runner.invoke(app, ["run", str(case), "--out", str(parts), "--threads", "1", "-q",
+                                 "--restart", str(parts / "checkpoint.h5")])
+    assert result.exit_code == 0, result.output
+    with h5py.File(whole / "checkpoint.h5") as a, h5py.File(parts / "checkpoint.h5") as b:
+        assert a.attrs["time"] == b.attrs["time"] and a.attrs["step_count"] == b.attrs["step_count"]
+        for name in ("x", "v", "omega"):
+            assert np.array_equal(a["particles"][name][()], b["particles"][name][()]), name

@@ -218,3 +218,21 @@ def test_policy_validation():
         ReorderPolicy("morton", when="sometimes")
     p = ReorderPolicy("cell", every_steps=50)
     assert p.every_rebuilds is None
+
+
+def test_kdtree_order_does_not_depend_on_the_thread_count():
+    import numba
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.uniform(0, 1, (3000, 3)) * [1, 1, 0.2],      # dense bottom
+                        rng.uniform(0, 1, (500, 3))])                      # sparse top
+    dom = Domain((0.0,) * 3, (1.0,) * 3)
+    r = np.full(x.shape[0], 0.005)
+    saved = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = ORDERINGS["morton-kdtree"](x, r, dom)
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        many = ORDERINGS["morton-kdtree"](x, r, dom)
+    finally:
+        numba.set_num_threads(saved)
+    assert np.array_equal(one, many) and np.array_equal(np.sort(one), np.arange(x.shape[0]))

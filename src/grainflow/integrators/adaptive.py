@@ -583,20 +583,28 @@ class AdaptiveIntegrator:
             return
         if not time >= 0:
             raise ValueError(f"run: time must be >= 0 s, got {time}")
-        if self.dt is None:
-            self.dt = float(self.sim.dt)
         end = self.sim.time + float(time)
         eps = 1e-12 * max(1.0, abs(end))
         while self.sim.time < end - eps:
-            remaining = end - self.sim.time
-            trial = self.dt
-            limit = remaining if remaining < 1.5 * trial else None
-            if limit is not None and remaining > trial:
-                limit = 0.5 * remaining      # two similar steps rather than a tiny last one
-            self.step(dt_limit=limit)
-            if limit is not None and (not self.controller.enabled
-                                      or self.last_error <= self.controller.tol):
-                self.dt = max(self.dt, trial)
+            self.step_toward(end)
+
+    def step_toward(self, end: float) -> float:
+        """One accepted step towards the simulated time ``end`` [s] (> sim.time); the last one
+        lands on it: a step that would overshoot is cut to the remaining time, and a remainder
+        between 1 and 1.5 trial steps is split into two similar steps rather than leaving a
+        tiny last one. Returns the step taken [s]."""
+        if self.dt is None:
+            self.dt = float(self.sim.dt)
+        remaining = end - self.sim.time
+        trial = self.dt
+        limit = remaining if remaining < 1.5 * trial else None
+        if limit is not None and remaining > trial:
+            limit = 0.5 * remaining      # two similar steps rather than a tiny last one
+        dt = self.step(dt_limit=limit)
+        if limit is not None and (not self.controller.enabled
+                                  or self.last_error <= self.controller.tol):
+            self.dt = max(self.dt, trial)
+        return dt
 
     # -- checkpoint ---------------------------------------------------------------------------------
     CHECKPOINT_ARRAYS = ("force", "torque", "h_prev", "wh_prev")

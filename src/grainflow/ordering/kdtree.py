@@ -16,7 +16,9 @@ import math
 
 import numpy as np
 
-from ..jit import cpu_serial
+from numba import prange
+
+from ..jit import cpu_launcher, cpu_serial
 from ._grid import wrapped_positions
 from .morton import interleave
 
@@ -56,10 +58,13 @@ def _select(idx, x, axis, lo, hi, kth):
             break
 
 
-@cpu_serial
+@cpu_launcher
 def _kd_partition(x, depth, widest, cell_size):
     """Returns (perm, leaf_start): leaf k is perm[leaf_start[k]:leaf_start[k+1]], leaves in
-    split-path order, each sorted by a local Morton code of cells ``cell_size`` [m] wide."""
+    split-path order, each sorted by a local Morton code of cells ``cell_size`` [m] wide.
+
+    The nodes of one level, and the leaves, own disjoint ranges of ``idx``, so they are
+    processed in parallel; the result does not depend on the thread count."""
     n = x.shape[0]
     idx = np.arange(n)
     bounds = np.zeros(2, dtype=np.int64)
@@ -67,7 +72,7 @@ def _kd_partition(x, depth, widest, cell_size):
     for level in range(depth):
         nseg = bounds.shape[0] - 1
         nb = np.empty(2 * nseg + 1, dtype=np.int64)
-        for s in range(nseg):
+        for s in prange(nseg):
             lo = bounds[s]
             hi = bounds[s + 1]
             axis = level % 3
@@ -92,7 +97,7 @@ def _kd_partition(x, depth, widest, cell_size):
         bounds = nb
     # local Morton order inside each leaf (insertion sort: leaves are small)
     keys = np.empty(n, dtype=np.int64)
-    for s in range(bounds.shape[0] - 1):
+    for s in prange(bounds.shape[0] - 1):
         lo = bounds[s]
         hi = bounds[s + 1]
         if hi - lo < 2:
