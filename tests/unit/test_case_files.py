@@ -385,7 +385,7 @@ def test_docs_are_generated_from_the_current_schema():
 def test_adaptive_run_restarted_from_a_checkpoint_ends_bitwise_like_an_uninterrupted_one(tmp_path):
     import h5py
     import numpy as np
-    case = _tiny_case(tmp_path, '\n[output]\ncheckpoint_every = 1e-4\n')
+    case = _tiny_case(tmp_path, '\n[output]\ncheckpoint_every = 1e-4\nmonitor_every = 5e-5\n')
     case.write_text(case.read_text().replace("end_time = 2e-4", 'end_time = 2e-4\nscheme = "adaptive"'))
     whole, parts = tmp_path / "whole", tmp_path / "parts"
     result = runner.invoke(app, ["run", str(case), "--out", str(whole), "--threads", "1", "-q"])
@@ -398,6 +398,10 @@ def test_adaptive_run_restarted_from_a_checkpoint_ends_bitwise_like_an_uninterru
     result = runner.invoke(app, ["run", str(case), "--out", str(parts), "--threads", "1", "-q",
                                  "--restart", str(parts / "checkpoint.h5")])
     assert result.exit_code == 0, result.output
+    header = (whole / "monitors.csv").read_text().splitlines()[0].split(",")
+    for column in ("adaptive_dt", "adaptive_error", "steps_accepted", "steps_rejected",
+                   "integrator_force_evaluations"):
+        assert column in header, column
     with h5py.File(whole / "checkpoint.h5") as a, h5py.File(parts / "checkpoint.h5") as b:
         assert a.attrs["time"] == b.attrs["time"] and a.attrs["step_count"] == b.attrs["step_count"]
         for name in ("x", "v", "omega"):
