@@ -77,7 +77,7 @@ from numba import prange
 
 from ..jit import body, cpu_launcher
 from ..kernels.cpu_forces import MAX_OVERLAP_RATIO, STAT_ENERGY, STAT_MAX_OVERLAP, STAT_WALL_CONTACTS
-from ..kernels.particle_body import total_force
+from ..kernels.particle_body import store_total_force
 from .controller import StepController
 from .symplectic_euler import scan_particle
 
@@ -193,15 +193,9 @@ def forces_heun_and_scan(n, nchunks, xs, vs, ws, radius, mass, inertia, ptype, w
         first_bad = -1
         first_out = -1
         for i in range(c * step, min(n, (c + 1) * step)):
-            (fx, fy, fz, tx, ty, tz, nw, ratio,
-             e) = total_force(i, xs, vs, ws, radius, mass, ptype, wall_table, model, walls,
-                              wall_hist_in, wall_hist_out, gravity, s, pair_buffer)
-            force_s[i, 0] = fx
-            force_s[i, 1] = fy
-            force_s[i, 2] = fz
-            torque_s[i, 0] = tx
-            torque_s[i, 1] = ty
-            torque_s[i, 2] = tz
+            nw, ratio, e = store_total_force(i, xs, vs, ws, radius, mass, ptype, wall_table,
+                                             model, walls, wall_hist_in, wall_hist_out,
+                                             gravity, s, pair_buffer, force_s, torque_s)
             wall_contacts += nw
             if ratio > max_ratio:
                 max_ratio = ratio

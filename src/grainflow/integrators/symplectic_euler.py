@@ -12,7 +12,7 @@ from numba import prange
 
 from ..jit import body, cpu_launcher
 from ..kernels.cpu_forces import STAT_ENERGY, STAT_MAX_OVERLAP, STAT_WALL_CONTACTS
-from ..kernels.particle_body import total_force
+from ..kernels.particle_body import store_total_force
 
 
 @body
@@ -67,15 +67,9 @@ def forces_euler_and_scan(n, nchunks, x, v, omega, radius, mass, inertia, ptype,
         first_bad = -1
         first_out = -1
         for i in range(c * step, min(n, (c + 1) * step)):
-            (fx, fy, fz, tx, ty, tz, nw, ratio,
-             e) = total_force(i, x, v, omega, radius, mass, ptype, wall_table, model, walls,
-                              wall_hist_in, wall_hist_out, gravity, dt, pair_buffer)
-            force[i, 0] = fx
-            force[i, 1] = fy
-            force[i, 2] = fz
-            torque[i, 0] = tx
-            torque[i, 1] = ty
-            torque[i, 2] = tz
+            nw, ratio, e = store_total_force(i, x, v, omega, radius, mass, ptype, wall_table,
+                                             model, walls, wall_hist_in, wall_hist_out,
+                                             gravity, dt, pair_buffer, force, torque)
             wall_contacts += nw
             if ratio > max_ratio:
                 max_ratio = ratio

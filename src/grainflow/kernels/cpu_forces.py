@@ -11,7 +11,7 @@ from numba import prange
 
 from ..jit import cpu_launcher
 from .pair_body import pair_separation, particle_pair
-from .particle_body import total_force
+from .particle_body import store_total_force
 
 STAT_CONTACTS = 0
 STAT_MAX_OVERLAP = 1
@@ -93,15 +93,9 @@ def particle_forces(n, nchunks, x, v, omega, radius, mass, ptype, wall_table, mo
         max_ratio = 0.0
         energy = 0.0
         for i in range(c * step, min(n, (c + 1) * step)):
-            (fx, fy, fz, tx, ty, tz, nw, ratio,
-             e) = total_force(i, x, v, omega, radius, mass, ptype, wall_table, model, walls,
-                              wall_hist_in, wall_hist_out, gravity, dt, pair_buffer)
-            force[i, 0] = fx
-            force[i, 1] = fy
-            force[i, 2] = fz
-            torque[i, 0] = tx
-            torque[i, 1] = ty
-            torque[i, 2] = tz
+            nw, ratio, e = store_total_force(i, x, v, omega, radius, mass, ptype, wall_table,
+                                             model, walls, wall_hist_in, wall_hist_out,
+                                             gravity, dt, pair_buffer, force, torque)
             wall_contacts += nw
             if ratio > max_ratio:
                 max_ratio = ratio

@@ -58,3 +58,20 @@ def total_force(i, x, v, omega, radius, mass, ptype, wall_table, model, walls, w
     m = mass[i]
     return (fx + m * gravity[0], fy + m * gravity[1], fz + m * gravity[2], tx, ty, tz,
             contacts, max_ratio, energy)
+
+
+@body
+def store_total_force(i, x, v, omega, radius, mass, ptype, wall_table, model, walls,
+                      wall_hist_in, wall_hist_out, gravity, dt, pair_buffer, force, torque):
+    """:func:`total_force` of particle i written into ``force[i]`` [N] and ``torque[i]``
+    [N m]; returns (wall contacts, max wall overlap / diameter, wall spring energy [J])."""
+    (fx, fy, fz, tx, ty, tz, nw, ratio,
+     e) = total_force(i, x, v, omega, radius, mass, ptype, wall_table, model, walls,
+                      wall_hist_in, wall_hist_out, gravity, dt, pair_buffer)
+    force[i, 0] = fx
+    force[i, 1] = fy
+    force[i, 2] = fz
+    torque[i, 0] = tx
+    torque[i, 1] = ty
+    torque[i, 2] = tz
+    return nw, ratio, e
