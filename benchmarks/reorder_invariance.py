@@ -38,8 +38,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     x, r, v, omega, length = inv._invariance_case()
-    scale = a.speed / 1.0                 # the test's case has 1 m/s
-    case = (x, r, v * scale, omega * scale, length)
+    case = (x, r, v * a.speed, omega * a.speed, length)   # the test's case moves at 1 m/s
     ref = inv._sim(case)
     dt = ref.dt
     ref.run(steps=a.steps, dt=dt)

@@ -10,8 +10,6 @@ from __future__ import annotations
 from ..integrators.adaptive import DEFAULT_TOLERANCE
 
 SCHEMES = ("euler", "adaptive")
-ADAPTIVE_TOLERANCE = DEFAULT_TOLERANCE
-"""The adaptive integrator's default tolerance, the one the issue asks the cases to pass at."""
 
 
 def apply_scheme(sim, scheme: str, norm: str = "absolute"):
@@ -21,5 +19,5 @@ def apply_scheme(sim, scheme: str, norm: str = "absolute"):
     if scheme == "euler":
         return None
     from ..integrators.adaptive import AdaptiveIntegrator
-    sim.integrator = AdaptiveIntegrator(sim, tol=ADAPTIVE_TOLERANCE, norm=norm)
+    sim.integrator = AdaptiveIntegrator(sim, tol=DEFAULT_TOLERANCE, norm=norm)
     return sim.integrator

@@ -136,9 +136,9 @@ def predict_and_extrapolate(n, nchunks, x, v, omega, force, torque, mass, inerti
 
     Springs: out = hist + c (hist - prev) over the used pair slots k < count[i] and every wall
     slot of particle i [m]: the spring half-advanced with the previous step's rate
-    (c = dt / (2 s_prev), module docstring); c = 0 copies. Returns per chunk the largest squared
-    displacement of x* from the neighbour list's reference positions ``x_ref`` [m^2]
-    (inf: non-finite), reduced over the chunks."""
+    (c = dt / (2 s_prev), module docstring); c = 0 copies. Returns the largest squared
+    displacement of x* from the neighbour list's reference positions ``x_ref`` over all
+    particles [m^2] (inf: non-finite)."""
     out = np.zeros(nchunks)
     step = (n + nchunks - 1) // nchunks
     nw = wall_hist.shape[1]
