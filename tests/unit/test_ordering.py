@@ -197,7 +197,7 @@ def test_must_fail_twin_perturbed_velocity_is_detected(reference):
 def test_auto_picks_a_method_and_never_crashes(reference):
     case, dt, ref, _ = reference
     sim = _sim(case)
-    r = install(sim, ReorderPolicy("auto", every_rebuilds=2, trial_rebuilds=1))
+    r = install(sim, ReorderPolicy("auto", every_rebuilds=2, max_trial_rounds=3))
     sim.run(steps=STEPS, dt=dt)
     assert r.choices and r.choices[0]["method"] in ("cell", "morton", "morton-kdtree")
     assert set(r.choices[0]["scores"]) == {"cell", "morton", "morton-kdtree"}
