@@ -128,7 +128,8 @@ class ParticleState:
     def permute(self, perm: np.ndarray) -> None:
         """Reorder every field declared ``reordered``: new index k holds old particle ``perm[k]``."""
         perm = np.asarray(perm, dtype=np.int64)
-        if perm.shape != (self.n,) or not np.array_equal(np.sort(perm), np.arange(self.n)):
+        if perm.shape != (self.n,) or (self.n and (perm.min() < 0 or perm.max() >= self.n
+                                                   or np.bincount(perm).max() != 1)):
             raise ValueError("permute: 'perm' must be a permutation of range(n)")
         for spec in self.schema:
             if spec.reordered:

@@ -144,6 +144,8 @@ def test_twin_history_keyed_by_index_would_be_misassigned():
     before = springs_by_pair(sim)
     perm = np.random.default_rng(5).permutation(sim.state.n)
     old_history = sim.neighbors.history.copy()
+    for i, c in enumerate(sim.neighbors.count):      # slots beyond a row's count hold nothing
+        old_history[i, c:] = 0.0
     sim.permute(perm)
     sim.neighbors.invalidate()
     sim.ensure_neighbors()

@@ -15,7 +15,9 @@ not favoured), ``every`` the reorder interval in rebuilds and t_reorder the wind
 [s]. Medians inside a window: a step that another process interrupted (+10 .. +100 %) moves a
 mean of 30 steps by a few per cent, the size of the differences to rank, and a median by nothing.
 
-The windows of one candidate are then samples of its cost, and the trials are a race
+The first window of a run is a warm-up, not scored: it holds the first neighbour build,
+the first-touch page faults of new arrays and any compilation (its rebuild step measured 2.5x
+a later one at N = 1e5). The windows of one candidate are then samples of its cost, and the trials are a race
 (Maron & Moore 1994, "Hoeffding races"; Birattari et al. 2002, "F-race"): after each round
 from ``trial_rounds`` on, with b the candidate of lowest mean score, every other candidate c
 for which the one-sided 97.5 % upper confidence bound (Welch, Student t) of
@@ -100,6 +102,7 @@ class AutoChooser:
         self.log: list[dict] = []
         self._start_race()
         self._signature = None
+        self._warm_up = True          # the run's first window is not scored (see next_method)
 
     def _start_race(self) -> None:
         self.phase = "trial"
@@ -183,6 +186,13 @@ class AutoChooser:
             if (np.abs(bbox - bbox0).max() > p.recheck_shift
                     or np.abs(hist - hist0).sum() > p.recheck_histogram):
                 self._start_race()
+        if self._warm_up:
+            # the first window of a run holds the first neighbour build, first-touch page
+            # faults of new arrays and any compilation: run it with the first candidate and
+            # drop it, or it would be scored 10-30 % slow
+            self._warm_up = False
+            self.method = self.candidates[0]
+            return self.method
         if self.phase == "trial":
             if not self._queue and self._end_of_round(step, x, domain):
                 return self.method

@@ -1,7 +1,9 @@
 """Morton order on a kD-tree partition, for non-uniform particle distributions.
 
-The particles are split recursively at the median along the widest extent of each node (or
-cycling x, y, z), down to a common depth D = ceil(log2(n / leaf_size)), so every leaf holds
+The particles are split recursively at the median along the widest side of each node's box
+(the root's box is the particles' bounding box; a split at the median value v gives the lower
+child the upper bound v and the upper child the lower bound v along that axis), or cycling
+x, y, z, down to a common depth D = ceil(log2(n / leaf_size)), so every leaf holds
 floor or ceil of n / 2^D particles. Leaf L's key is the D bits of its split path (0 = lower
 half); leaves are ordered by that key (the depth-first order of the tree) and the particles
 inside a leaf by a local Morton code of their position on a grid of about one mean diameter
@@ -69,9 +71,21 @@ def _kd_partition(x, depth, widest, cell_size):
     idx = np.arange(n)
     bounds = np.zeros(2, dtype=np.int64)
     bounds[1] = n
+    # node boxes: the root's is the particles' bounding box; a split at value v along an axis
+    # gives the lower child hi = v and the upper child lo = v there (no pass over the
+    # particles to find a node's widest side)
+    box = np.empty((1, 6))
+    for a in range(3):
+        box[0, a] = np.inf
+        box[0, 3 + a] = -np.inf
+    for q in range(n):
+        for a in range(3):
+            box[0, a] = min(box[0, a], x[q, a])
+            box[0, 3 + a] = max(box[0, 3 + a], x[q, a])
     for level in range(depth):
         nseg = bounds.shape[0] - 1
         nb = np.empty(2 * nseg + 1, dtype=np.int64)
+        nbox = np.empty((2 * nseg, 6))
         for s in prange(nseg):
             lo = bounds[s]
             hi = bounds[s + 1]
@@ -79,22 +93,23 @@ def _kd_partition(x, depth, widest, cell_size):
             if widest:
                 best = -1.0
                 for a in range(3):
-                    mn = np.inf
-                    mx = -np.inf
-                    for q in range(lo, hi):
-                        v = x[idx[q], a]
-                        mn = min(mn, v)
-                        mx = max(mx, v)
-                    if mx - mn > best:
-                        best = mx - mn
+                    if box[s, 3 + a] - box[s, a] > best:
+                        best = box[s, 3 + a] - box[s, a]
                         axis = a
             mid = (lo + hi) // 2
             if hi - lo > 1:
                 _select(idx, x, axis, lo, hi, mid)
+            split = x[idx[mid], axis] if hi > lo else box[s, axis]
+            for c in range(6):
+                nbox[2 * s, c] = box[s, c]
+                nbox[2 * s + 1, c] = box[s, c]
+            nbox[2 * s, 3 + axis] = split
+            nbox[2 * s + 1, axis] = split
             nb[2 * s] = lo
             nb[2 * s + 1] = mid
         nb[2 * nseg] = n
         bounds = nb
+        box = nbox
     # local Morton order inside each leaf (insertion sort: leaves are small)
     keys = np.empty(n, dtype=np.int64)
     for s in prange(bounds.shape[0] - 1):
