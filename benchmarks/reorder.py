@@ -117,8 +117,9 @@ def _timed_euler(*a, **k):
 simulation_module.forces_euler_and_scan = _timed_euler    # the step calls it by module name
 
 
-AUTO_TRIALS = {"trial_rebuilds": 1, "trial_rounds": 1}
-"""auto's trial settings in these runs (``--trial-rebuilds``, ``--trial-rounds``)."""
+AUTO_TRIALS: dict = {}
+"""auto's trial settings in these runs (``--trial-rebuilds``, ``--trial-rounds``; default: the
+policy's)."""
 
 
 def run_method(method: str, state: dict, phi: float, threads: int, steps: int, every: int,
@@ -134,7 +135,6 @@ def run_method(method: str, state: dict, phi: float, threads: int, steps: int, e
     timers = Timers(sim, reorderer)
     _ACTIVE[:] = [timers]
     r0 = sim.neighbors.rebuilds
-    s0 = reorderer.seconds if reorderer else 0.0
     n0 = reorderer.reorders if reorderer else 0
     step_times = np.empty(steps)
     t_start = CLOCK()
@@ -269,12 +269,13 @@ def main(argv=None) -> int:
     ap.add_argument("--out", help="with --sweep: also write all results to this JSON file")
     ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                     help="wall time, or process CPU time of all threads")
-    ap.add_argument("--trial-rebuilds", type=int, default=1,
-                    help="auto: rebuild cycles per candidate trial (default 1)")
-    ap.add_argument("--trial-rounds", type=int, default=1,
-                    help="auto: interleaved trial rounds (default 1)")
+    ap.add_argument("--trial-rebuilds", type=int, default=None,
+                    help="auto: rebuild cycles per trial window (default: the policy's)")
+    ap.add_argument("--trial-rounds", type=int, default=None,
+                    help="auto: rounds before the race may drop a candidate (default: policy)")
     a = ap.parse_args(argv)
-    AUTO_TRIALS.update(trial_rebuilds=a.trial_rebuilds, trial_rounds=a.trial_rounds)
+    AUTO_TRIALS.update({k: v for k, v in (("trial_rebuilds", a.trial_rebuilds),
+                                          ("trial_rounds", a.trial_rounds)) if v is not None})
     global CLOCK
     CLOCK = time.perf_counter if a.clock == "wall" else time.process_time
     if "none" not in a.methods or "cell" not in a.methods:

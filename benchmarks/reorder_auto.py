@@ -81,17 +81,21 @@ def ratio_with_interval(a: np.ndarray, b: np.ndarray, blocks: int) -> dict:
 
 
 def lockstep(n: int, phi: float, case: str, threads: int, steps: int, every: int = 10,
-             seed: int = 1, methods=CANDIDATES, blocks: int = 10, state: dict | None = None
-             ) -> dict:
+             seed: int = 1, methods=CANDIDATES, blocks: int = 10, state: dict | None = None,
+             twin: str | None = None) -> dict:
+    """The lockstep runs (module docstring). ``twin``: also run a second, identical simulation
+    of that fixed method (reported as "<method> twin"): the difference of two identical
+    configurations is the floor of what this measurement resolves."""
     if state is None:
         state = bed_state(n, seed) if case == "bed" else initial_state(n, phi, seed)
     _warm_up(threads)
-    names = list(methods) + ["auto"]
+    names = list(methods) + ["auto"] + ([f"{twin} twin"] if twin else [])
     sims, reorderers = {}, {}
     auto_clock = OwnStepClock()
     for m in names:
         sims[m] = build(n, phi, threads, seed, state=state)
-        reorderers[m] = install(sims[m], ReorderPolicy(m, every_rebuilds=every),
+        method = m.removesuffix(" twin")
+        reorderers[m] = install(sims[m], ReorderPolicy(method, every_rebuilds=every),
                                 clock=auto_clock if m == "auto" else time.perf_counter)
     dt = sims[names[0]].dt
     times = {m: np.empty(steps) for m in names}
@@ -121,6 +125,11 @@ def lockstep(n: int, phi: float, case: str, threads: int, steps: int, every: int
                                               if first < steps else None),
             "rebuilds": sims[m].neighbors.rebuilds, "reorders": reorderers[m].reorders,
             "reorder_seconds": reorderers[m].seconds}
+    for base in ("none", "cell"):         # speed-ups over the whole run, with intervals
+        if base in times:
+            for m in names:
+                res["methods"][m][f"speedup_vs_{base}"] = ratio_with_interval(
+                    times[base], times[m], blocks)
     if first < steps:
         after = {m: times[m][first:].sum() for m in methods}
         best = min(after, key=after.get)
@@ -134,7 +143,10 @@ def lockstep(n: int, phi: float, case: str, threads: int, steps: int, every: int
                                                             blocks)
         res["auto_choice_vs_best_after_choice"] = {
             m: ratio_with_interval(times[m][first:], times[best][first:], blocks)
-            for m in methods}
+            for m in names if m != "auto"}
+        if twin:
+            res["twin_vs_original_after_choice"] = ratio_with_interval(
+                times[f"{twin} twin"][first:], times[twin][first:], blocks)
     return res
 
 
@@ -155,11 +167,17 @@ def markdown(res: dict) -> str:
     lines = [head, "", "| method | ms/step (whole run) | ms/step after auto's choice | "
              "vs best fixed after the choice | rebuilds | reorders |", "|---|---|---|---|---|---|"]
     rel = res["auto_choice_vs_best_after_choice"]
+    bases = [b for b in ("none", "cell") if f"speedup_vs_{b}" in res["methods"]["auto"]]
+    lines[2] = lines[2][:-len(" rebuilds | reorders |")] + "".join(
+        f" speed-up vs {b} (whole run) |" for b in bases) + " rebuilds | reorders |"
+    lines[3] = "|---" * (6 + len(bases)) + "|"
     for m, r in res["methods"].items():
         q = res["auto_vs_best_after_choice"] if m == "auto" else rel[m]
+        ups = "".join(f" {r[f'speedup_vs_{b}']['ratio']:.3f} +- "
+                      f"{r[f'speedup_vs_{b}']['ci95_half_width']:.3f} |" for b in bases)
         lines.append(f"| {m} | {1e3 * r['seconds_per_step']:.3f} | "
                      f"{1e3 * r['seconds_per_step_after_choice']:.3f} | {q['ratio']:.3f} +- "
-                     f"{q['ci95_half_width']:.3f} | {r['rebuilds']} | {r['reorders']} |")
+                     f"{q['ci95_half_width']:.3f} |{ups} {r['rebuilds']} | {r['reorders']} |")
     return "\n".join(lines)
 
 
@@ -173,7 +191,10 @@ def main(argv=None) -> int:
     ap.add_argument("--every", type=int, default=10, help="reorder every N rebuilds")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--blocks", type=int, default=10, help="blocks for the interval")
-    ap.add_argument("--methods", nargs="+", default=list(CANDIDATES), choices=CANDIDATES)
+    ap.add_argument("--methods", nargs="+", default=list(CANDIDATES),
+                    choices=("none",) + CANDIDATES, help="fixed methods run beside auto")
+    ap.add_argument("--twin", choices=CANDIDATES, help="add an identical second simulation "
+                    "of this method (the floor of the measurement)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--sweep", action="store_true",
                     help="uniform phi 0.1 and 0.3 and the bed, threads 1 and 2 (Markdown)")
@@ -185,14 +206,15 @@ def main(argv=None) -> int:
             state = bed_state(a.n, a.seed) if case == "bed" else initial_state(a.n, phi, a.seed)
             for threads in (1, 2):
                 res = lockstep(a.n, phi, case, threads, a.steps, a.every, a.seed, a.methods,
-                               a.blocks, state)
+                               a.blocks, state, twin=a.twin)
                 results.append(res)
                 print(markdown(res), "\n", flush=True)
                 if a.out:
                     with open(a.out, "w") as f:
                         json.dump(results, f, indent=1)
         return 0
-    res = lockstep(a.n, a.phi, a.case, a.threads, a.steps, a.every, a.seed, a.methods, a.blocks)
+    res = lockstep(a.n, a.phi, a.case, a.threads, a.steps, a.every, a.seed, a.methods, a.blocks,
+                   twin=a.twin)
     print(json.dumps(res, indent=1) if a.json else markdown(res))
     return 0
 

@@ -1,7 +1,8 @@
-"""Homogeneous cooling against Haff's law (issue 2, validation 4): frictionless LSD, e = 0.8 and
-0.9, phi = 0.05, N = 6000 (L/d = 39.8), up to t = 3 tau, within 3 %. The two cooling runs take
-about 4-5 minutes on two cores: they are measured once and evaluated against the true and the
-perturbed reference.
+"""Homogeneous cooling against Haff's law (issue 2, validation 4): frictionless LSD, phi = 0.05,
+N = 6000 (L/d = 39.8), up to t = 3 tau, within 3 %. Default run: e = 0.8 (the case closer to the
+limit); with --full also e = 0.9 and a second random fill of each (the default test run must
+stay well under 15 minutes on two cores, and each cooling run takes 2-2.5 minutes). The runs
+are measured once and evaluated against the true and the perturbed reference.
 
 Contacts are stiff (omega_c t_c = 0.005): soft spheres cool slower than Haff's hard-sphere law
 by an amount that grows with omega_c t_c (4.6 % at 0.02, 7.1 % at phi = 0.1 and 0.04) and is

@@ -91,11 +91,12 @@ def cool(n: int, phi: float, restitution: float, t_over_tau: float = 3.0, seed: 
 
 def measure(quick: bool = True, scheme: str = "euler", threads: int | None = None) -> list:
     """The cooling runs of the case: N = 6000 at phi = 0.05 (L/d = 39.8, the largest N that
-    keeps L/d <= 40 at this density), e = 0.8 and 0.9, up to 3 tau; the full mode repeats both
-    with another random fill (seed)."""
-    cases = [(6000, 0.05, 0.8, 1), (6000, 0.05, 0.9, 1)]
+    keeps L/d <= 40 at this density), up to 3 tau. Quick mode: e = 0.8 (the one closer to the
+    3 % limit: 2.87 % against 0.92 % for e = 0.9 in docs/validation.md); full mode: e = 0.8
+    and 0.9, each with two random fills (seeds)."""
+    cases = [(6000, 0.05, 0.8, 1)]
     if not quick:
-        cases += [(6000, 0.05, 0.8, 11), (6000, 0.05, 0.9, 11)]
+        cases += [(6000, 0.05, 0.9, 1), (6000, 0.05, 0.8, 11), (6000, 0.05, 0.9, 11)]
     return [cool(n, phi, e, seed=seed, threads=threads, scheme=scheme)
             for n, phi, e, seed in cases]
 

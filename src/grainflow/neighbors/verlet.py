@@ -313,15 +313,6 @@ class NeighborList:
         self.ids_at_build = np.zeros(0, dtype=np.int64)
         self.chunk_bounds = np.zeros(2, dtype=np.int64)
         self.valid = False
-        self._spares: dict[str, np.ndarray] = {}
-
-    def _spare(self, name: str, shape: tuple, dtype) -> np.ndarray:
-        """The previous build's array ``name`` when it has this shape and dtype (its slots are
-        rewritten up to ``count``; nothing reads beyond), else a new uninitialised one."""
-        a = self._spares.pop(name, None)
-        if a is not None and a.shape == shape and a.dtype == dtype:
-            return a
-        return np.empty(shape, dtype=dtype)
 
     def invalidate(self) -> None:
         """Force a rebuild at the next check (after a permutation, insertion or removal)."""
@@ -357,8 +348,8 @@ class NeighborList:
         offsets = neighbor_cell_offsets(ncell, periodic)
         half_stencil = bool(np.all((ncell >= 3) | ~np.asarray(periodic, dtype=bool)))
         while True:
-            partners = self._spare("partners", (n, self.capacity), np.int32)
-            images = self._spare("images", (n, self.capacity), np.int8)
+            partners = np.empty((n, self.capacity), dtype=np.int32)
+            images = np.empty((n, self.capacity), dtype=np.int8)
             count = np.empty(n, dtype=np.int32)
             if half_stencil:
                 _build_half_stencil(x, radius, n, self.skin, box_len, ncell, periodic, cell_of,
@@ -374,7 +365,8 @@ class NeighborList:
             self.capacity = max(int(need * GROWTH) + 1, self.capacity + 1)
         shape = (n, self.capacity, 3)
         # the springs go into the stale history_next buffer (no allocation, no page faults);
-        # the transfer writes every listed slot, the pair pass every slot it uses
+        # the transfer writes every listed slot, the pair pass every slot it uses; partners
+        # and images are left uninitialised beyond count (nothing reads there)
         history = self.history_next if self.history_next.shape == shape else np.empty(shape)
         if self.ids_at_build.shape[0]:
             old_ids = self.ids_at_build
@@ -384,7 +376,6 @@ class NeighborList:
                               self.partners, self.count, self.history)
         else:
             history[:] = 0.0
-        self._spares = {"partners": self.partners, "images": self.images}
         old_history = self.history
         self.partners, self.images, self.count, self.history = partners, images, count, history
         self.shifts = image_shifts(box_len)
@@ -432,14 +423,13 @@ class NeighborList:
             return
         inv = np.empty(n, dtype=np.int64)
         inv[perm] = np.arange(n)
-        partners = self._spare("partners", self.partners.shape, self.partners.dtype)
-        images = self._spare("images", self.images.shape, self.images.dtype)
+        partners = np.empty_like(self.partners)
+        images = np.empty_like(self.images)
         count = np.empty_like(self.count)
         hist = (self.history_next if self.history_next.shape == self.history.shape
                 else np.empty_like(self.history))   # history_next is stale until the next pass
         _permute_rows(perm, inv, self.partners, self.images, self.count, self.history,
                       partners, images, count, hist)
-        self._spares = {"partners": self.partners, "images": self.images}
         self.history_next = self.history
         self.partners, self.images, self.count, self.history = partners, images, count, hist
         self.x_ref = np.ascontiguousarray(self.x_ref[perm])

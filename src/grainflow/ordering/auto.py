@@ -18,12 +18,16 @@ mean of 30 steps by a few per cent, the size of the differences to rank, and a m
 The first window of a run is a warm-up, not scored: it holds the first neighbour build,
 the first-touch page faults of new arrays and any compilation (its rebuild step measured 2.5x
 a later one at N = 1e5). The windows of one candidate are then samples of its cost, and the trials are a race
-(Maron & Moore 1994, "Hoeffding races"; Birattari et al. 2002, "F-race"): after each round
-from ``trial_rounds`` on, with b the candidate of lowest mean score, every other candidate c
-for which the one-sided 97.5 % upper confidence bound (Welch, Student t) of
+(Maron & Moore 1994, "Hoeffding races"; Birattari et al. 2002, "F-race"): after every even
+round from ``trial_rounds`` on (even: with alternating order a linear drift of the machine then
+adds the same to every candidate's mean), with b the candidate of lowest mean score, every
+other candidate c for which the one-sided 97.5 % upper confidence bound (Welch, Student t) of
 mean_b - mean_c is below ``margin * mean_c`` is dropped: even if c were faster, it would be
 faster by less than the margin. The race ends when b alone is left, or after
-``max_trial_rounds`` rounds (then b is kept and the decision is logged as unresolved). So the
+``max_trial_rounds`` rounds (then b is kept and the decision is logged as unresolved). (A
+test paired by round was tried and rejected: when the drift is fast compared with a round,
+the windows of a round are not close enough in time and the paired test is overconfident; in
+the simulated-clock tests it chose a 5 % slower candidate as "resolved" in 2 of 6 seeds.) So the
 length of the trials adapts to the noise of the machine: on a quiet machine two rounds decide,
 on a noisy one the race runs longer rather than guess.
 
@@ -130,27 +134,27 @@ class AutoChooser:
         steps = [s for w in self._windows for s in w["steps"]]
         return len(steps) / max(1, sum(1 for _, r in steps if r))
 
-    def window_scores(self) -> dict[str, np.ndarray]:
-        """Per candidate, the :func:`trial_score` [s/step] of each of its closed windows."""
+    def window_scores(self) -> dict[str, dict[int, float]]:
+        """Per candidate and round, the :func:`trial_score` [s/step] of its closed window."""
         per_rebuild = self._steps_per_rebuild()
         p = self.policy
         interval = (float(p.every_steps) if p.every_steps is not None
                     else float(p.every_rebuilds) * per_rebuild)
-        out: dict[str, list[float]] = {}
+        out: dict[str, dict[int, float]] = {}
         for w in self._windows:
             t = np.array([a for a, _ in w["steps"]])
             r = np.array([b for _, b in w["steps"]], dtype=bool)
-            out.setdefault(w["method"], []).append(
-                trial_score(t, r, per_rebuild, w["reorder"], interval))
-        return {m: np.array(v) for m, v in out.items()}
+            out.setdefault(w["method"], {})[w["round"]] = trial_score(
+                t, r, per_rebuild, w["reorder"], interval)
+        return out
 
     def _close_window(self, step: int) -> None:
         w, self._open = self._open, None
         if w is None or not w["steps"]:
             return
         self._windows.append(w)
-        self.log.append({"step": step, "trial": w["method"],
-                         "score": float(self.window_scores()[w["method"]][-1]),
+        self.log.append({"step": step, "trial": w["method"], "round": w["round"],
+                         "score": float(self.window_scores()[w["method"]][w["round"]]),
                          "steps": len(w["steps"])})
 
     def _end_of_round(self, step: int, x, domain) -> bool:
@@ -158,11 +162,16 @@ class AutoChooser:
         p = self.policy
         self._round += 1
         scores = self.window_scores()
-        means = {m: float(scores[m].mean()) for m in self._alive if m in scores}
+        means = {m: float(np.mean(list(scores[m].values())))
+                 for m in self._alive if m in scores}
         best = min(means, key=means.get)
-        if self._round >= int(p.trial_rounds):
+        if self._round >= int(p.trial_rounds) and self._round % 2 == 0:
+            # only after even rounds: with alternating order, a linear drift of the machine
+            # then adds the same to every candidate's mean
+            best_scores = np.array(list(scores[best].values()))
             self._alive = [m for m in self._alive if m == best or m not in scores
-                           or upper_bound(scores[best], scores[m]) >= p.margin * means[m]]
+                           or upper_bound(best_scores, np.array(list(scores[m].values())))
+                           >= p.margin * means[m]]
         resolved = self._alive == [best]
         if not resolved and self._round < int(p.max_trial_rounds):
             forward = self._round % 2 == 0
@@ -172,7 +181,8 @@ class AutoChooser:
         self.phase = "exploit"
         self._signature = distribution_signature(x, domain)
         self.choices.append({"step": step, "method": best,
-                             "scores": {m: float(v.mean()) for m, v in scores.items()},
+                             "scores": {m: float(np.mean(list(v.values())))
+                                        for m, v in scores.items()},
                              "rounds": self._round, "resolved": resolved})
         return True
 
@@ -197,5 +207,6 @@ class AutoChooser:
             if not self._queue and self._end_of_round(step, x, domain):
                 return self.method
             self.method = self._queue.pop(0)
-            self._open = {"method": self.method, "steps": [], "reorder": 0.0}
+            self._open = {"method": self.method, "steps": [], "reorder": 0.0,
+                          "round": self._round}
         return self.method

@@ -36,7 +36,11 @@ class ReorderPolicy:
     ``every_rebuilds`` [-] (reorder at every N-th neighbour rebuild) or ``every_steps`` [-]
     (at the first rebuild at least N steps after the last reordering); ``when``:
     ``"before_rebuild"`` or ``"after_rebuild"`` (see the module docstring); ``options``:
-    keyword options of the ordering functions (e.g. ``leaf_size`` of morton-kdtree)."""
+    keyword options of the ordering functions (e.g. ``leaf_size`` of morton-kdtree).
+    ``auto`` only (:mod:`.auto`): ``candidates``; ``trial_rebuilds`` [-] rebuild cycles per
+    trial window; ``trial_rounds`` [-] rounds before a candidate may be dropped (>= 2);
+    ``max_trial_rounds`` [-]; ``margin`` [-] the relative slowness the race accepts (0.03);
+    ``recheck_shift`` [box lengths] and ``recheck_histogram`` [-] start a new race."""
 
     method: str = "morton"
     every_rebuilds: int | None = 10
