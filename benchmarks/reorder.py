@@ -77,6 +77,26 @@ def bed_state(n: int, seed: int = 1) -> dict:
             "length": length}
 
 
+SWEEP_CASES = (("uniform", 0.1), ("uniform", 0.3), ("bed", 0.3))
+"""The (case, phi) pairs of a ``--sweep`` (phi is ignored by the bed), each at 1 and 2 threads."""
+
+
+def case_state(case: str, n: int, phi: float, seed: int = 1) -> dict:
+    """The initial state of a benchmark case: the bed, or the HCS box at solid fraction phi."""
+    return bed_state(n, seed) if case == "bed" else initial_state(n, phi, seed)
+
+
+def add_case_arguments(ap: argparse.ArgumentParser, steps: int) -> None:
+    """The case options shared by the reordering benchmarks."""
+    ap.add_argument("--n", type=int, default=100_000)
+    ap.add_argument("--phi", type=float, default=0.3)
+    ap.add_argument("--case", choices=("uniform", "bed"), default="uniform")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--steps", type=int, default=steps)
+    ap.add_argument("--every", type=int, default=10, help="reorder every N rebuilds")
+    ap.add_argument("--seed", type=int, default=1)
+
+
 class Timers:
     """Wraps the parts of Simulation.step with wall-clock counters."""
 
@@ -194,7 +214,7 @@ def _time(fn) -> float:
 def profile(n: int, phi: float, case: str, threads: int, steps: int, every: int = 10,
             seed: int = 1, methods=METHODS, state: dict | None = None, repeat: int = 1) -> dict:
     if state is None:
-        state = bed_state(n, seed) if case == "bed" else initial_state(n, phi, seed)
+        state = case_state(case, n, phi, seed)
     res = {"case": case, "n": n, "phi": phi if case == "uniform" else "0.3 / 0.03",
            "threads": threads, "steps": steps, "every_rebuilds": every, "repeat": repeat,
            "clock": "wall" if CLOCK is time.perf_counter else "cpu", "auto_trials": dict(AUTO_TRIALS),
@@ -253,13 +273,7 @@ def markdown(res: dict) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--n", type=int, default=100_000)
-    ap.add_argument("--phi", type=float, default=0.3)
-    ap.add_argument("--case", choices=("uniform", "bed"), default="uniform")
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--steps", type=int, default=200)
-    ap.add_argument("--every", type=int, default=10, help="reorder every N rebuilds")
-    ap.add_argument("--seed", type=int, default=1)
+    add_case_arguments(ap, steps=200)
     ap.add_argument("--repeat", type=int, default=1,
                     help="interleaved repetitions per method; the fastest is kept")
     ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
@@ -282,8 +296,8 @@ def main(argv=None) -> int:
         a.methods = [m for m in METHODS if m in set(a.methods) | {"none", "cell"}]
     if a.sweep:
         allres = []
-        for case, phi in (("uniform", 0.1), ("uniform", 0.3), ("bed", 0.12)):
-            state = bed_state(a.n, a.seed) if case == "bed" else initial_state(a.n, phi, a.seed)
+        for case, phi in SWEEP_CASES:
+            state = case_state(case, a.n, phi, a.seed)
             for t in (1, 2):
                 res = profile(a.n, phi, case, t, a.steps, a.every, a.seed, a.methods, state,
                               a.repeat)

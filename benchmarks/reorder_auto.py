@@ -36,7 +36,7 @@ from grainflow.cases.throughput import build, initial_state
 from grainflow.ordering import ORDERINGS, ReorderPolicy, install
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from reorder import bed_state  # noqa: E402
+from reorder import SWEEP_CASES, add_case_arguments, case_state  # noqa: E402
 
 CANDIDATES = ("cell", "morton", "morton-kdtree")
 
@@ -87,7 +87,7 @@ def lockstep(n: int, phi: float, case: str, threads: int, steps: int, every: int
     of that fixed method (reported as "<method> twin"): the difference of two identical
     configurations is the floor of what this measurement resolves."""
     if state is None:
-        state = bed_state(n, seed) if case == "bed" else initial_state(n, phi, seed)
+        state = case_state(case, n, phi, seed)
     _warm_up(threads)
     names = list(methods) + ["auto"] + ([f"{twin} twin"] if twin else [])
     sims, reorderers = {}, {}
@@ -183,13 +183,7 @@ def markdown(res: dict) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--n", type=int, default=100_000)
-    ap.add_argument("--phi", type=float, default=0.3)
-    ap.add_argument("--case", choices=("uniform", "bed"), default="uniform")
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--steps", type=int, default=4000)
-    ap.add_argument("--every", type=int, default=10, help="reorder every N rebuilds")
-    ap.add_argument("--seed", type=int, default=1)
+    add_case_arguments(ap, steps=4000)
     ap.add_argument("--blocks", type=int, default=10, help="blocks for the interval")
     ap.add_argument("--methods", nargs="+", default=list(CANDIDATES),
                     choices=("none",) + CANDIDATES, help="fixed methods run beside auto")
@@ -202,8 +196,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.sweep:
         results = []
-        for case, phi in (("uniform", 0.1), ("uniform", 0.3), ("bed", 0.3)):
-            state = bed_state(a.n, a.seed) if case == "bed" else initial_state(a.n, phi, a.seed)
+        for case, phi in SWEEP_CASES:
+            state = case_state(case, a.n, phi, a.seed)
             for threads in (1, 2):
                 res = lockstep(a.n, phi, case, threads, a.steps, a.every, a.seed, a.methods,
                                a.blocks, state, twin=a.twin)

@@ -20,15 +20,15 @@ import time
 
 import numpy as np
 
-from grainflow.cases.throughput import build, initial_state
+from grainflow.cases.throughput import build
 from grainflow.ordering import ORDERINGS
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from reorder import bed_state  # noqa: E402
+from reorder import case_state  # noqa: E402
 
 
 def costs(n: int, phi: float, case: str, threads: int, repeat: int, seed: int = 1) -> dict:
-    state = bed_state(n, seed) if case == "bed" else initial_state(n, phi, seed)
+    state = case_state(case, n, phi, seed)
     sim = build(n, phi, threads, seed, state=state)
     sim.run(steps=5, dt=sim.dt)
     cutoff = 2.0 * float(sim.state.radius.max()) + sim.skin
