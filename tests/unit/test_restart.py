@@ -291,3 +291,20 @@ def test_adaptive_checkpoint_with_wrong_integrator_arrays_is_refused(tmp_path):
     with pytest.raises(CheckpointError, match="wh_prev"):
         restore_checkpoint(path, c)
     assert c.state.n == 0                     # nothing changed
+
+
+def test_unlisted_slots_are_written_as_zero(reference, tmp_path):
+    # list buffers are reused without clearing; a checkpoint must not carry what is left there
+    _, b, _ = reference
+    nl = b.neighbors
+    used = nl.slots_in_use()
+    assert (~used).any()
+    nl.history[~used] = 7.0
+    nl.partners[~used] = 12345
+    path = f"{tmp_path}/ck.h5"
+    write_checkpoint(path, b)
+    with h5py.File(path, "r") as f:
+        hist, partners = f["neighbors/history"][...], f["neighbors/partners"][...]
+    assert np.all(hist[~used] == 0.0) and np.all(partners[~used] == 0)
+    assert np.array_equal(hist[used], nl.history[used])
+    assert np.array_equal(partners[used], nl.partners[used])

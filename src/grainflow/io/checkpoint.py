@@ -141,8 +141,13 @@ def _write_contents(f: h5py.File, sim, case_text: str) -> None:
         _put(g, name, arr[: st.n])
 
     g = f.create_group("neighbors")
+    used = nl.slots_in_use()          # slots beyond a row's count are undefined: written as 0
     for name in _NL_ARRAYS:
-        _put(g, name, getattr(nl, name))
+        arr = getattr(nl, name)
+        if name in ("partners", "images", "history"):
+            mask = used if arr.ndim == 2 else used[:, :, None]
+            arr = np.where(mask, arr, 0).astype(arr.dtype)
+        _put(g, name, arr)
     g.attrs["capacity"] = int(nl.capacity)
     g.attrs["skin"] = float(nl.skin)
     g.attrs["rebuilds"] = int(nl.rebuilds)

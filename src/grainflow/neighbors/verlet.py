@@ -436,6 +436,11 @@ class NeighborList:
         self.ids_at_build = np.ascontiguousarray(self.ids_at_build[perm])
         self.chunk_bounds = _balanced_bounds(count, nchunks)
 
+    def slots_in_use(self) -> np.ndarray:
+        """(n, capacity) bool: slot k of row i is listed (k < count[i]); the others hold
+        undefined values (buffers are reused without clearing)."""
+        return np.arange(self.partners.shape[1])[None, :] < self.count[:, None]
+
     def commit_history(self) -> None:
         """Make the springs written by the last force evaluation the current ones (swap)."""
         self.history, self.history_next = self.history_next, self.history
