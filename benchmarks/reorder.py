@@ -97,6 +97,14 @@ def add_case_arguments(ap: argparse.ArgumentParser, steps: int) -> None:
     ap.add_argument("--seed", type=int, default=1)
 
 
+def add_output_arguments(ap: argparse.ArgumentParser) -> None:
+    """The output options shared by the reordering benchmarks (one case as JSON, or a sweep)."""
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--sweep", action="store_true",
+                    help="uniform phi 0.1 and 0.3 and the bed, threads 1 and 2 (Markdown)")
+    ap.add_argument("--out", help="with --sweep: also write all results to this JSON file")
+
+
 class Timers:
     """Wraps the parts of Simulation.step with wall-clock counters."""
 
@@ -277,10 +285,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=1,
                     help="interleaved repetitions per method; the fastest is kept")
     ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
-    ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--sweep", action="store_true",
-                    help="uniform phi 0.1 and 0.3 and the bed, threads 1 and 2 (Markdown)")
-    ap.add_argument("--out", help="with --sweep: also write all results to this JSON file")
+    add_output_arguments(ap)
     ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                     help="wall time, or process CPU time of all threads")
     ap.add_argument("--trial-rebuilds", type=int, default=None,

@@ -36,7 +36,8 @@ from grainflow.cases.throughput import build, initial_state
 from grainflow.ordering import ORDERINGS, ReorderPolicy, install
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from reorder import SWEEP_CASES, add_case_arguments, case_state  # noqa: E402
+from reorder import (SWEEP_CASES, add_case_arguments, add_output_arguments,  # noqa: E402
+                     case_state)
 
 CANDIDATES = ("cell", "morton", "morton-kdtree")
 
@@ -164,13 +165,12 @@ def markdown(res: dict) -> str:
              f"fixed ({res['best_fixed_after_choice']}) = **{a['ratio']:.3f} +- "
              f"{a['ci95_half_width']:.3f}**; whole run, trials included: {w['ratio']:.3f} +- "
              f"{w['ci95_half_width']:.3f} (vs {res['best_fixed_whole_run']})")
-    lines = [head, "", "| method | ms/step (whole run) | ms/step after auto's choice | "
-             "vs best fixed after the choice | rebuilds | reorders |", "|---|---|---|---|---|---|"]
     rel = res["auto_choice_vs_best_after_choice"]
     bases = [b for b in ("none", "cell") if f"speedup_vs_{b}" in res["methods"]["auto"]]
-    lines[2] = lines[2][:-len(" rebuilds | reorders |")] + "".join(
-        f" speed-up vs {b} (whole run) |" for b in bases) + " rebuilds | reorders |"
-    lines[3] = "|---" * (6 + len(bases)) + "|"
+    columns = (["method", "ms/step (whole run)", "ms/step after auto's choice",
+                "vs best fixed after the choice"]
+               + [f"speed-up vs {b} (whole run)" for b in bases] + ["rebuilds", "reorders"])
+    lines = [head, "", "| " + " | ".join(columns) + " |", "|---" * len(columns) + "|"]
     for m, r in res["methods"].items():
         q = res["auto_vs_best_after_choice"] if m == "auto" else rel[m]
         ups = "".join(f" {r[f'speedup_vs_{b}']['ratio']:.3f} +- "
@@ -189,10 +189,7 @@ def main(argv=None) -> int:
                     choices=("none",) + CANDIDATES, help="fixed methods run beside auto")
     ap.add_argument("--twin", choices=CANDIDATES, help="add an identical second simulation "
                     "of this method (the floor of the measurement)")
-    ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--sweep", action="store_true",
-                    help="uniform phi 0.1 and 0.3 and the bed, threads 1 and 2 (Markdown)")
-    ap.add_argument("--out", help="with --sweep: also write all results to this JSON file")
+    add_output_arguments(ap)
     a = ap.parse_args(argv)
     if a.sweep:
         results = []

@@ -97,7 +97,8 @@ class Reorderer:
     computing and applying permutations [s]), ``method`` (the ordering in use; for auto the
     current choice), ``log`` (per reordering: step, method, seconds; for auto also one entry
     per trial window), ``choices`` (auto's decisions with every candidate's score [s/step]).
-    ``clock``: the wall clock [s] the step times are read from (replaceable in tests)."""
+    ``clock``: the wall clock [s] step and reordering times are read from (replaceable: tests
+    use a simulated one, the lockstep benchmark one that counts only this run's steps)."""
 
     def __init__(self, sim, policy: ReorderPolicy, clock=time.perf_counter):
         self.sim = sim
@@ -178,15 +179,15 @@ class Reorderer:
             self.auto.record_reorder(self.method, seconds)
 
     def _apply(self, sim, method: str) -> float:
-        """Compute and apply ``method``'s permutation; returns its wall time [s]."""
-        t0 = time.perf_counter()
+        """Compute and apply ``method``'s permutation; returns its time on ``clock`` [s]."""
+        t0 = self.clock()
         st = sim.state
         if method != "none" and st.n > 1:
             cutoff = 2.0 * float(st.radius.max()) + sim.skin
             perm = ordering(method)(st.x, st.radius, sim.domain, cutoff=cutoff,
                                     **self.policy.options)
             sim.permute(perm)
-        seconds = time.perf_counter() - t0
+        seconds = self.clock() - t0
         self.seconds += seconds
         self.reorders += 1
         self._last_step = sim.step_count
