@@ -3,19 +3,102 @@
 ``body`` marks a loop body or a physics function: pure, scalar, free of NumPy allocation and
 Python objects, so the same source can be compiled for the CPU (here) and later for a
 numba-cuda device function. ``cpu_launcher`` marks a CPU loop that wraps bodies in ``prange``.
+
+Disk cache. Numba keys a cached function on its own source file only, but a launcher also
+contains the bodies it inlines (and the module constants it reads) from other files. Every
+function compiled here is therefore cached with a stamp that adds ``source_hash()``, a hash of
+the kernel sources of the whole package, to Numba's own: editing any of them recompiles every
+launcher on its next use. The cache stays where Numba puts it (``__pycache__`` beside the
+source, or under ``NUMBA_CACHE_DIR`` when set); a stale index is overwritten in place.
 """
 
-from numba import njit
+import functools
+import hashlib
+import os
 
-body = njit(cache=True, inline="always", fastmath=False, error_model="numpy")
-"""Decorator for scalar device-agnostic functions (contact laws, per-particle updates)."""
+from numba import njit
+from numba.core.caching import CompileResultCacheImpl, FunctionCache, _CacheLocator
+from numba.core.dispatcher import Dispatcher
+
+PACKAGE_ROOT = os.path.dirname(os.path.abspath(__file__))
+
+NOT_KERNEL_SOURCES = frozenset({"cli.py", "simulation.py", "io", "cases"})
+"""Top-level entries of the package left out of ``source_hash``: the layers above the engine,
+which no kernel module may import (arrows point down), so no kernel inlines their code or
+constants. A kernel defined in one of them is still keyed on its own file by Numba's stamp."""
+
+
+@functools.lru_cache(maxsize=None)
+def source_hash(root=PACKAGE_ROOT):
+    """SHA-256 over the relative paths and contents of the package's kernel sources (*.py)."""
+    digest = hashlib.sha256()
+    for directory, subdirs, files in os.walk(root):
+        rel_dir = os.path.relpath(directory, root)
+        if rel_dir == ".":
+            subdirs[:] = [d for d in subdirs if d not in NOT_KERNEL_SOURCES]
+            files = [f for f in files if f not in NOT_KERNEL_SOURCES]
+        subdirs[:] = sorted(d for d in subdirs if d != "__pycache__")
+        for name in sorted(f for f in files if f.endswith(".py")):
+            path = os.path.join(directory, name)
+            digest.update(os.path.relpath(path, root).replace(os.sep, "/").encode())
+            digest.update(b"\0")
+            with open(path, "rb") as f:
+                digest.update(f.read())
+            digest.update(b"\0")
+    return digest.hexdigest()
+
+
+class _PackageStampedLocator(_CacheLocator):
+    """Numba's chosen locator (same cache path, same names) with the package hash in its stamp."""
+
+    def __init__(self, inner):
+        self._inner = inner
+
+    def ensure_cache_path(self):
+        self._inner.ensure_cache_path()
+
+    def get_cache_path(self):
+        return self._inner.get_cache_path()
+
+    def get_source_stamp(self):
+        return (self._inner.get_source_stamp(), source_hash())
+
+    def get_disambiguator(self):
+        return self._inner.get_disambiguator()
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        raise NotImplementedError("wraps the locator Numba selects; see _PackageCacheImpl")
+
+
+class _PackageCacheImpl(CompileResultCacheImpl):
+    def __init__(self, py_func):
+        super().__init__(py_func)  # selects the locator (NUMBA_CACHE_DIR, __pycache__, ...)
+        self._locator = _PackageStampedLocator(self._locator)
+
+
+class _PackageFunctionCache(FunctionCache):
+    _impl_class = _PackageCacheImpl
+
+
+def _compile(fn, **options):
+    """``njit(cache=True, **options)(fn)``, cached under the package stamp."""
+    dispatcher = njit(**options)(fn)
+    if isinstance(dispatcher, Dispatcher):  # not under NUMBA_DISABLE_JIT
+        dispatcher._cache = _PackageFunctionCache(dispatcher.py_func)  # = enable_caching()
+    return dispatcher
+
+
+def body(fn):
+    """Decorator for scalar device-agnostic functions (contact laws, per-particle updates)."""
+    return _compile(fn, inline="always", fastmath=False, error_model="numpy")
 
 
 def cpu_launcher(fn):
     """Decorator for CPU launchers: parallel loops over particles or chunks of particles."""
-    return njit(cache=True, parallel=True, fastmath=False, error_model="numpy")(fn)
+    return _compile(fn, parallel=True, fastmath=False, error_model="numpy")
 
 
 def cpu_serial(fn):
     """Decorator for serial CPU helpers (sorting, lookups) that gain nothing from threads."""
-    return njit(cache=True, fastmath=False, error_model="numpy")(fn)
+    return _compile(fn, fastmath=False, error_model="numpy")
