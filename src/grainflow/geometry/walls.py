@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .clipping import plane_box_polygon
+
 WALL_ROW = 16
 """Kernel layout of one wall row: point[3] [m], normal or axis[3], velocity[3] [m/s],
 material index, kind, t0 [m], r0 [m], t1 [m], r1 [m], rim flags (bit 0: rim at (t0, r0) is an
@@ -83,7 +85,6 @@ class PlaneWall:
 
     def surface(self, lo, hi) -> tuple[np.ndarray, np.ndarray]:
         """Triangles (points (k, 3) [m], triangles (m, 3)) of the plane clipped to [lo, hi]."""
-        from ..io.vtk_output import plane_box_polygon
         poly = plane_box_polygon(self.point, self.normal, lo, hi)
         tris = [[0, j, j + 1] for j in range(1, poly.shape[0] - 1)]
         return poly, np.array(tris, dtype=np.int64).reshape(-1, 3)
