@@ -15,36 +15,11 @@ candidates on the running system) during a run; see docs/reordering.md.
 
 from __future__ import annotations
 
-import numpy as np
-
 from .cell import cell_order
 from .kdtree import kdtree_leaves, kdtree_order
 from .morton import morton_code, morton_order, radix_argsort
-
-
-def identity_order(x: np.ndarray, radius: np.ndarray, domain, **_) -> np.ndarray:
-    """The identity permutation (no reordering)."""
-    return np.arange(x.shape[0], dtype=np.int64)
-
-
-ORDERINGS = {
-    "none": identity_order,
-    "cell": cell_order,
-    "morton": morton_order,
-    "morton-kdtree": kdtree_order,
-}
-METHODS = tuple(ORDERINGS) + ("auto",)
-
-
-def ordering(method: str):
-    """The ordering function registered as ``method``."""
-    try:
-        return ORDERINGS[method]
-    except KeyError:
-        raise ValueError(f"unknown ordering '{method}'; known: {', '.join(ORDERINGS)}") from None
-
-
-from .policy import ReorderPolicy, Reorderer, install  # noqa: E402
+from .policy import ReorderPolicy, Reorderer, install
+from .registry import METHODS, ORDERINGS, identity_order, ordering
 
 __all__ = ["ORDERINGS", "METHODS", "ordering", "identity_order", "cell_order", "morton_order",
            "kdtree_order", "kdtree_leaves", "morton_code", "radix_argsort", "ReorderPolicy",

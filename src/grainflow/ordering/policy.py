@@ -26,8 +26,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-from . import ORDERINGS, ordering
 from .auto import AutoChooser
+from .registry import ORDERINGS, ordering
 
 
 @dataclass
