@@ -4,7 +4,9 @@
 2. Oblique binary collision in the gross-sliding regime: ratio of tangential
    to normal impulse vs mu (LAMMPS caps |F_t| by mu |F_n,total|, so a slightly
    larger ratio is expected because the dashpot makes F_n briefly attractive).
-3. Frictionless (mu = 0) homogeneous cooling of a granular gas vs Haff's law
+3. A sphere hitting a plane wall (``fix wall/gran``, m_eff = m), head-on and sliding:
+   restitution, contact time and |F_t|/|F_n| as for the pair.
+4. Frictionless (mu = 0) homogeneous cooling of a granular gas vs Haff's law
    T(t) = T0 / (1 + t/t0)^2, 1/t0 = (1 - e^2) omega_E(T0) / 6, with the Enskog
    collision frequency omega_E = 24 phi g0 / d * sqrt(T/(pi m)), T = m <v_x^2>
    and Carnahan-Starling g0 = (1 - phi/2) / (1 - phi)^3.
@@ -97,6 +99,42 @@ def binary_collision(workdir: Path, v_n: float, v_t: float, friction: float) -> 
             "rot_energy_after_J": float(a[-1, -1])}
 
 
+def wall_collision(workdir: Path, v_n: float, v_t: float, friction: float) -> dict:
+    """One sphere hitting the plane wall z = 0 (``fix wall/gran hooke/history`` with the
+    particle-wall mapping of ``lammps_wall_parameters``: m_eff = m) with normal speed v_n and
+    tangential speed v_t [m/s] along x. Returns the measured normal restitution, the contact
+    time against the analytic t_c(m_eff = m) and |F_t|/|F_n| over the contact steps."""
+    L = 20 * D
+    pos = np.array([[L / 2, L / 2, 0.505 * D]])
+    vel = np.array([[v_t, 0.0, -v_n]])
+    case = workdir / f"wall_vn{v_n:g}_vt{v_t:g}_mu{friction:g}"
+    steps = 300
+    meta = wlc.write_lammps_case(case, pos, vel, D / 2, RHO, np.zeros(3), np.full(3, L),
+                                 K_N, E, friction, steps=steps, thermo_every=1,
+                                 periodic=(True, True, False), walls=[("z", 0.0, L)])
+    inp = case / wlc.INPUT_FILE
+    defs = "".join(f"variable        {name} equal {expr}\n" for name, expr in [
+        ("z1", "z[1]"), ("vx1", "vx[1]"), ("vz1", "vz[1]"), ("fx1", "fx[1]"),
+        ("fz1", "fz[1]")])
+    inp.write_text(inp.read_text().replace("compute         ket all ke",
+                                           defs + "compute         ket all ke"))
+    out = _run(case, "thermo_style    custom step v_z1 v_vx1 v_vz1 v_fx1 v_fz1 c_ket c_ker")
+    a = np.array(parse_log(out)["thermo"])
+    z, vz, fx, fz = a[:, 1], a[:, 3], a[:, 4], a[:, 5]
+    contact = z < D / 2
+    i0, i1 = np.nonzero(contact)[0][[0, -1]]
+    ratio = np.abs(fx[contact]) / np.abs(fz[contact])
+    w = meta["wall"]
+    return {"v_n": v_n, "v_t": v_t, "mu": friction, "dt": meta["dt"],
+            "gamma_n_wall": w["gamma_n"], "gamma_n_pair": meta["gamma_n"],
+            "t_c_wall": w["t_c"], "contact_time_s": float(contact.sum() * meta["dt"]),
+            "restitution_measured": float(vz[i1 + 1] / -vz[i0 - 1]),
+            "restitution_target": E,
+            "ft_over_abs_fn_max": float(ratio.max()),
+            "frac_steps_sliding": float(np.mean(np.abs(ratio - friction) < 1e-6 * friction))
+            if friction > 0 else None}
+
+
 def haff_cooling(workdir: Path, n: int = 10000, phi: float = 0.1, steps: int = 40000,
                  seed: int = 3) -> dict:
     """Frictionless cooling gas vs Haff's law; returns KE(t) and the prediction."""
@@ -128,6 +166,8 @@ def main(argv=None):
     res = {
         "head_on": binary_collision(args.workdir, 1.0, 0.0, MU),
         "oblique_sliding": binary_collision(args.workdir, 1.0, 3.0, MU),
+        "wall_head_on": wall_collision(args.workdir, 1.0, 0.0, MU),
+        "wall_oblique_sliding": wall_collision(args.workdir, 1.0, 3.0, MU),
         "haff_frictionless": haff_cooling(args.workdir),
     }
     txt = json.dumps(res, indent=1)

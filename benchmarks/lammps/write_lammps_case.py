@@ -170,6 +170,30 @@ def lammps_parameters(radii, density, k_n, restitution, friction,
     }
 
 
+def lammps_wall_parameters(radii, density, k_n, restitution, friction,
+                           k_t_ratio=2.0 / 7.0, eta_t_ratio=0.5):
+    """Map grainflow's LSD particle-wall parameters to ``fix wall/gran hooke/history``.
+
+    The wall is a partner of infinite mass: grainflow uses m_eff = m_i for a wall contact
+    (``kernels/pair_body.wall_contact``) and so does LAMMPS (``meff = rmass[i]`` in
+    ``FixWallGran``), so gamma_n = eta_n(m) / m with eta_n(m) = 2 sqrt(m k_n) |ln e| /
+    sqrt(pi^2 + ln^2 e), i.e. 1/sqrt(2) of the particle-particle gamma_n at equal k_n and e.
+    Exact for a monodisperse system of one density (the mean mass is used otherwise).
+    Returns ``k_n``, ``k_t`` [N/m], ``gamma_n``, ``gamma_t`` [1/s], ``friction``, ``m_eff``
+    [kg], ``eta_n`` [kg/s], ``t_c`` [s] and the inputs.
+    """
+    masses = np.broadcast_to(sphere_mass(radii, density), np.shape(radii))
+    m = float(np.mean(masses))
+    eta_n = normal_damping(m, k_n, restitution)
+    return {
+        "k_n": float(k_n), "k_t": float(k_t_ratio * k_n), "restitution": float(restitution),
+        "friction": float(friction), "k_t_ratio": float(k_t_ratio),
+        "eta_t_ratio": float(eta_t_ratio), "m_eff": m, "eta_n": eta_n,
+        "eta_t": eta_t_ratio * eta_n, "gamma_n": eta_n / m,
+        "gamma_t": eta_t_ratio * eta_n / m, "t_c": contact_time(m, k_n, eta_n),
+    }
+
+
 # ---------------------------------------------------------------------------
 # Writers
 # ---------------------------------------------------------------------------
@@ -227,15 +251,74 @@ def write_data_file(path, positions, velocities, radii, density, box_lo, box_hi,
 
 
 def input_script(params: dict, steps: int, skin: float, periodic=(True, True, True),
-                 thermo_every: int = 1000, data_file: str = DATA_FILE) -> str:
+                 thermo_every: int = 1000, data_file: str = DATA_FILE, walls=None,
+                 wall_params: dict | None = None, gravity=None, processors: str | None = None,
+                 warmup_steps: int = 0, final_state: bool = False) -> str:
     """Return the LAMMPS input script text for a case.
 
     ``params`` comes from :func:`lammps_parameters`; ``steps`` [-];
     ``skin`` [m]; ``thermo_every`` [steps].  Non-periodic directions are
-    written as ``f`` (fixed, no wall: atoms crossing them are lost).
+    written as ``f`` (fixed: atoms crossing them are lost, so bound them with walls).
+
+    Optional (the defaults write the gas script unchanged): ``walls``, a list of
+    ``(axis, lo, hi)`` with axis "x", "y" or "z" and lo/hi [m] (None: no wall on that side),
+    written as one ``fix wall/gran hooke/history Kn Kt gamma_n gamma_t xmu 1 {axis}plane lo hi``
+    per axis with ``wall_params`` from :func:`lammps_wall_parameters` (one fix per axis holds
+    one wall spring per atom: a sphere touches at most one of two opposite walls);
+    ``gravity`` [m/s^2] (3,) as ``fix gravity |g| vector gx gy gz``; ``processors`` (e.g.
+    ``"* * 1"``: no domain cut along gravity); ``warmup_steps``: a first ``run`` whose loop
+    is not the measured one (the same trajectory continues); ``final_state``: after the runs,
+    ``run 0 post no`` and a line ``GRAINFLOW_FINAL ke_trans ke_rot contacts wall_contacts``
+    (contacts from ``compute contact/atom`` / 2, wall contacts = atoms closer than their
+    radius to a wall), then ``info memory`` (rank 0's maximum resident set size).
     """
     boundary = " ".join("p" if p else "f" for p in periodic)
     p = params
+    procs = f"processors      {processors}\n" if processors else ""
+    fixes = ""
+    if gravity is not None:
+        g = np.asarray(gravity, float)
+        gmag = float(np.linalg.norm(g))
+        if gmag > 0:
+            gv = g / gmag
+            fixes += (f"fix             gravity all gravity {gmag:.17g} vector "
+                      f"{gv[0]:.17g} {gv[1]:.17g} {gv[2]:.17g}\n")
+    wall_terms = []
+    for axis, lo, hi in (walls or ()):
+        if axis not in ("x", "y", "z"):
+            raise ValueError(f"wall axis must be x, y or z, got {axis!r}")
+        if wall_params is None:
+            raise ValueError("walls need wall_params (lammps_wall_parameters)")
+        w = wall_params
+        lo_s = "NULL" if lo is None else f"{lo:.17g}"
+        hi_s = "NULL" if hi is None else f"{hi:.17g}"
+        fixes += (f"fix             wall_{axis} all wall/gran hooke/history {w['k_n']:.17g} "
+                  f"{w['k_t']:.17g} {w['gamma_n']:.17g} {w['gamma_t']:.17g} "
+                  f"{w['friction']:.17g} 1 {axis}plane {lo_s} {hi_s}\n")
+        if lo is not None:
+            wall_terms.append(f"({axis}-({lo:.17g})<c_rad)")
+        if hi is not None:
+            wall_terms.append(f"(({hi:.17g})-{axis}<c_rad)")
+    runs = (f"run             {int(warmup_steps)}\n" if warmup_steps else "") + \
+        f"run             {steps}\n"
+    if final_state:
+        runs += ("\n# final state (not timed): contacts and kinetic energies\n"
+                 "compute         contacts all contact/atom\n"
+                 "compute         ncontacts all reduce sum c_contacts\n")
+        if wall_terms:
+            runs += ("compute         rad all property/atom radius\n"
+                     f"variable        wallc atom \"{'+'.join(wall_terms)}\"\n"
+                     "compute         nwall all reduce sum v_wallc\n")
+            nwall = "$(c_nwall:%.17g)"
+            cols = "c_ket c_ker c_ncontacts c_nwall"
+        else:
+            nwall = "0"
+            cols = "c_ket c_ker c_ncontacts"
+        runs += (f"thermo_style    custom step {cols}\n"
+                 "run             0 post no\n"
+                 f"print           \"GRAINFLOW_FINAL $(c_ket:%.17g) $(c_ker:%.17g) "
+                 f"$(c_ncontacts/2:%.17g) {nwall}\"\n"
+                 "info            memory\n")
     return f"""\
 # grainflow LSD model mapped to LAMMPS gran/hooke/history (units si)
 # k_n = {p['k_n']:.9g} N/m, e = {p['restitution']:.9g}, mu = {p['friction']:.9g}
@@ -248,7 +331,7 @@ atom_modify     map array
 boundary        {boundary}
 newton          off
 comm_modify     vel yes
-
+{procs}
 read_data       {data_file}
 
 #               style              Kn          Kt          gamma_n     gamma_t     xmu   dampflag
@@ -259,7 +342,7 @@ neighbor        {skin:.17g} bin
 neigh_modify    delay 0 every 1 check yes
 
 fix             integrate all nve/sphere
-timestep        {p['dt']:.17g}
+{fixes}timestep        {p['dt']:.17g}
 
 compute         ket all ke
 compute         ker all erotate/sphere
@@ -267,14 +350,15 @@ thermo_style    custom step time c_ket c_ker cpu
 thermo_modify   norm no flush yes
 thermo          {thermo_every}
 
-run             {steps}
-"""
+{runs}"""
 
 
 def write_lammps_case(directory, positions, velocities, radii, density, box_lo, box_hi,
                       k_n, restitution, friction, k_t_ratio=2.0 / 7.0, eta_t_ratio=0.5,
                       dt=None, steps=1000, skin=None, periodic=(True, True, True),
-                      omegas=None, thermo_every=1000, extra_meta=None) -> dict:
+                      omegas=None, thermo_every=1000, extra_meta=None, walls=None,
+                      wall_law=None, gravity=None, processors=None, warmup_steps=0,
+                      final_state=False) -> dict:
     """Write ``data.grainflow``, ``in.grainflow`` and ``case.json`` to ``directory``.
 
     Parameters
@@ -315,6 +399,20 @@ def write_lammps_case(directory, positions, velocities, radii, density, box_lo, 
         Thermo output interval [steps].
     extra_meta : dict, optional
         Extra entries stored in ``case.json``.
+    walls : list of (axis, lo, hi), optional
+        Plane walls (``fix wall/gran``), see :func:`input_script`.
+    wall_law : dict, optional
+        The particle-wall LSD inputs ``k_n``, ``restitution``, ``friction`` and optionally
+        ``k_t_ratio``, ``eta_t_ratio`` (mapped by :func:`lammps_wall_parameters`); default:
+        the particle-particle ones.
+    gravity : (3,) array, optional
+        [m/s^2].
+    processors : str, optional
+        ``processors`` command arguments, e.g. ``"* * 1"``.
+    warmup_steps : int
+        Steps run before the measured ``run`` (same trajectory).
+    final_state : bool
+        Print the final kinetic energies and contact counts (``GRAINFLOW_FINAL``).
 
     Returns
     -------
@@ -332,8 +430,16 @@ def write_lammps_case(directory, positions, velocities, radii, density, box_lo, 
         skin = 0.1 * 2.0 * float(np.mean(rad))
     write_data_file(out / DATA_FILE, pos, velocities, rad, density, box_lo, box_hi,
                     omegas=omegas, periodic=periodic)
-    (out / INPUT_FILE).write_text(input_script(params, int(steps), float(skin), periodic,
-                                               thermo_every))
+    wall_params = None
+    if walls:
+        law = dict(k_n=k_n, restitution=restitution, friction=friction,
+                   k_t_ratio=k_t_ratio, eta_t_ratio=eta_t_ratio)
+        law.update(wall_law or {})
+        wall_params = lammps_wall_parameters(rad, density, **law)
+    (out / INPUT_FILE).write_text(input_script(
+        params, int(steps), float(skin), periodic, thermo_every, walls=walls,
+        wall_params=wall_params, gravity=gravity, processors=processors,
+        warmup_steps=warmup_steps, final_state=final_state))
     lo = np.asarray(box_lo, float)
     hi = np.asarray(box_hi, float)
     volume = float(np.prod(hi - lo))
@@ -350,6 +456,13 @@ def write_lammps_case(directory, positions, velocities, radii, density, box_lo, 
         "input_file": INPUT_FILE,
         **params,
     }
+    if walls:
+        meta["walls"] = [list(w) for w in walls]
+        meta["wall"] = wall_params
+    if gravity is not None:
+        meta["gravity"] = [float(g) for g in gravity]
+    if warmup_steps:
+        meta["warmup_steps"] = int(warmup_steps)
     if extra_meta:
         meta.update(extra_meta)
     (out / META_FILE).write_text(json.dumps(meta, indent=2) + "\n")
