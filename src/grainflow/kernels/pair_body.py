@@ -89,8 +89,12 @@ def particle_pair(i, j, dx, dy, dz, dist2, x, v, omega, radius, mass, params, mo
     cx = ny * ftz - nz * fty
     cy = nz * ftx - nx * ftz
     cz = nx * fty - ny * ftx
+    # rolling limiter inertia: solid spheres, I = (2/5) m R^2 (physics/rolling.py)
+    ii = 0.4 * mass[i] * ri * ri
+    ij = 0.4 * mass[j] * rj * rj
     rx, ry, rz = rolling_torque(omega[i, 0] - omega[j, 0], omega[i, 1] - omega[j, 1],
-                                omega[i, 2] - omega[j, 2], params[P_MU_ROLL], r_eff, fn_mag)
+                                omega[i, 2] - omega[j, 2], params[P_MU_ROLL], r_eff, fn_mag,
+                                ii * ij / (ii + ij), dt)
     energy = elastic_energy(model, k_n, k_t, delta, hx, hy, hz)
     return (delta, fx, fy, fz, ri * cx + rx, ri * cy + ry, ri * cz + rz,
             rj * cx - rx, rj * cy - ry, rj * cz - rz, hx, hy, hz, energy)
@@ -123,7 +127,7 @@ def wall_contact(i, nx, ny, nz, delta, ux, uy, uz, v, omega, radius, mass, param
     fty = fy - fdn * ny
     ftz = fz - fdn * nz
     rx, ry, rz = rolling_torque(omega[i, 0], omega[i, 1], omega[i, 2], params[P_MU_ROLL],
-                                ri, fn_mag)
+                                ri, fn_mag, 0.4 * mass[i] * ri * ri, dt)   # I = (2/5) m R^2
     energy = elastic_energy(model, k_n, k_t, delta, hx, hy, hz)
     return (fx, fy, fz,
             ri * (ny * ftz - nz * fty) + rx, ri * (nz * ftx - nx * ftz) + ry,
