@@ -53,8 +53,8 @@ def binary_pp(scheme, param, restitution=0.9):
     m_eff = 0.5 * sim.state.mass[0]
     e_exact = float(analytic.lsd_restitution(k, m_eff, analytic.lsd_damping_from_restitution(
         k, m_eff, restitution)))
-    integ = AdaptiveIntegrator(sim, tol=param) if scheme == "adaptive" else None
-    step = integ.step if integ else sim.step
+    integ = install(sim, AdaptiveIntegrator(tol=param)) if scheme == "adaptive" else None
+    step = sim.step
     n0 = sim.force_evaluations
     t0 = time.perf_counter()
     while 2 * r - (sim.state.x[1, 0] - sim.state.x[0, 0]) >= 0.0:
@@ -63,6 +63,12 @@ def binary_pp(scheme, param, restitution=0.9):
     e = abs(sim.state.v[0, 0] - sim.state.v[1, 0]) / speed
     return {"error": abs(e - e_exact), "evals": sim.force_evaluations - n0, "wall": wall,
             "steps": sim.step_count, "rejected": integ.rejected if integ else 0}
+
+
+def install(sim, integrator):
+    """Install ``integrator`` as the scheme of ``sim``; returns it."""
+    sim.integrator = integrator
+    return integrator
 
 
 def oblique_wall(scheme, param, theta=15.0):
@@ -77,13 +83,13 @@ def oblique_wall(scheme, param, theta=15.0):
     sim.add_particles([[0, 0, d / 2]], d / 2,
                       velocities=[[speed * math.sin(th), 0, -speed * math.cos(th)]])
     if scheme == "adaptive":
-        integ = AdaptiveIntegrator(sim, tol=param)
+        integ = install(sim, AdaptiveIntegrator(tol=param))
     elif scheme == "heun_fixed":
         tc = next(v for k, v in sim.collision_times().items() if "wall" in k)
-        integ = AdaptiveIntegrator(sim, dt=tc / param, adaptive=False)
+        integ = install(sim, AdaptiveIntegrator(dt=tc / param, adaptive=False))
     else:
         integ = None
-    step = integ.step if integ else sim.step
+    step = sim.step
     n0 = sim.force_evaluations
     started = False
     t0 = time.perf_counter()
@@ -163,13 +169,13 @@ def case_hcs(quick):
         n0 = sim.force_evaluations
         integ = None
         if scheme == "adaptive":
-            integ = AdaptiveIntegrator(sim, tol=param)
+            integ = install(sim, AdaptiveIntegrator(tol=param))
         elif scheme == "heun_fixed":
-            integ = AdaptiveIntegrator(sim, dt=tc / param, adaptive=False)
+            integ = install(sim, AdaptiveIntegrator(dt=tc / param, adaptive=False))
         t0 = time.perf_counter()
         for ts in samples:
             if integ is not None:
-                integ.run(time=ts - sim.time)
+                sim.run(time=ts - sim.time)
             else:
                 dt = tc / param
                 sim.run(steps=max(0, int(round((ts - sim.time) / dt))), dt=dt)
@@ -230,15 +236,15 @@ def case_bed(quick):
         tc = min(sim.collision_times().values())
         integ = None
         if scheme == "adaptive":
-            integ = AdaptiveIntegrator(sim, tol=param)
+            integ = install(sim, AdaptiveIntegrator(tol=param))
         elif scheme == "heun_fixed":
-            integ = AdaptiveIntegrator(sim, dt=tc / param, adaptive=False)
+            integ = install(sim, AdaptiveIntegrator(dt=tc / param, adaptive=False))
         zs, kes = [], []
         n0 = sim.force_evaluations
         t0 = time.perf_counter()
         for ts in samples:
             if integ is not None:
-                integ.run(time=ts - sim.time)
+                sim.run(time=ts - sim.time)
             else:
                 dt = tc / param
                 sim.run(steps=max(0, int(round((ts - sim.time) / dt))), dt=dt)

@@ -26,6 +26,12 @@ from grainflow.integrators.adaptive import AdaptiveIntegrator
 RADIUS = 0.5e-3      # [m]
 
 
+def install(sim, integrator):
+    """Install ``integrator`` as the scheme of ``sim``; returns it."""
+    sim.integrator = integrator
+    return integrator
+
+
 def _build(n, phi, frictional, threads):
     length = (n * 4.0 / 3.0 * np.pi * RADIUS ** 3 / phi) ** (1.0 / 3.0)
     periodic = (True, True, not frictional)
@@ -54,11 +60,11 @@ def _time(n, phi, frictional, threads, steps, repeat):
         best["fixed"] = min(best["fixed"], time.perf_counter() - t0)
         rebuilds["fixed"] = sim.neighbors.rebuilds - r0
         sim = _build(n, phi, frictional, threads)
-        integ = AdaptiveIntegrator(sim, dt=dt, adaptive=False)
-        integ.run(steps=20)
+        integ = install(sim, AdaptiveIntegrator(dt=dt, adaptive=False))
+        sim.run(steps=20)
         r0 = sim.neighbors.rebuilds
         t0 = time.perf_counter()
-        integ.run(steps=steps)
+        sim.run(steps=steps)
         best["adaptive"] = min(best["adaptive"], time.perf_counter() - t0)
         rebuilds["adaptive"] = sim.neighbors.rebuilds - r0
     return {"n": n, "phi": phi, "frictional": frictional, "steps": steps,

@@ -101,8 +101,7 @@ def main(argv=None) -> dict:
     sim.run(steps=a.steps)
     seconds = time.perf_counter() - t0
     n = sim.state.n
-    engine = (sim.state.nbytes() + sim.neighbors.nbytes() + sim._pair_buffer.nbytes
-              + sim._wall_history_next.nbytes)
+    engine = sim.engine_nbytes()
     pps = n * a.steps / seconds
     # extrapolated discharge: Beverloo at the validation case's bulk density
     rho_b = 0.60 * hp.DENSITY

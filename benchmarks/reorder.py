@@ -3,9 +3,9 @@
 For each ordering method the same initial state (random sequential addition, so particles sit
 in random memory order: that is ``none``) runs for ``--steps`` steps after a warm-up; the wall
 time of each part of ``Simulation.step`` is measured by wrapping ``sim.ensure_neighbors``
-(neighbour check, wrap and list build), ``sim._pair_pass`` (contact forces), the fused kernel
+(neighbour check, wrap and list build), ``sim.backend._pair_stage`` (contact forces), the fused kernel
 ``forces_euler_and_scan`` (per-particle force sum, walls, gravity, Euler update and scan) and
-``sim.commit_springs`` (together: particle update), and the reordering hook (its own
+``sim.backend.commit_springs`` (together: particle update), and the reordering hook (its own
 counter). The tables in docs/reordering.md were measured before the particle force pass was
 fused into the update kernel; there "forces" includes that pass. ``gather_seconds`` is the cache effect alone: one pass that
 reads x, v and omega of every listed partner (no arithmetic beyond a sum).
@@ -112,9 +112,10 @@ class Timers:
 
     def __init__(self, sim, reorderer=None):
         self.t = dict.fromkeys(self.PHASES, 0.0)
-        for name, phase in (("ensure_neighbors", "neighbors"), ("_pair_pass", "forces"),
-                            ("commit_springs", "update")):
-            setattr(sim, name, self._wrap(getattr(sim, name), phase))
+        for obj, name, phase in ((sim, "ensure_neighbors", "neighbors"),
+                                 (sim.backend, "_pair_stage", "forces"),
+                                 (sim.backend, "commit_springs", "update")):
+            setattr(obj, name, self._wrap(getattr(obj, name), phase))
         if reorderer is not None:        # ordering + permute, as the hook calls it
             reorderer._apply = self._wrap(reorderer._apply, "reorder")
 

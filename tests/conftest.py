@@ -20,3 +20,11 @@ def pytest_collection_modifyitems(config, items):
 @pytest.fixture(scope="session")
 def full_mode(request) -> bool:
     return bool(request.config.getoption("--full"))
+
+
+def pytest_generate_tests(metafunc):
+    """``backend_name``: every backend this machine can run (grainflow.backends.BACKENDS; only
+    the CPU today: a CUDA backend is compared with it per ROADMAP.md)."""
+    if "backend_name" in metafunc.fixturenames:
+        from grainflow.backends import BACKENDS
+        metafunc.parametrize("backend_name", list(BACKENDS))

@@ -2,6 +2,10 @@
 
 __version__ = "0.1.0"
 
+from . import runtime
+
+runtime.configure()         # before any parallel kernel is launched
+
 from .geometry.domain import Domain
 from .geometry.walls import PlaneWall, RevolvedWall, box_walls
 from .materials import ContactModel, HertzMindlin, LinearSpringDashpot, Material

@@ -184,24 +184,6 @@ class _Runner:
         sim = self.sim
         end = self.case.time.end_time
         t0, step0 = sim.time, sim.step_count
-        integrator = sim.integrator
-        if integrator is None:            # fixed dt: the number of steps is known
-            dt = sim.dt
-            n_steps = max(0, int(math.ceil((end - t0) / dt - 1e-9)))
-
-            def advance(k):
-                if k >= n_steps:
-                    return False
-                sim.step(dt)
-                return True
-        else:                             # adaptive: accepted steps until t lands on end
-            eps = 1e-12 * max(1.0, abs(end))
-
-            def advance(k):
-                if sim.time >= end - eps:
-                    return False
-                integrator.step_toward(end)
-                return True
         progress = Progress(
             TextColumn("t = {task.fields[t]:.4g} / " + f"{end:.4g} s"), BarColumn(bar_width=16),
             TaskProgressColumn(), TimeElapsedColumn(), TextColumn("ETA"),
@@ -224,16 +206,16 @@ class _Runner:
         stop = _StopFlag()
         try:
             with stop, progress:
-                k = 0
-                while advance(k):
-                    k += 1
-                    if k == 1:
+                def should_stop() -> bool:
+                    if not hasattr(self, "first_step_done"):
                         self.first_step_done = time.perf_counter()
                     if stop.reason is not None:
-                        break
+                        return True
                     if deadline is not None and time.perf_counter() > deadline:
                         stop.reason = "max_wall"
-                        break
+                        return True
+                    return False
+                sim.advance_to(end, should_stop=should_stop)
                 update(sim)
         except SimulationError as exc:
             self.wall = time.perf_counter() - self.wall_start
@@ -287,7 +269,7 @@ class _Runner:
                                        if self.case.description else ""))
         row("status", status)
         row("particles", f"{sim.state.n:,}")
-        if sim.integrator is None:
+        if sim.integrator.name != "adaptive":
             how = f"dt = {sim.dt:.4g} s"
         else:
             i = sim.integrator

@@ -2,16 +2,23 @@
 
 Run-loop contract (DESIGN.md practice 8). One call of :meth:`Simulation.step` does, in order:
 
-1. ``pre_force`` hooks (insertion, prescribed motion);
-2. neighbour check: if the list is invalid or a particle moved more than skin/2, wrap periodic
-   positions, check the state, rebuild the list (history carried over by persistent id);
-3. force evaluation at the current state (contacts, walls, gravity) with the step's dt
-   (the tangential springs are advanced by v_t dt into a scratch copy);
-4. integration by the time integrator; state is committed only when it accepts the step
-   (the springs by a swap, moving walls advanced, time and step counters increased);
-5. the unphysical-state check (NaN, overlap > 50 % of a diameter, particle outside the
-   domain), which raises :class:`SimulationError`;
-6. ``post_step`` hooks (monitors, output, reordering), each on its own trigger.
+1. ``pre_force`` hooks (insertion, prescribed motion, reordering);
+2. wall motion for the step (a wall's velocity applies from its ``motion_start`` on);
+3. neighbour check: if the list is invalid or the last step's scan found a particle that moved
+   more than skin/2, check the state, wrap periodic positions and rebuild the list (springs
+   carried over by persistent id);
+4. ``integrator.advance(system, backend, terms, dt_limit)``: one accepted step of the scheme
+   (symplectic Euler by default, or the adaptive embedded pair), every force term evaluated by
+   the backend inside its fused passes; the scheme never commits;
+5. commit, by the Simulation alone: the step's positions, velocities, spins and loads are
+   swapped into the state, the springs made current, moving walls advanced, time and step
+   counters increased, the system's version bumped;
+6. the unphysical-state check (NaN, overlap > 50 % of a diameter, particle outside the domain),
+   which raises :class:`SimulationError`;
+7. ``post_step`` hooks (monitors, output, checkpoints, progress), each on its own trigger.
+
+:meth:`Simulation.advance_to` (land exactly on a time) is the one run-to-time loop, used by
+:meth:`Simulation.run`, the command line and (later) the fluid coupling's sub-stepping.
 
 dt is an explicit input of each step (DESIGN.md practice 5); by default it is the shortest
 collision time of all particle-particle and particle-wall pairs divided by ``tcoll_ratio``
@@ -24,43 +31,24 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable
 
-import numba
 import numpy as np
 
+from .backends import make_backend
+from .backends.cpu import MeshSlotOverflow
+from .forces import terms_for
+from .forces.mesh import MeshPosition
+from .forces.walls import advance_walls, sync_wall_motion, walls_moving
 from .geometry.domain import Domain
 from .geometry.mesh import MeshWall
 from .geometry.walls import WALL_ROW, PlaneWall, RevolvedWall, mark_joined_rims
-from .kernels.cpu_mesh import (MESH_N_STATS, MESH_STAT_CONTACTS, MESH_STAT_ENERGY,
-                               MESH_STAT_MAX_OVERLAP, MESH_STAT_OVERFLOW, mesh_forces)
+from .integrators.euler import EulerIntegrator
 from .kernels.mesh_body import MESH_SLOTS
-from .integrators.symplectic_euler import forces_euler_and_scan
-from .kernels.cpu_forces import (
-    MAX_OVERLAP_RATIO, N_STATS, STAT_CONTACTS, STAT_ENERGY, STAT_MAX_OVERLAP, STAT_WALL_CONTACTS,
-    pair_forces, particle_forces, scan_state,
-)
 from .materials import ContactModel, Material
-from .neighbors.verlet import NeighborList
-from .state import FieldSpec, ParticleState, core_schema
+from .state import ParticleState, core_schema
+from .system import System
 
-
-
-MESH_HISTORY_FIELD = FieldSpec(
-    "mesh_history", np.float64, ("n_mesh_slots", 4), -1.0, unit="m",
-    doc="mesh contact slots: (feature key, tangential spring[3]); key -1 = empty")
-"""Registered only by simulations with triangle-mesh walls."""
-
-
-class _MeshPosition:
-    """Checkpoint adapter: the position of a (possibly moving) mesh wall."""
-
-    def __init__(self, mesh):
-        self.mesh = mesh
-
-    def state_dict(self) -> dict:
-        return {"first_vertex": [float(c) for c in self.mesh.vertices[0]]}
-
-    def load_state_dict(self, d: dict) -> None:
-        self.mesh.translate(np.asarray(d["first_vertex"]) - self.mesh.vertices[0])
+MAX_OVERLAP_RATIO = 0.5
+"""Overlap / diameter above which a state is unphysical (the run stops with an error)."""
 
 
 class SimulationError(RuntimeError):
@@ -91,20 +79,27 @@ class Hook:
 
 
 class Simulation:
-    """A DEM simulation of spheres in a box with plane walls.
+    """A DEM simulation of spheres in a box with walls.
 
     Parameters: ``domain`` (:class:`Domain`), ``materials`` (particle materials, their order
     gives the type index), ``contacts`` (:class:`ContactModel`), ``gravity`` [m/s^2], ``walls``
-    (plane walls), ``skin`` [m] (default 0.1 x the largest diameter), ``dt`` [s] (fixed step;
-    default: min collision time / ``tcoll_ratio``), ``threads`` (Numba threads; default all),
-    ``impact_speed`` [m/s] (Hertz only: the speed at which the collision time is evaluated;
-    default twice the largest particle speed, at least 1 m/s), ``seed`` (of :attr:`rng`).
+    (plane walls, surfaces of revolution, meshes), ``skin`` [m] (default 0.1 x the largest
+    diameter), ``dt`` [s] (fixed step; default: min collision time / ``tcoll_ratio``),
+    ``threads`` (Numba threads; default all), ``impact_speed`` [m/s] (Hertz only: the speed at
+    which the collision time is evaluated; default twice the largest particle speed, at least
+    1 m/s), ``seed`` (of :attr:`rng`), ``integrator`` (default
+    :class:`~grainflow.integrators.euler.EulerIntegrator`), ``backend`` ("cpu").
+
+    Roles: :attr:`system` holds the data, :attr:`backend` launches the kernels,
+    :attr:`terms` are the force terms, :attr:`integrator` computes steps; this object runs
+    the loop, the hooks and the commits.
     """
 
     def __init__(self, domain: Domain, materials: list[Material], contacts: ContactModel,
                  gravity=(0.0, 0.0, 0.0), walls: list[PlaneWall] = (), skin: float | None = None,
                  dt: float | None = None, tcoll_ratio: float = 50.0, threads: int | None = None,
-                 impact_speed: float | None = None, seed: int = 0):
+                 impact_speed: float | None = None, seed: int = 0, integrator=None,
+                 backend: str = "cpu"):
         if not materials:
             raise ValueError("materials: at least one particle material is needed")
         names = [m.name for m in materials]
@@ -114,53 +109,45 @@ class Simulation:
             raise ValueError(f"dt: must be > 0 s, got {dt}")
         if not tcoll_ratio > 0:
             raise ValueError(f"tcoll_ratio: must be > 0, got {tcoll_ratio}")
-        self.domain = domain
-        self.materials = list(materials)
-        self.contacts = contacts
-        self.gravity = np.asarray(gravity, dtype=np.float64)
+        if skin is not None and not (math.isfinite(skin) and skin > 0):
+            raise ValueError(f"skin: must be > 0 m, got {skin}")
         for k, w in enumerate(walls):
             if not isinstance(w, (PlaneWall, RevolvedWall, MeshWall)):
                 raise TypeError(f"walls[{k}]: expected PlaneWall, RevolvedWall or MeshWall, got "
                                 f"{type(w).__name__}")
-        self.walls = [w for w in walls if not isinstance(w, MeshWall)]
-        """The analytic walls (planes, surfaces of revolution), in kernel-row order."""
-        self.meshes = [w for w in walls if isinstance(w, MeshWall)]
-        """The triangle-mesh walls; each has MESH_SLOTS contact slots per particle."""
-        mark_joined_rims(self.walls)
+        analytic = [w for w in walls if not isinstance(w, MeshWall)]
+        meshes = [w for w in walls if isinstance(w, MeshWall)]
+        mark_joined_rims(analytic)
+        self.backend = make_backend(backend, threads)
+        wall_rows = np.array([w.row(contacts.wall_material_index(w.material))
+                              for w in analytic]).reshape(len(analytic), WALL_ROW)
+        self.system = System(domain, list(materials), contacts, gravity, analytic, meshes,
+                             wall_rows, None, self.backend.neighbor_list(skin or 1.0))
+        self.terms = terms_for(self.system)
+        """The force terms (gravity, analytic walls, meshes), evaluated by the backend."""
+        schema = core_schema()
+        for term in self.terms:
+            for spec in term.fields:
+                schema.register(spec)
+        self.system.state = ParticleState(
+            schema, 0, dims={"n_walls": len(analytic), "n_mesh_slots": MESH_SLOTS * len(meshes)})
         self.components: dict = {}
         """Named run-time components with state (sources, outlets, moving meshes): objects
         with ``state_dict()`` -> JSON-able dict and ``load_state_dict(d)``, checkpointed."""
-        for k, m in enumerate(self.meshes):
-            self.components[f"mesh:{m.name or k}"] = _MeshPosition(m)
+        for k, m in enumerate(meshes):
+            self.components[f"mesh:{m.name or k}"] = MeshPosition(m)
         self.user_skin = skin
         self.fixed_dt = dt
         self.tcoll_ratio = float(tcoll_ratio)
         self.impact_speed = impact_speed
         self.rng = np.random.default_rng(seed)
         """Random generator for run-time randomness (sources); its state is checkpointed."""
-        if threads is not None:
-            numba.set_num_threads(int(threads))
-        self.threads = numba.get_num_threads()
-        self.pp_table, self.pw_table = contacts.tables(self.materials)
-        self.wall_rows = np.array([w.row(contacts.wall_material_index(w.material))
-                                   for w in self.walls]).reshape(len(self.walls), WALL_ROW)
-        schema = core_schema()
-        if self.meshes:
-            schema.register(MESH_HISTORY_FIELD)
-        self.state = ParticleState(schema, 0, dims={"n_walls": len(self.walls),
-                                                    "n_mesh_slots": MESH_SLOTS * len(self.meshes)})
-        self._mesh_history_next = np.zeros((0, MESH_SLOTS * len(self.meshes), 4))
-        self._mesh_moving = [False] * len(self.meshes)
-        self._mesh_stats = np.zeros((self.threads, MESH_N_STATS))
-        self.neighbors = NeighborList(skin if skin is not None else 1.0)
         self.time = 0.0
         self.step_count = 0
         self.force_evaluations = 0
         self.hooks: list[Hook] = []
-        self._stats = np.zeros((self.threads, N_STATS))
-        self._pair_buffer = np.zeros((self.threads, 0, 6))
-        self._wall_history_next = np.zeros((0, len(self.walls), 3))
         self._dt_cache: float | None = None
+        self._tc_cache: float | None = None
         self._last_dt: float | None = None
         self._last_stats: np.ndarray | None = None
         self._list_still_valid = False
@@ -171,12 +158,38 @@ class Simulation:
         """Particles (and their mass [kg]) ever added and removed: the mass balance is
         ``state.n == added_count - removed_count``."""
         self._expected_radii: dict[int, list[float]] = {}
-        self.integrator = None
+        self.backend.resize(self.system)
+        self._integrator = None
+        self.integrator = integrator
         self.reorderer = None
         """The spatial-reordering hook installed by :func:`grainflow.ordering.install`, if any."""
-        """Optional integrator object with ``step()``, ``run(time=, steps=)`` and
-        ``diagnostics()`` (e.g. :class:`~grainflow.integrators.adaptive.AdaptiveIntegrator`);
-        when set, :meth:`step` and :meth:`run` delegate to it (it chooses dt)."""
+
+    # -- the roles' data, for scripts -----------------------------------------------------------
+    state = property(lambda self: self.system.state, doc="The particle state (SoA arrays).")
+    neighbors = property(lambda self: self.system.neighbors, doc="The neighbour list.")
+    domain = property(lambda self: self.system.domain)
+    materials = property(lambda self: self.system.materials)
+    contacts = property(lambda self: self.system.contacts)
+    gravity = property(lambda self: self.system.gravity, doc="Gravity [m/s^2].")
+    walls = property(lambda self: self.system.walls,
+                     doc="The analytic walls (planes, surfaces of revolution), in row order.")
+    meshes = property(lambda self: self.system.meshes, doc="The triangle-mesh walls.")
+    wall_rows = property(lambda self: self.system.wall_rows)
+    pp_table = property(lambda self: self.system.pp_table)
+    pw_table = property(lambda self: self.system.pw_table)
+    threads = property(lambda self: self.backend.threads, doc="Worker threads of the backend.")
+
+    @property
+    def integrator(self):
+        """The time-stepping scheme (an object of the protocol in
+        :mod:`grainflow.integrators.base`); setting None installs symplectic Euler."""
+        return self._integrator
+
+    @integrator.setter
+    def integrator(self, value) -> None:
+        value = EulerIntegrator() if value is None else value
+        value.attach(self.system)
+        self._integrator = value
 
     # -- particles --------------------------------------------------------------------------
     def material_index(self, name: str) -> int:
@@ -208,9 +221,11 @@ class Simulation:
         ids = self.state.append(values, n)
         self.added_count += n
         self.added_mass += float(m.sum())
-        self._resize_scratch()
+        self.backend.resize(self.system)
         self.neighbors.invalidate()
+        self.system.touch()
         self._dt_cache = None
+        self._tc_cache = None
         return ids
 
     def expect_particles(self, radius: float, material: str | None = None) -> None:
@@ -219,6 +234,7 @@ class Simulation:
         t = self.material_index(material) if material is not None else 0
         self._expected_radii.setdefault(t, []).append(float(radius))
         self._dt_cache = None
+        self._tc_cache = None
 
     def remove_particles(self, mask_remove: np.ndarray) -> int:
         """Remove the particles where ``mask_remove`` is True; returns how many. The
@@ -230,23 +246,16 @@ class Simulation:
             return 0
         self.removed_count += count
         self.removed_mass += float(self.state.mass[mask_remove].sum())
-        self.state.keep(~mask_remove)
-        self._resize_scratch()
-        self.neighbors.remove(~mask_remove, self.threads)
+        self.backend.remove(self.system, ~mask_remove)
+        self.backend.resize(self.system)
+        self.system.touch()
         return count
 
     def permute(self, perm: np.ndarray) -> None:
         """Reorder particle memory (new index k holds old index perm[k]); physics unchanged.
         A valid neighbour list is renumbered with the particles (no rebuild)."""
-        self.state.permute(perm)
-        self.neighbors.permute(perm, self.threads)
-
-    def _resize_scratch(self) -> None:
-        n = self.state.n
-        self._pair_buffer = np.zeros((self.threads, n, 6))
-        self._wall_history_next = np.zeros((n, len(self.walls), 3))
-        if self.meshes:
-            self._mesh_history_next = np.full((n, MESH_SLOTS * len(self.meshes), 4), -1.0)
+        self.backend.permute(self.system, perm)
+        self.system.touch()
 
     # -- time step -------------------------------------------------------------------------
     @property
@@ -283,20 +292,29 @@ class Simulation:
                                              with_walls=bool(self.walls or self.meshes))
 
     @property
+    def collision_time(self) -> float:
+        """Shortest collision time t_c [s] of the pairs present (cached until particles are
+        added or expected)."""
+        if self._tc_cache is None:
+            times = self.collision_times()
+            if not times:
+                raise ValueError("dt: no particles yet, so no collision time to derive dt from")
+            self._tc_cache = float(min(times.values()))
+        return self._tc_cache
+
+    @property
     def dt(self) -> float:
         """Default step [s]: the fixed dt if given, else min collision time / tcoll_ratio."""
         if self.fixed_dt is not None:
             return self.fixed_dt
         if self._dt_cache is None:
-            times = self.collision_times()
-            if not times:
-                raise ValueError("dt: no particles yet, so no collision time to derive dt from")
-            self._dt_cache = min(times.values()) / self.tcoll_ratio
+            self._dt_cache = self.collision_time / self.tcoll_ratio
         return self._dt_cache
 
-    # -- the step ------------------------------------------------------------------------------
     def add_hook(self, fn, stage: str = "post_step", every_steps: int | None = None,
                  every_time: float | None = None) -> Hook:
+        """Run ``fn(sim)`` at ``stage`` ("pre_force" | "post_step") every ``every_steps`` steps
+        or every ``every_time`` [s] of simulated time (neither: every step)."""
         if stage not in ("pre_force", "post_step"):
             raise ValueError(f"hook stage must be 'pre_force' or 'post_step', got {stage!r}")
         next_time = self.time
@@ -323,195 +341,118 @@ class Simulation:
         """Rebuild the neighbour list if it is invalid or the skin criterion is violated
         (``known_valid``: the caller has just checked the displacements)."""
         st = self.state
-        if known_valid and self.neighbors.valid and st.n == self.neighbors.x_ref.shape[0]:
+        nl = self.neighbors
+        if known_valid and nl.valid and st.n == nl.x_ref.shape[0]:
             return
-        if not self.neighbors.needs_rebuild(st.x, self.threads):
+        if not self.backend.needs_rebuild(self.system):
             return
         self.check_state()
-        self.domain.wrap(st.x)
-        self.neighbors.build(st.x, st.radius, st.id, self.domain.lo_array, self.domain.length,
-                             self.domain.periodic_array, self.threads, skin=self.skin)
+        self.backend.rebuild(self.system, skin=self.skin)
 
-    def compute_forces(self, dt: float, x=None, v=None, omega=None, force=None, torque=None,
-                       history_out=None, wall_history_out=None, history_in=None,
-                       wall_history_in=None) -> np.ndarray:
-        """Evaluate contact, wall and gravity forces at (x, v, omega) (default: the state) into
-        ``force`` / ``torque`` (default ``state.force`` / ``state.torque``).
-
-        The springs are read from the committed history and, advanced by v_t dt, written to
-        ``history_out`` / ``wall_history_out`` (default: the scratch arrays that
-        :meth:`commit_springs` makes current). Nothing committed is modified, so a caller may
-        evaluate forces at a trial state and discard them. ``history_in`` / ``wall_history_in``
-        replace the committed springs as the input (the adaptive corrector's half-advanced
-        springs). Returns the per-chunk statistics."""
-        st = self.state
-        x = st.x if x is None else x
-        v = st.v if v is None else v
-        omega = st.omega if omega is None else omega
-        force = st.force if force is None else force
-        torque = st.torque if torque is None else torque
-        nl = self.neighbors
-        history_out = nl.history_next if history_out is None else history_out
-        wall_out = self._wall_history_next if wall_history_out is None else wall_history_out
-        hist_in = nl.history if history_in is None else history_in
-        wall_in = st.wall_history if wall_history_in is None else wall_history_in
-        stats = self._pair_pass(dt, x, v, omega, hist_in, history_out)
-        particle_forces(st.n, self.threads, x, v, omega, st.radius, st.mass, st.type,
-                        self.pw_table, self.contacts.model, self.wall_rows, wall_in, wall_out,
-                        self.gravity, dt, self._pair_buffer, force, torque, stats)
-        self._merge_mesh_stats(stats)
+    def compute_forces(self, dt: float = 0.0) -> dict:
+        """Evaluate every force term at the committed state into ``state.force`` /
+        ``state.torque`` [N, N m] (springs advanced by v_t dt into scratch; nothing committed
+        changes). Returns the contact statistics (:meth:`CpuBackend.summarize`)."""
+        self.ensure_neighbors()
+        stats = self.backend.forces(self.system, self.terms, dt)
         self.force_evaluations += 1
-        return stats
+        return self.backend.summarize(stats)
 
-    def _pair_pass(self, dt, x, v, omega, history_in, history_out) -> np.ndarray:
-        """The pair half of the force evaluation into the per-thread buffers; returns stats."""
-        st = self.state
-        nl = self.neighbors
-        pair_forces(nl.chunk_bounds, x, v, omega, st.radius, st.mass, st.type, self.pp_table,
-                    self.contacts.model, nl.shifts, nl.partners, nl.images, nl.count,
-                    history_in, history_out, dt, self._pair_buffer, self._stats)
-        if self.meshes:
-            self._mesh_pass(dt, x, v, omega)
-        return self._stats
-
-    def _mesh_pass(self, dt, x, v, omega) -> None:
-        """Mesh-wall contacts added into the first pair buffer (so the particle pass sums
-        them), springs from the committed ``mesh_history`` into the scratch copy."""
-        st = self.state
-        if st.n == 0:
-            return
-        cell = float(st.radius.max())
-        hist_in = st.arrays["mesh_history"]
-        self._mesh_stats[:] = 0.0
-        part = np.zeros((self.threads, MESH_N_STATS))
-        for m, mesh in enumerate(self.meshes):
-            arrays = mesh.kernel_arrays(max(cell, getattr(mesh, "_cell_size", None) or 0.0))
-            sl = slice(m * MESH_SLOTS, (m + 1) * MESH_SLOTS)
-            velocity = (np.asarray(mesh.velocity, dtype=np.float64) if self._mesh_moving[m]
-                        else np.zeros(3))
-            mesh_forces(st.n, self.threads, x, v, omega, st.radius, st.mass, st.type,
-                        self.pw_table, self.contacts.model,
-                        self.contacts.wall_material_index(mesh.material), velocity,
-                        *arrays, hist_in[:, sl],
-                        self._mesh_history_next[:, sl], dt, self._pair_buffer[0], part)
-            s = self._mesh_stats
-            s[:, MESH_STAT_CONTACTS] += part[:, MESH_STAT_CONTACTS]
-            s[:, MESH_STAT_ENERGY] += part[:, MESH_STAT_ENERGY]
-            s[:, MESH_STAT_OVERFLOW] += part[:, MESH_STAT_OVERFLOW]
-            s[:, MESH_STAT_MAX_OVERLAP] = np.maximum(s[:, MESH_STAT_MAX_OVERLAP],
-                                                     part[:, MESH_STAT_MAX_OVERLAP])
-
-    def _merge_mesh_stats(self, stats: np.ndarray) -> None:
-        """Add the mesh pass's contacts, overlap and energy to the force statistics; raise if a
-        particle had more simultaneous mesh contacts than it has slots."""
-        if not self.meshes:
-            return
-        s = self._mesh_stats
-        stats[:, STAT_WALL_CONTACTS] += s[:, MESH_STAT_CONTACTS]
-        stats[:, STAT_ENERGY] += s[:, MESH_STAT_ENERGY]
-        stats[:, STAT_MAX_OVERLAP] = np.maximum(stats[:, STAT_MAX_OVERLAP],
-                                                s[:, MESH_STAT_MAX_OVERLAP])
-        if s[:, MESH_STAT_OVERFLOW].sum() > 0:
-            raise SimulationError(
-                f"{int(s[:, MESH_STAT_OVERFLOW].sum())} mesh contacts beyond the {MESH_SLOTS} "
-                f"slots per particle and mesh at t = {self.time:.6g} s (step "
-                f"{self.step_count}): a particle touches more than {MESH_SLOTS} mesh features "
-                f"at once (a mesh much finer than the particles, or a deep overlap). "
-                f"Coarsen the mesh or reduce dt.")
-
-    def commit_springs(self) -> None:
-        """Make the springs of the last force evaluation current (after an accepted step)."""
-        self.neighbors.commit_history()
-        st = self.state
-        st.arrays["wall_history"], self._wall_history_next = (self._wall_history_next,
-                                                              st.arrays["wall_history"])
-        if self.meshes:
-            st.arrays["mesh_history"], self._mesh_history_next = (self._mesh_history_next,
-                                                                  st.arrays["mesh_history"])
-
-    def sync_wall_velocities(self) -> None:
-        """Set each moving wall's (and mesh's) velocity for the coming step: its ``velocity``
-        once ``time`` >= its ``motion_start``, zero before (a gate that opens at a set time)."""
-        tol = 1e-12 * max(1.0, abs(self.time))
-        revolved_moving = False
-        for k, w in enumerate(self.walls):
-            if any(w.velocity):
-                active = self.time >= getattr(w, "motion_start", 0.0) - tol
-                self.wall_rows[k, 6:9] = w.velocity if active else (0.0, 0.0, 0.0)
-                revolved_moving |= active and isinstance(w, RevolvedWall)
-        self._mesh_moving = [bool(any(m.velocity))
-                             and self.time >= getattr(m, "motion_start", 0.0) - tol
-                             for m in self.meshes]
-        if revolved_moving:          # joints of moving surfaces of revolution may open
-            mark_joined_rims(self.walls)
-            for k, w in enumerate(self.walls):
-                if isinstance(w, RevolvedWall):
-                    self.wall_rows[k, 15] = w.row(0)[15]
-
-    def _advance_walls(self, dt: float) -> None:
-        for k, w in enumerate(self.walls):
-            if self.wall_rows[k, 6:9].any():
-                w.point = tuple(np.asarray(w.point) + dt * self.wall_rows[k, 6:9])
-                self.wall_rows[k, 0:3] = w.point
-        for m, moving in zip(self.meshes, self._mesh_moving):
-            if moving:
-                m.translate(dt * np.asarray(m.velocity))
-
-    def step(self, dt: float | None = None) -> None:
-        """Advance by one symplectic Euler step of ``dt`` [s] (default :attr:`dt`), or by one
-        accepted step of :attr:`integrator` when one is set (dt is then its choice)."""
-        if self.integrator is not None:
-            if dt is not None:
-                raise ValueError("step: dt is chosen by sim.integrator; set sim.integrator = "
-                                 "None for fixed steps")
-            self.integrator.step()
-            return
-        dt = self.dt if dt is None else float(dt)
-        st = self.state
+    def _prepare_step(self) -> None:
+        """Stages 1-3 of the contract: pre-force hooks, wall motion, neighbour check."""
         self._run_hooks("pre_force")
-        self.sync_wall_velocities()
+        sync_wall_motion(self.system, self.time)
+        try:
+            self.system.t_collision = self.collision_time
+        except ValueError:          # no particles yet (a source inserts them later)
+            if self.fixed_dt is None:
+                raise ValueError("step: no particles (and none expected), so no collision "
+                                 "time to derive dt from: add particles or give dt") from None
+            self.system.t_collision = None
+        self.system.dt_default = self.dt
         self.ensure_neighbors(known_valid=self._list_still_valid)
-        # forces at x^n (pair pass, then per particle: sum, walls, gravity) fused with the
-        # Euler update and the scan; same arithmetic as compute_forces + euler_particle
-        nl = self.neighbors
-        stats = self._pair_pass(dt, st.x, st.v, st.omega, nl.history, nl.history_next)
-        scan = forces_euler_and_scan(st.n, self.threads, st.x, st.v, st.omega, st.radius,
-                                     st.mass, st.inertia, st.type, self.pw_table,
-                                     self.contacts.model, self.wall_rows, st.wall_history,
-                                     self._wall_history_next, self.gravity, dt,
-                                     self._pair_buffer, st.force, st.torque, stats, nl.x_ref,
-                                     self.domain.lo_array, self.domain.hi_array,
-                                     self.domain.periodic_array)
-        self._merge_mesh_stats(stats)
-        self.force_evaluations += 1
-        self.commit_springs()
-        self._advance_walls(dt)
-        self.time += dt
+
+    def step(self, dt: float | None = None, dt_limit: float | None = None,
+             land_on: float | None = None) -> float:
+        """Advance by one accepted step of :attr:`integrator`; returns its dt [s]. ``dt`` [s]:
+        this step's size (fixed-step schemes only; default the scheme's); ``dt_limit`` [s]: a
+        cap on it; ``land_on`` [s]: when the step taken is exactly ``dt_limit``, the time
+        becomes ``land_on`` (:meth:`advance_to` lands on a time so, free of round-off)."""
+        self._prepare_step()
+        try:
+            result = self.integrator.advance(self.system, self.backend, self.terms,
+                                             dt_limit=dt_limit, dt=dt)
+        except MeshSlotOverflow as exc:
+            raise SimulationError(
+                f"{exc.args[0]} mesh contacts beyond the {MESH_SLOTS} slots per particle and "
+                f"mesh at t = {self.time:.6g} s (step {self.step_count}): a particle touches "
+                f"more than {MESH_SLOTS} mesh features at once (a mesh much finer than the "
+                f"particles, or a deep overlap). Coarsen the mesh or reduce dt.") from None
+        landed = land_on is not None and dt_limit is not None and result.dt == dt_limit
+        self._commit(result, land_on=land_on if landed else None)
+        return result.dt
+
+    def _commit(self, result, land_on: float | None) -> None:
+        """Stages 5-7: make the step current, check it, run the post-step hooks."""
+        st = self.state
+        arr = st.arrays
+        released_kin = (arr["x"], arr["v"], arr["omega"])
+        arr["x"], arr["v"], arr["omega"] = result.kinematics
+        released_loads = None
+        if result.loads is not None:
+            released_loads = (arr["force"], arr["torque"])
+            arr["force"], arr["torque"] = result.loads
+        self.backend.commit_springs(self.system)
+        if walls_moving(self.system):
+            advance_walls(self.system, result.dt)
+        self.time = land_on if land_on is not None else self.time + result.dt
         self.step_count += 1
-        self._last_stats = stats.copy()
-        self._last_dt = dt
-        self._list_still_valid = bool(scan[:, 0].max() <= (0.5 * self.neighbors.skin) ** 2)
-        if (scan[:, 1:] >= 0).any() or stats[:, STAT_MAX_OVERLAP].max() > MAX_OVERLAP_RATIO:
-            self.check_state(stats)
+        self.force_evaluations += result.force_evaluations
+        self.system.touch()
+        self.integrator.committed(self.system, result, released_kin, released_loads)
+        self._last_stats = result.stats.copy()
+        self._last_dt = result.dt
+        self._list_still_valid = bool(result.max_displacement2 <= (0.5 * self.neighbors.skin) ** 2)
+        if (result.found_bad or result.found_outside
+                or self.backend.max_overlap(result.stats) > MAX_OVERLAP_RATIO):
+            self.check_state(result.stats)
         self._run_hooks("post_step")
+
+    def advance_to(self, t_end: float, should_stop: Callable[[], bool] | None = None) -> bool:
+        """Advance until ``time`` == ``t_end`` [s] exactly: the scheme's own steps, the last
+        one (or two, for an adaptive scheme) cut to land on ``t_end``. ``should_stop()``, if
+        given, is asked after every step; True ends the call early. Returns whether
+        ``t_end`` was reached."""
+        if not math.isfinite(t_end):
+            raise ValueError(f"advance_to: t_end must be finite, got {t_end}")
+        eps = 1e-12 * max(1.0, abs(t_end))
+        while self.time < t_end - eps:
+            remaining = t_end - self.time
+            if self.fixed_dt is not None or self.state.n or self._expected_radii:
+                self.system.dt_default = self.dt
+            limit = self.integrator.landing_limit(remaining, self.system)
+            self.step(dt_limit=limit,
+                      land_on=t_end if limit is not None and limit == remaining else None)
+            if should_stop is not None and should_stop():
+                return self.time >= t_end - eps
+        return True
 
     def run(self, time: float | None = None, steps: int | None = None,
             dt: float | None = None) -> None:
-        """Advance for a simulated ``time`` [s] (number of steps rounded up) or ``steps`` steps."""
+        """Advance for a simulated ``time`` [s] (landing on it exactly) or ``steps`` steps
+        (``dt`` [s]: their size, fixed-step schemes only)."""
         if (time is None) == (steps is None):
             raise ValueError("run: give exactly one of time=... [s] or steps=...")
-        if self.integrator is not None:
-            if dt is not None:
-                raise ValueError("run: dt is chosen by sim.integrator")
-            self.integrator.run(time=time, steps=steps)
+        if steps is not None:
+            for _ in range(int(steps)):
+                self.step(dt)
             return
-        dt = self.dt if dt is None else float(dt)
-        if steps is None:
-            if not time >= 0:
-                raise ValueError(f"run: time must be >= 0 s, got {time}")
-            steps = int(math.ceil(time / dt - 1e-9))
-        for _ in range(int(steps)):
-            self.step(dt)
+        if not time >= 0:
+            raise ValueError(f"run: time must be >= 0 s, got {time}")
+        if dt is not None:
+            raise ValueError("run: dt is given per step; with time=..., set the scheme's dt "
+                             "(EulerIntegrator(dt=...)) or the Simulation's dt")
+        self.advance_to(self.time + float(time))
 
     # -- checks and diagnostics ------------------------------------------------------------------
     def check_state(self, stats: np.ndarray | None = None) -> None:
@@ -520,10 +461,9 @@ class Simulation:
         st = self.state
         if st.n == 0:
             return
-        found = scan_state(st.x, st.v, st.n, self.domain.lo_array, self.domain.hi_array,
-                           self.domain.periodic_array, self.threads)
-        if np.all(found < 0) and (stats is None
-                                  or stats[:, STAT_MAX_OVERLAP].max() <= MAX_OVERLAP_RATIO):
+        found = self.backend.scan_state(self.system)
+        worst = self.backend.max_overlap(stats) if stats is not None else 0.0
+        if np.all(found < 0) and worst <= MAX_OVERLAP_RATIO:
             return
         hint = self._dt_hint()
         bad = found[:, 0][found[:, 0] >= 0]
@@ -540,8 +480,8 @@ class Simulation:
                 f"(step {self.step_count}) at x = {np.array2string(st.x[i], precision=4)} m; "
                 f"the domain is {self.domain.lo} .. {self.domain.hi} m and not periodic there. "
                 f"Bound it with walls, or: {hint}")
-        if stats is not None and stats[:, STAT_MAX_OVERLAP].max() > MAX_OVERLAP_RATIO:
-            ratio = float(stats[:, STAT_MAX_OVERLAP].max())
+        if worst > MAX_OVERLAP_RATIO:
+            ratio = worst
             i = self._most_overlapped()
             raise SimulationError(
                 f"overlap of {100 * ratio:.0f} % of a diameter (limit "
@@ -578,13 +518,14 @@ class Simulation:
                 worst, who = float(ov[k]), k
         return who
 
+
     def diagnostics(self) -> dict[str, float]:
         """Kinetic and rotational energy [J], gravitational potential energy [J] (relative to the
         origin), elastic energy in the springs [J] (from the last force evaluation), granular
         temperature T = <|c|^2>/3 [m^2/s^2], momentum [kg m/s], contact count, max overlap /
         diameter, dt [s], neighbour-list rebuilds and particle count."""
         st = self.state
-        stats = self._last_stats if self._last_stats is not None else np.zeros((1, N_STATS))
+        contacts = self.backend.summarize(self._last_stats)
         n = st.n
         v = st.v
         ke = 0.5 * float(np.sum(st.mass * np.sum(v * v, axis=1)))
@@ -599,12 +540,12 @@ class Simulation:
         out = {
             "time": self.time, "step": self.step_count, "dt": self._last_dt if self._last_dt is not None else math.nan,
             "kinetic_energy": ke, "rotational_energy": rot, "gravity_energy": pe_g,
-            "elastic_energy": float(stats[:, STAT_ENERGY].sum()),
+            "elastic_energy": contacts["elastic_energy"],
             "granular_temperature": temp,
             "momentum_x": float(p[0]), "momentum_y": float(p[1]), "momentum_z": float(p[2]),
-            "contacts": int(stats[:, STAT_CONTACTS].sum()),
-            "wall_contacts": int(stats[:, STAT_WALL_CONTACTS].sum()),
-            "max_overlap_ratio": float(stats[:, STAT_MAX_OVERLAP].max()),
+            "contacts": contacts["contacts"],
+            "wall_contacts": contacts["wall_contacts"],
+            "max_overlap_ratio": contacts["max_overlap_ratio"],
             "neighbor_rebuilds": self.neighbors.rebuilds, "particles": n,
             "force_evaluations": self.force_evaluations,
         }
@@ -614,6 +555,186 @@ class Simulation:
         for obj in self.components.values():
             if hasattr(obj, "diagnostics"):
                 out.update(obj.diagnostics())
-        if self.integrator is not None:
-            out.update(self.integrator.diagnostics())
+        out.update(self.integrator.diagnostics())
         return out
+
+    def engine_nbytes(self) -> int:
+        """Bytes held by the engine: particle state, neighbour list, backend scratch and the
+        integrator's trial buffers."""
+        total = self.state.nbytes() + self.neighbors.nbytes() + self.backend.nbytes()
+        for value in vars(self.integrator).values():
+            arrays = value if isinstance(value, tuple) else (value,)
+            total += sum(a.nbytes for a in arrays if isinstance(a, np.ndarray))
+        return total
+
+    # -- checkpoint ------------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Everything the next step reads, as nested dicts of JSON-able values and NumPy
+        arrays (what :mod:`grainflow.io.checkpoint` serialises): the run's scalars, the
+        particles, the neighbour list, the walls, the run-time components, the last
+        statistics and the integrator's state."""
+        d = {
+            "run": {"time": float(self.time), "step_count": int(self.step_count),
+                    "force_evaluations": int(self.force_evaluations),
+                    "last_dt": self._last_dt, "dt_cache": self._dt_cache,
+                    "tc_cache": self._tc_cache, "fixed_dt": self.fixed_dt,
+                    "threads": int(self.threads),
+                    "list_still_valid": bool(self._list_still_valid),
+                    "rng_state": self.rng.bit_generator.state,
+                    "materials": [m.name for m in self.materials],
+                    "n_walls": len(self.walls),
+                    "domain": {"lo": list(map(float, self.domain.lo)),
+                               "hi": list(map(float, self.domain.hi)),
+                               "periodic": list(map(bool, self.domain.periodic))},
+                    "balance": {"added_count": int(self.added_count),
+                                "added_mass": float(self.added_mass),
+                                "removed_count": int(self.removed_count),
+                                "removed_mass": float(self.removed_mass)}},
+            "particles": self.state.state_dict(),
+            "neighbors": self.neighbors.state_dict(),
+            "walls": {"points": np.array([w.point for w in self.walls],
+                                         dtype=np.float64).reshape(-1, 3),
+                      "normals": np.array([w.normal for w in self.walls],
+                                          dtype=np.float64).reshape(-1, 3),
+                      "rows": np.asarray(self.wall_rows, dtype=np.float64).reshape(-1, WALL_ROW)},
+            "components": {name: obj.state_dict() for name, obj in self.components.items()},
+            "integrator": self.integrator.state_dict(self.system),
+        }
+        if self._last_stats is not None:
+            d["last_stats"] = self._last_stats
+        return d
+
+    def check_state_dict(self, d: dict) -> str | None:
+        """Why ``d`` cannot be loaded into this simulation (another case's materials, walls or
+        domain, missing or inconsistent data, non-finite values); None if it can."""
+        for key in ("run", "particles", "neighbors", "walls"):
+            if key not in d:
+                return f"missing group '/{key}'"
+        run = d["run"]
+        for key in ("time", "step_count", "force_evaluations", "threads", "rng_state",
+                    "materials", "n_walls", "domain"):
+            if key not in run:
+                return f"missing attribute '{key}'"
+        if not math.isfinite(run["time"]) or run["time"] < 0:
+            return f"time {run['time']} is not a valid simulated time"
+        mine = [m.name for m in self.materials]
+        if run["materials"] != mine:
+            return (f"it has materials {run['materials']}, the simulation has {mine}: restore "
+                    f"into a simulation built from the same case")
+        nw = int(run["n_walls"])
+        if nw != len(self.walls):
+            return f"it has {nw} plane walls, the simulation has {len(self.walls)}"
+        dom, dm = run["domain"], self.domain
+        if (dom["lo"] != list(map(float, dm.lo)) or dom["hi"] != list(map(float, dm.hi))
+                or dom["periodic"] != list(map(bool, dm.periodic))):
+            return (f"it has domain {dom}, the simulation has lo={dm.lo}, hi={dm.hi}, "
+                    f"periodic={dm.periodic}")
+        why = self.state.check_state_dict(d["particles"])
+        if why is not None:
+            return why
+        n = int(d["particles"]["n"])
+        why = self.neighbors.check_state_dict(d["neighbors"], n)
+        if why is not None:
+            return why
+        walls = d["walls"]
+        for key in ("points", "normals"):
+            if key not in walls:
+                return f"missing dataset '/walls/{key}'"
+        points = np.asarray(walls["points"]).reshape(-1, 3)
+        normals = np.asarray(walls["normals"]).reshape(-1, 3)
+        if points.shape[0] != nw or normals.shape[0] != nw:
+            return f"'/walls' does not hold {nw} walls"
+        if not np.all(np.isfinite(points)):
+            return "'/walls/points' holds non-finite wall positions"
+        for k, w in enumerate(self.walls):
+            if not np.allclose(normals[k], w.normal, rtol=0, atol=1e-12):
+                return (f"wall {k} ({w.name or 'unnamed'}) has normal {tuple(normals[k])} in "
+                        f"the checkpoint, {w.normal} in the simulation")
+        comps = d.get("components", {})
+        for name in self.components:
+            if name not in comps:
+                return (f"it has no state for '{name}' (it holds {sorted(comps) or 'none'}): "
+                        f"it was written by a case without it")
+        integ = d.get("integrator")
+        if integ is not None and integ.get("scheme") == self.integrator.name \
+                and hasattr(self.integrator, "check_state_dict"):
+            saved = self.state, self.neighbors
+            probe = ParticleState(self.state.schema, 0, dims=self.state.dims)
+            probe.load_state_dict(d["particles"])
+            nl = self.backend.neighbor_list(1.0)
+            nl.load_state_dict(d["neighbors"], self.domain.length)
+            self.system.state, self.system.neighbors = probe, nl
+            try:
+                why = self.integrator.check_state_dict(integ, self.system)
+            finally:
+                self.system.state, self.system.neighbors = saved
+            if why is not None:
+                return why
+        return None
+
+    def load_state_dict(self, d: dict) -> list[str]:
+        """Replace the run state by ``d`` (from :meth:`state_dict`), after checking all of it
+        (:meth:`check_state_dict`; raises ValueError, changing nothing). Returns warnings:
+        another thread count (chunks re-cut: the continuation is physically the same, not
+        bitwise), another fixed dt (the checkpoint's is used)."""
+        why = self.check_state_dict(d)
+        if why is not None:
+            raise ValueError(why)
+        run = d["run"]
+        rng = np.random.default_rng()
+        try:
+            rng.bit_generator.state = run["rng_state"]
+            self.rng.bit_generator.state = run["rng_state"]
+        except (TypeError, ValueError, KeyError) as exc:
+            raise ValueError(f"its random generator state does not fit this simulation's "
+                             f"generator ({exc})") from None
+        notes = []
+        self.state.load_state_dict(d["particles"])
+        self.backend.resize(self.system)
+        self.neighbors.load_state_dict(d["neighbors"], self.domain.length)
+        if int(run["threads"]) != self.threads:
+            notes.append(f"it was written with {run['threads']} threads, this run uses "
+                         f"{self.threads}: the continuation is physically the same but not "
+                         f"bitwise identical to the uninterrupted run (set "
+                         f"threads={run['threads']} for that)")
+        if self.neighbors.chunk_bounds.shape[0] != self.threads + 1 \
+                or int(run["threads"]) != self.threads:
+            self.backend.rechunk(self.system)
+        points = np.asarray(d["walls"]["points"]).reshape(-1, 3)
+        for k, w in enumerate(self.walls):
+            w.point = tuple(float(p) for p in points[k])
+            self.wall_rows[k, 0:3] = points[k]
+        self.time = float(run["time"])
+        self.step_count = int(run["step_count"])
+        sync_wall_motion(self.system, self.time)   # moving walls' velocities and rim flags
+        balance = run.get("balance")
+        if balance is not None:
+            for key, value in balance.items():
+                setattr(self, key, value)
+        else:
+            self.added_count, self.added_mass = self.state.n, float(self.state.mass.sum())
+            self.removed_count, self.removed_mass = 0, 0.0
+        for name, obj in self.components.items():
+            obj.load_state_dict(d["components"][name])
+        self.force_evaluations = int(run["force_evaluations"])
+        self._last_dt = run.get("last_dt")
+        fixed = run.get("fixed_dt")
+        if fixed != self.fixed_dt:
+            notes.append(f"it has fixed dt {fixed} s, the simulation {self.fixed_dt} s: the "
+                         f"checkpoint's value is used")
+        self.fixed_dt = fixed
+        self._dt_cache = run.get("dt_cache")
+        self._tc_cache = run.get("tc_cache")
+        self._list_still_valid = bool(run.get("list_still_valid", False))
+        stats = d.get("last_stats")
+        self._last_stats = None if stats is None else np.asarray(stats, dtype=np.float64)
+        self.system.touch()
+        integ = d.get("integrator")
+        if integ is not None and integ.get("scheme") == self.integrator.name:
+            if self.state.n:
+                self.system.t_collision = self.collision_time
+                self.system.dt_default = self.dt
+            self.integrator.load_state_dict(integ, self.system, self.backend)
+        elif hasattr(self.integrator, "reset"):
+            self.integrator.reset()
+        return notes

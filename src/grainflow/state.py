@@ -74,14 +74,12 @@ def core_schema() -> FieldSchema:
         FieldSpec("v", np.float64, (3,), 0.0, ghost=True, unit="m/s", doc="velocity"),
         FieldSpec("omega", np.float64, (3,), 0.0, ghost=True, unit="rad/s", doc="angular velocity"),
         FieldSpec("radius", np.float64, (), 0.0, ghost=True, unit="m", doc="radius"),
-        FieldSpec("mass", np.float64, (), 0.0, unit="kg", doc="mass"),
+        FieldSpec("mass", np.float64, (), 0.0, ghost=True, unit="kg", doc="mass"),
         FieldSpec("inertia", np.float64, (), 0.0, unit="kg m^2", doc="moment of inertia (solid sphere, 2/5 m R^2)"),
         FieldSpec("force", np.float64, (3,), 0.0, checkpointed=False, unit="N",
                   doc="total force of the last force evaluation (contacts + gravity)"),
         FieldSpec("torque", np.float64, (3,), 0.0, checkpointed=False, unit="N m",
                   doc="total torque of the last force evaluation"),
-        FieldSpec("wall_history", np.float64, ("n_walls", 3), 0.0, unit="m",
-                  doc="tangential spring displacement against each wall"),
     ):
         s.register(spec)
     return s
@@ -166,6 +164,55 @@ class ParticleState:
 
     def checkpoint_fields(self) -> dict[str, np.ndarray]:
         return {s.name: self.arrays[s.name] for s in self.schema if s.checkpointed}
+
+    # -- checkpoint ----------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """``n``, ``next_id`` and every ``checkpointed`` field (arrays of n rows)."""
+        d = {"n": int(self.n), "next_id": int(self.next_id)}
+        for name, arr in self.checkpoint_fields().items():
+            d[name] = arr[: self.n]
+        return d
+
+    def check_state_dict(self, d: dict, where: str = "particles") -> str | None:
+        """Why ``d`` cannot be loaded (a missing or misshapen field, a non-finite position,
+        velocity, radius or mass, a non-positive radius or mass); None if it can."""
+        for key in ("n", "next_id"):
+            if key not in d:
+                return f"missing '{where}/{key}'"
+        n = int(d["n"])
+        for spec in self.schema:
+            if not spec.checkpointed:
+                continue
+            if spec.name not in d:
+                return f"missing dataset '{where}/{spec.name}'"
+            arr = np.asarray(d[spec.name])
+            shape = (n,) + spec.resolved_shape(self.dims)
+            if arr.shape != shape:
+                return f"'{where}/{spec.name}' has shape {arr.shape}, expected {shape}"
+            if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+                k = int(np.argmax(~np.isfinite(arr).reshape(n, -1).all(axis=1)))
+                return (f"'{where}/{spec.name}' holds a non-finite value (particle index {k}): "
+                        f"the state it stores is not a valid one")
+        for name in ("radius", "mass", "inertia"):
+            if name in d and n and not np.all(np.asarray(d[name]) > 0):
+                return f"'{where}/{name}' must be > 0 for every particle"
+        if n and int(np.asarray(d["id"]).max()) >= int(d["next_id"]):
+            return f"'{where}/id' holds ids at or above next_id = {int(d['next_id'])}"
+        return None
+
+    def load_state_dict(self, d: dict) -> None:
+        """Replace the particles by those of ``d`` (checked by :meth:`check_state_dict`);
+        fields that are not checkpointed get their defaults."""
+        n = int(d["n"])
+        for spec in self.schema:
+            if spec.checkpointed:
+                self.arrays[spec.name] = np.ascontiguousarray(d[spec.name], dtype=spec.dtype)
+            else:
+                shape = (n,) + spec.resolved_shape(self.dims)
+                self.arrays[spec.name] = np.full(shape, spec.default, dtype=spec.dtype)
+        self.n = n
+        self.next_id = int(d["next_id"])
+        self._index_of_id = None
 
     def nbytes(self) -> int:
         return sum(a.nbytes for a in self.arrays.values())

@@ -64,9 +64,16 @@ def measured_order(stepper) -> float:
     return -float(np.polyfit(np.log(NS), np.log(errs), 1)[0])
 
 
+def adaptive(sim, **kw):
+    """Install an adaptive integrator with ``kw`` on ``sim``; returns it."""
+    sim.integrator = AdaptiveIntegrator(**kw)
+    return sim.integrator
+
+
 def heun(reuse):
     def run(sim, dt, steps):
-        AdaptiveIntegrator(sim, dt=dt, adaptive=False, reuse_force=reuse).run(steps=steps)
+        adaptive(sim, dt=dt, adaptive=False, reuse_force=reuse)
+        sim.run(steps=steps)
     return run
 
 
@@ -107,39 +114,44 @@ def frictional_gas_in_contact():
     sim.add_particles([[-R, 0, 3 * D], [0.95 * R, 0.2 * R, 3 * D], [0, 0, R]], R,
                       velocities=[[0.5, 0.1, 0], [-0.5, 0, 0.1], [0.3, 0, -0.2]],
                       omega=[[0, 100, 0], [50, 0, 0], [0, 0, 10]])
-    integ = AdaptiveIntegrator(sim, tol=1e-3)
-    integ.run(steps=6)
+    integ = adaptive(sim, tol=1e-3)
+    sim.run(steps=6)
     assert np.abs(sim.neighbors.history).max() > 0 and np.abs(sim.state.wall_history).max() > 0
     return sim, integ
 
 
 def test_rejected_try_restores_the_state_bitwise():
     sim, integ = frictional_gas_in_contact()
-    integ.prepare()
+    roles = (sim.system, sim.backend, sim.terms)
+    integ.prepare(*roles)
     before = committed(sim)
     integ.controller.tol = 1e-12                    # any error is too large
-    accepted, err = integ.attempt(20 * integ.dt)
-    assert not accepted and err > integ.controller.reject_factor * 1e-12
+    accepted, err, result = integ.attempt(*roles, 20 * integ.dt)
+    assert not accepted and result is None and err > integ.controller.reject_factor * 1e-12
     assert same_bits(before, committed(sim))
     # and the step redone after the rejection is the one a fresh run takes
     integ.controller.tol = 1e-3
-    integ.step()
+    sim.step()
     assert integ.rejected >= 0 and sim.step_count == before["step"] + 1
 
 
 def test_twin_accepted_try_changes_the_state():
     sim, integ = frictional_gas_in_contact()
-    integ.prepare()
+    roles = (sim.system, sim.backend, sim.terms)
+    integ.prepare(*roles)
     before = committed(sim)
     integ.controller.enabled = False                # accept whatever the error
-    accepted, _ = integ.attempt(integ.dt)
-    assert accepted and not same_bits(before, committed(sim))
+    accepted, _, result = integ.attempt(*roles, integ.dt)
+    assert accepted and not np.array_equal(result.kinematics[0], before["x"])
+    assert same_bits(before, committed(sim))        # the integrator never commits
+    sim.step()                                      # the Simulation does
+    assert not same_bits(before, committed(sim))
 
 
 def test_step_rejects_and_recovers_from_a_huge_dt():
     sim = wall_sim(restitution=0.9)
-    integ = AdaptiveIntegrator(sim, tol=1e-4, dt=0.2 * wall_tc(sim))
-    integ.step()
+    integ = adaptive(sim, tol=1e-4, dt=0.2 * wall_tc(sim))
+    sim.step()
     assert integ.rejected >= 1 and integ.accepted == 1 and integ.last_error <= 2e-4
 
 
@@ -149,9 +161,9 @@ def binary_pp(restitution, tol):
     sim = gf.Simulation(gf.Domain((-0.01,) * 3, (0.01,) * 3), [gf.Material("g", 2500.0)],
                         gf.ContactModel(p, p), threads=1)
     sim.add_particles([[-R, 0, 0], [R, 0, 0]], R, velocities=[[0.5, 0, 0], [-0.5, 0, 0]])
-    integ = AdaptiveIntegrator(sim, tol=tol)
+    integ = adaptive(sim, tol=tol)
     while 2 * R - (sim.state.x[1, 0] - sim.state.x[0, 0]) >= 0.0:
-        integ.step()
+        sim.step()
     return abs(sim.state.v[0, 0] - sim.state.v[1, 0]) / 1.0, integ
 
 
@@ -172,10 +184,10 @@ OBLIQUE = dict(restitution=1.0, friction=0.092, speed=3.9, d=5e-3, k_n=1.72e7,
 
 def oblique(theta, **integ_kw):
     sim = wall_sim(theta_deg=theta, **OBLIQUE)
-    integ = AdaptiveIntegrator(sim, **integ_kw)
+    integ = adaptive(sim, **integ_kw)
     started = False
     while True:
-        integ.step()
+        sim.step()
         if sim.state.x[0, 2] < 2.5e-3:
             started = True
         elif started:
@@ -237,12 +249,12 @@ def periodic_gas(gravity=(0.0, 0.0, 0.0), n=150, phi=0.1, seed=3):
 
 
 def momentum_drift(sim, steps=300):
-    integ = AdaptiveIntegrator(sim, tol=1e-3)
+    integ = adaptive(sim, tol=1e-3)
     m = sim.state.mass[:, None]
     p0 = (m * sim.state.v).sum(0)
     worst = 0.0
     for _ in range(steps // 50):
-        integ.run(steps=50)
+        sim.run(steps=50)
         scale = float(np.sum(sim.state.mass * np.linalg.norm(sim.state.v, axis=1)))
         worst = max(worst, float(np.abs((m * sim.state.v).sum(0) - p0).max()) / scale)
     assert sim.diagnostics()["contacts"] >= 0 and integ.accepted == steps
@@ -263,22 +275,22 @@ def test_twin_gravity_breaks_momentum_conservation():
 # -- counters, run(time), controller ---------------------------------------------------------------
 def test_force_evaluations_per_step():
     sim = wall_sim(restitution=0.9)
-    integ = AdaptiveIntegrator(sim, tol=1e-3)
+    integ = adaptive(sim, tol=1e-3)
     n0 = sim.force_evaluations
-    integ.run(steps=30)
+    sim.run(steps=30)
     assert integ.force_evaluations == integ.accepted + integ.rejected + 1
     assert sim.force_evaluations - n0 == integ.force_evaluations
     sim2 = wall_sim(restitution=0.9)
-    exact = AdaptiveIntegrator(sim2, tol=1e-3, reuse_force=False)
-    exact.run(steps=30)
+    exact = adaptive(sim2, tol=1e-3, reuse_force=False)
+    sim2.run(steps=30)
     assert exact.force_evaluations == 2 * exact.accepted + exact.rejected
 
 
 def test_run_time_lands_on_the_end_time_and_monitors():
     sim = wall_sim(restitution=0.9)
-    integ = AdaptiveIntegrator(sim, tol=1e-3)
+    integ = adaptive(sim, tol=1e-3)
     t_end = 1.2345 * wall_tc(sim)
-    integ.run(time=t_end)
+    sim.run(time=t_end)
     assert abs(sim.time - t_end) <= 1e-12 * t_end
     d = integ.diagnostics()
     assert d["steps_accepted"] == integ.accepted and d["adaptive_dt"] > 0
@@ -301,13 +313,12 @@ def test_controller_law_and_limits():
     with pytest.raises(ValueError):
         StepController(tol=0.0)
     with pytest.raises(ValueError):
-        AdaptiveIntegrator(wall_sim(), norm="l2")
+        AdaptiveIntegrator(norm="l2")
 
 
-def test_sim_integrator_delegation_patch():
+def test_sim_runs_the_installed_integrator():
     sim = wall_sim(restitution=0.9)
-    integ = AdaptiveIntegrator(sim, tol=1e-3)
-    sim.integrator = integ
+    integ = adaptive(sim, tol=1e-3)
     sim.run(time=0.5 * wall_tc(sim))
     sim.step()
     d = sim.diagnostics()
@@ -321,7 +332,7 @@ def _pp_restitution_error(restitution, tol, reject_exponent):
 
     def apply(sim, scheme, norm="absolute"):
         sim.integrator = AdaptiveIntegrator(
-            sim, controller=StepController(tol=tol, reject_exponent=reject_exponent))
+            controller=StepController(tol=tol, reject_exponent=reject_exponent))
         return sim.integrator
     saved = schemes.apply_scheme
     binary.apply_scheme = apply

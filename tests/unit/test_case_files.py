@@ -323,8 +323,8 @@ def test_ctrl_c_writes_checkpoint_and_exits_130(tmp_path, monkeypatch):
     out = tmp_path / "out"
     real_step = Simulation.step
 
-    def step(self, dt=None):
-        real_step(self, dt)
+    def step(self, *args, **kw):
+        real_step(self, *args, **kw)
         if self.step_count == 3:
             os.kill(os.getpid(), signal.SIGINT)
 
@@ -383,6 +383,8 @@ def test_docs_are_generated_from_the_current_schema():
 
 
 def test_adaptive_run_restarted_from_a_checkpoint_ends_bitwise_like_an_uninterrupted_one(tmp_path):
+    import json
+
     import h5py
     import numpy as np
     case = _tiny_case(tmp_path, '\n[output]\ncheckpoint_every = 1e-4\nmonitor_every = 5e-5\n')
@@ -394,7 +396,7 @@ def test_adaptive_run_restarted_from_a_checkpoint_ends_bitwise_like_an_uninterru
                                  "--max-wall", "0.000001"])
     assert result.exit_code == 0, result.output
     with h5py.File(parts / "checkpoint.h5") as f:
-        assert "integrator" in f and f.attrs["time"] < 2e-4      # stopped early
+        assert "integrator" in f and json.loads(f["run"].attrs["time"]) < 2e-4  # stopped early
     result = runner.invoke(app, ["run", str(case), "--out", str(parts), "--threads", "1", "-q",
                                  "--restart", str(parts / "checkpoint.h5")])
     assert result.exit_code == 0, result.output
@@ -403,6 +405,7 @@ def test_adaptive_run_restarted_from_a_checkpoint_ends_bitwise_like_an_uninterru
                    "integrator_force_evaluations"):
         assert column in header, column
     with h5py.File(whole / "checkpoint.h5") as a, h5py.File(parts / "checkpoint.h5") as b:
-        assert a.attrs["time"] == b.attrs["time"] and a.attrs["step_count"] == b.attrs["step_count"]
+        for key in ("time", "step_count"):
+            assert a["run"].attrs[key] == b["run"].attrs[key], key
         for name in ("x", "v", "omega"):
             assert np.array_equal(a["particles"][name][()], b["particles"][name][()]), name

@@ -42,9 +42,9 @@ def test_case_file_ordering_and_adaptive_scheme_take_effect(tmp_path):
     text = text.replace('tcoll_ratio = 50                     # dt = t_c / 50', '')
     text += '\n[ordering]\nmethod = "morton"\nevery = 1\n'
     sim = build_simulation(load_case_text(text, name="adaptive+morton"))
-    assert sim.integrator is not None and sim.reorderer is not None
+    assert sim.integrator.name == "adaptive" and sim.reorderer is not None
     sim.run(steps=30)
     d = sim.diagnostics()
     assert d["steps_accepted"] == 30 and sim.reorderer.reorders >= 1
     plain = build_simulation(load_case_text(base, name="plain"))
-    assert plain.integrator is None and plain.reorderer is None
+    assert plain.integrator.name == "euler" and plain.reorderer is None

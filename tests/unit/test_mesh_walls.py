@@ -10,7 +10,7 @@ from stl import Mode
 from stl import mesh as stl_mesh
 
 from grainflow.geometry.mesh import MeshArrays, MeshWall
-from grainflow.kernels.cpu_mesh import MESH_N_STATS, mesh_candidate_counts, mesh_forces
+from grainflow.backends.cpu.mesh_launchers import MESH_N_STATS, mesh_candidate_counts, mesh_forces
 from grainflow.kernels.mesh_body import MESH_SLOTS, closest_point_triangle
 from grainflow.kernels.pair_body import plane_wall_contact, wall_contact
 from grainflow.materials import ContactModel, LinearSpringDashpot, Material
@@ -470,7 +470,7 @@ def test_moving_mesh_restart_and_adaptive_refused(tmp_path):
     b.run(steps=100)
     assert np.array_equal(a.state.x, b.state.x)
     with pytest.raises(ValueError, match="mesh walls"):
-        AdaptiveIntegrator(a)
+        a.integrator = AdaptiveIntegrator()
 
 
 def test_case_file_with_stl_funnel_runs(tmp_path):

@@ -234,7 +234,7 @@ def test_killed_write_keeps_previous_checkpoint(reference, tmp_path, monkeypatch
 # -- the adaptive integrator continues bitwise too ------------------------------------------------
 def _adaptive(sim):
     from grainflow.integrators.adaptive import AdaptiveIntegrator
-    sim.integrator = AdaptiveIntegrator(sim, tol=1e-3)
+    sim.integrator = AdaptiveIntegrator(tol=1e-3)
     return sim
 
 

@@ -17,7 +17,8 @@ def apply_scheme(sim, scheme: str, norm: str = "absolute"):
     if scheme not in SCHEMES:
         raise ValueError(f"scheme: expected one of {', '.join(SCHEMES)}, got {scheme!r}")
     if scheme == "euler":
+        sim.integrator = None
         return None
     from ..integrators.adaptive import AdaptiveIntegrator
-    sim.integrator = AdaptiveIntegrator(sim, tol=DEFAULT_TOLERANCE, norm=norm)
+    sim.integrator = AdaptiveIntegrator(tol=DEFAULT_TOLERANCE, norm=norm)
     return sim.integrator

@@ -67,8 +67,7 @@ def measure(n: int, phi: float, steps: int, threads: int | None = None, seed: in
     t0 = time.perf_counter()
     sim.run(steps=steps)
     seconds = time.perf_counter() - t0
-    engine_bytes = sim.state.nbytes() + sim.neighbors.nbytes() + sim._pair_buffer.nbytes \
-        + sim._wall_history_next.nbytes
+    engine_bytes = sim.engine_nbytes()
     return {
         "case": "hcs", "ordering": ordering, "n": n, "phi": phi, "steps": steps, "threads": sim.threads,
         "seconds": seconds, "particle_steps_per_s": n * steps / seconds,

@@ -34,6 +34,18 @@ WALL_ROW = 16
 material index, kind, t0 [m], r0 [m], t1 [m], r1 [m], rim flags (bit 0: rim at (t0, r0) is an
 edge, bit 1: rim at (t1, r1) is an edge)."""
 
+# named columns of a wall row (vectors start at the given column and take three)
+COL_POINT = 0
+COL_DIRECTION = 3
+COL_VELOCITY = 6
+COL_MATERIAL = 9
+COL_KIND = 10
+COL_T0 = 11
+COL_R0 = 12
+COL_T1 = 13
+COL_R1 = 14
+COL_RIM_FLAGS = 15
+
 KIND_PLANE = 0
 KIND_REVOLVED = 1
 
@@ -49,11 +61,11 @@ def _unit(vec, what: str) -> tuple[float, float, float]:
 def _row(point, direction, velocity, material_index: int, kind: int) -> np.ndarray:
     """The part of a kernel row every wall kind shares (see :data:`WALL_ROW`)."""
     r = np.zeros(WALL_ROW)
-    r[0:3] = point
-    r[3:6] = direction
-    r[6:9] = velocity
-    r[9] = material_index
-    r[10] = kind
+    r[COL_POINT:COL_POINT + 3] = point
+    r[COL_DIRECTION:COL_DIRECTION + 3] = direction
+    r[COL_VELOCITY:COL_VELOCITY + 3] = velocity
+    r[COL_MATERIAL] = material_index
+    r[COL_KIND] = kind
     return r
 
 
@@ -165,8 +177,8 @@ class RevolvedWall:
     # -- kernel row and geometry -------------------------------------------------------------
     def row(self, material_index: int) -> np.ndarray:
         r = _row(self.point, self.axis, self.velocity, material_index, KIND_REVOLVED)
-        r[11:15] = (self.t0, self.r0, self.t1, self.r1)
-        r[15] = (1 if self.rim_edges[0] else 0) + (2 if self.rim_edges[1] else 0)
+        r[COL_T0:COL_R1 + 1] = (self.t0, self.r0, self.t1, self.r1)
+        r[COL_RIM_FLAGS] = (1 if self.rim_edges[0] else 0) + (2 if self.rim_edges[1] else 0)
         return r
 
     def overlap(self, x: np.ndarray, radius: np.ndarray) -> np.ndarray:

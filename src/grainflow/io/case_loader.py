@@ -495,9 +495,9 @@ def build_simulation(case: Case, threads: int | None = None, particles: bool = T
                                                    every_rebuilds=case.ordering.every))
     if t.scheme == "adaptive":
         from ..integrators.adaptive import DEFAULT_TOLERANCE, AdaptiveIntegrator
-        sim.integrator = AdaptiveIntegrator(sim, tol=t.tolerance or DEFAULT_TOLERANCE,
-                                            norm=t.norm or "absolute", dt_min=t.dt_min,
-                                            dt_max=t.dt_max)
+        sim.integrator = AdaptiveIntegrator(tol=t.tolerance or DEFAULT_TOLERANCE,
+                                        norm=t.norm or "absolute", dt_min=t.dt_min,
+                                        dt_max=t.dt_max)
     _inlets_and_outlets(sim, case)
     if not particles:
         return sim

@@ -14,6 +14,8 @@ from ..physics.pair_parameters import (
     MODEL_HERTZ_MINDLIN, P_DAMP, P_E_STAR, P_ETAT_RATIO, P_G_STAR, P_KN, P_KT_RATIO, P_MU,
     P_MU_ROLL,
 )
+from ..geometry.walls import (COL_DIRECTION, COL_KIND, COL_POINT, COL_R0, COL_RIM_FLAGS,
+                              COL_T0, COL_T1, COL_R1, COL_VELOCITY, KIND_REVOLVED)
 from ..physics.rolling import rolling_torque
 from ..physics.spring_dashpot import contact_force
 
@@ -39,10 +41,14 @@ def elastic_energy(model, k_n, k_t, delta, hx, hy, hz):
 
 @body
 def pair_separation(i, j, x, sx, sy, sz):
-    """Vector from i to the image of j shifted by (sx, sy, sz) [m], and its squared length."""
-    dx = x[j, 0] + sx - x[i, 0]
-    dy = x[j, 1] + sy - x[i, 1]
-    dz = x[j, 2] + sz - x[i, 2]
+    """Vector from i to the image of j shifted by (sx, sy, sz) [m], and its squared length.
+
+    The coordinate difference is taken first and the shift added after, so the separation
+    seen from j is the exact negative of the one seen from i (a full list or a GPU kernel
+    that evaluates both sides agrees bitwise with the half list; ROADMAP.md)."""
+    dx = (x[j, 0] - x[i, 0]) + sx
+    dy = (x[j, 1] - x[i, 1]) + sy
+    dz = (x[j, 2] - x[i, 2]) + sz
     return dx, dy, dz, dx * dx + dy * dy + dz * dz
 
 
@@ -142,15 +148,18 @@ def plane_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx, hy
     normal pointing into the domain, and the wall velocity [m/s]. Returns
     (delta, fx, fy, fz, tx, ty, tz, hx', hy', hz', energy) for particle i.
     """
-    gap = ((x[i, 0] - wall[0]) * wall[3] + (x[i, 1] - wall[1]) * wall[4]
-           + (x[i, 2] - wall[2]) * wall[5])
+    p = COL_POINT
+    d = COL_DIRECTION
+    gap = ((x[i, 0] - wall[p]) * wall[d] + (x[i, 1] - wall[p + 1]) * wall[d + 1]
+           + (x[i, 2] - wall[p + 2]) * wall[d + 2])
     delta = radius[i] - gap
     if delta <= 0.0:
         return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     # contact normal from the particle towards the wall
     fx, fy, fz, tx, ty, tz, hx, hy, hz, energy = wall_contact(
-        i, -wall[3], -wall[4], -wall[5], delta, wall[6], wall[7], wall[8], v, omega, radius,
-        mass, params, model, hx, hy, hz, dt)
+        i, -wall[d], -wall[d + 1], -wall[d + 2], delta, wall[COL_VELOCITY],
+        wall[COL_VELOCITY + 1], wall[COL_VELOCITY + 2], v, omega, radius, mass, params, model,
+        hx, hy, hz, dt)
     return (delta, fx, fy, fz, tx, ty, tz, hx, hy, hz, energy)
 
 
@@ -168,12 +177,12 @@ def revolved_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx,
     Returns (delta, fx, fy, fz, tx, ty, tz, hx', hy', hz', energy) for particle i.
     """
     ri = radius[i]
-    dx = x[i, 0] - wall[0]
-    dy = x[i, 1] - wall[1]
-    dz = x[i, 2] - wall[2]
-    ux = wall[3]
-    uy = wall[4]
-    uz = wall[5]
+    dx = x[i, 0] - wall[COL_POINT]
+    dy = x[i, 1] - wall[COL_POINT + 1]
+    dz = x[i, 2] - wall[COL_POINT + 2]
+    ux = wall[COL_DIRECTION]
+    uy = wall[COL_DIRECTION + 1]
+    uz = wall[COL_DIRECTION + 2]
     t = dx * ux + dy * uy + dz * uz
     ex = dx - t * ux
     ey = dy - t * uy
@@ -192,13 +201,13 @@ def revolved_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx,
         ex /= norm
         ey /= norm
         ez /= norm
-    t0 = wall[11]
-    r0 = wall[12]
-    st = wall[13] - t0
-    sr = wall[14] - r0
+    t0 = wall[COL_T0]
+    r0 = wall[COL_R0]
+    st = wall[COL_T1] - t0
+    sr = wall[COL_R1] - r0
     length2 = st * st + sr * sr
     s = ((t - t0) * st + (rho - r0) * sr) / length2
-    flags = int(wall[15])
+    flags = int(wall[COL_RIM_FLAGS])
     rim = False
     if s < 0.0:
         if (flags & 1) == 0:
@@ -235,15 +244,15 @@ def revolved_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx,
     ny = nt * uy + nr * ey
     nz = nt * uz + nr * ez
     fx, fy, fz, tx, ty, tz, hx, hy, hz, energy = wall_contact(
-        i, nx, ny, nz, delta, wall[6], wall[7], wall[8], v, omega, radius, mass, params, model,
-        hx, hy, hz, dt)
+        i, nx, ny, nz, delta, wall[COL_VELOCITY], wall[COL_VELOCITY + 1],
+        wall[COL_VELOCITY + 2], v, omega, radius, mass, params, model, hx, hy, hz, dt)
     return (delta, fx, fy, fz, tx, ty, tz, hx, hy, hz, energy)
 
 
 @body
 def any_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx, hy, hz, dt):
-    """Dispatch on the wall kind (row entry 10): plane or surface of revolution."""
-    if int(wall[10]) == 1:
+    """Dispatch on the wall kind (row column ``COL_KIND``): plane or surface of revolution."""
+    if int(wall[COL_KIND]) == KIND_REVOLVED:
         return revolved_wall_contact(i, x, v, omega, radius, mass, params, model, wall,
                                      hx, hy, hz, dt)
     return plane_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx, hy, hz, dt)

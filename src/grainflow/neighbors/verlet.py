@@ -275,7 +275,7 @@ def _permute_rows(perm, inv, partners, images, count, hist, out_partners, out_im
             out_hist[k, s, 2] = hist[i, s, 2]
 
 
-def _balanced_bounds(count: np.ndarray, nchunks: int) -> np.ndarray:
+def balanced_bounds(count: np.ndarray, nchunks: int) -> np.ndarray:
     """Chunk boundaries over particle indices with about equal numbers of pairs per chunk."""
     n = count.shape[0]
     if n == 0:
@@ -382,7 +382,7 @@ class NeighborList:
         self.history_next = old_history if old_history.shape == shape else np.empty(shape)
         self.x_ref = x.copy()
         self.ids_at_build = ids.copy()
-        self.chunk_bounds = _balanced_bounds(count, nchunks)
+        self.chunk_bounds = balanced_bounds(count, nchunks)
         self.rebuilds += 1
         self.valid = True
 
@@ -407,7 +407,7 @@ class NeighborList:
         self.history_next = np.zeros_like(hist)
         self.x_ref = np.ascontiguousarray(self.x_ref[keep])
         self.ids_at_build = np.ascontiguousarray(self.ids_at_build[keep])
-        self.chunk_bounds = _balanced_bounds(count, nchunks)
+        self.chunk_bounds = balanced_bounds(count, nchunks)
 
     def permute(self, perm: np.ndarray, nchunks: int) -> None:
         """Follow a permutation of particle memory (new index k holds old index perm[k], as
@@ -434,7 +434,7 @@ class NeighborList:
         self.partners, self.images, self.count, self.history = partners, images, count, hist
         self.x_ref = np.ascontiguousarray(self.x_ref[perm])
         self.ids_at_build = np.ascontiguousarray(self.ids_at_build[perm])
-        self.chunk_bounds = _balanced_bounds(count, nchunks)
+        self.chunk_bounds = balanced_bounds(count, nchunks)
 
     def slots_in_use(self) -> np.ndarray:
         """(n, capacity) bool: slot k of row i is listed (k < count[i]); the others hold
@@ -452,6 +452,69 @@ class NeighborList:
         cols = np.concatenate([self.partners[i, :c] for i, c in enumerate(self.count)]) \
             if self.count.shape[0] else np.zeros(0, np.int64)
         return np.stack([rows, cols.astype(np.int64)], axis=1) if rows.size else np.zeros((0, 2), np.int64)
+
+    # -- checkpoint ------------------------------------------------------------------------------
+    ARRAYS = ("partners", "images", "count", "history", "x_ref", "ids_at_build", "chunk_bounds")
+
+    def state_dict(self) -> dict:
+        """The list completely (the order of its pairs fixes the order in which forces are
+        summed): arrays, with the unlisted slots written as zero (they hold undefined values),
+        and capacity, skin, counters, valid flag."""
+        used = self.slots_in_use()
+        d = {}
+        for name in self.ARRAYS:
+            arr = getattr(self, name)
+            if name in ("partners", "images", "history"):
+                mask = used if arr.ndim == 2 else used[:, :, None]
+                arr = np.where(mask, arr, 0).astype(arr.dtype)
+            d[name] = arr
+        d.update(capacity=int(self.capacity), skin=float(self.skin), rebuilds=int(self.rebuilds),
+                 overflows=int(self.overflows), valid=bool(self.valid))
+        return d
+
+    def check_state_dict(self, d: dict, n: int, where: str = "neighbors") -> str | None:
+        """Why ``d`` cannot be loaded for ``n`` particles; None if it can."""
+        for key in self.ARRAYS + ("capacity", "skin", "rebuilds", "overflows", "valid"):
+            if key not in d:
+                return f"missing dataset '{where}/{key}'"
+        m = np.asarray(d["partners"]).shape[0]
+        cap = int(d["capacity"])
+        p = np.asarray(d["partners"])
+        if (p.ndim != 2 or p.shape[1] != cap or np.asarray(d["images"]).shape != p.shape
+                or np.asarray(d["history"]).shape != (m, cap, 3)
+                or np.asarray(d["count"]).shape != (m,) or np.asarray(d["x_ref"]).shape != (m, 3)
+                or np.asarray(d["ids_at_build"]).shape != (m,)):
+            return "the neighbour-list arrays have inconsistent shapes"
+        if not (float(d["skin"]) > 0):
+            return f"'{where}/skin' must be > 0, got {d['skin']}"
+        if not np.all(np.isfinite(d["history"])) or not np.all(np.isfinite(d["x_ref"])):
+            return f"'{where}' holds non-finite springs or reference positions"
+        if bool(d["valid"]):
+            count = np.asarray(d["count"])
+            if m != n or (n and (int(count.max()) > cap or int(count.min()) < 0)):
+                return f"the neighbour list does not match the {n} particles"
+            used = np.arange(cap)[None, :] < count[:, None]
+            if n and (p[used].min(initial=0) < 0 or p[used].max(initial=0) >= n):
+                return f"'{where}/partners' holds indices outside the {n} particles"
+        return None
+
+    def load_state_dict(self, d: dict, box_len: np.ndarray) -> None:
+        """Inverse of :meth:`state_dict` (``d`` checked by :meth:`check_state_dict`);
+        ``box_len`` [m] gives the periodic image shifts."""
+        self.partners = np.ascontiguousarray(d["partners"], dtype=np.int32)
+        self.images = np.ascontiguousarray(d["images"], dtype=np.int8)
+        self.shifts = image_shifts(box_len)
+        self.count = np.ascontiguousarray(d["count"], dtype=np.int32)
+        self.history = np.ascontiguousarray(d["history"], dtype=np.float64)
+        self.history_next = np.zeros_like(self.history)
+        self.x_ref = np.ascontiguousarray(d["x_ref"], dtype=np.float64)
+        self.ids_at_build = np.ascontiguousarray(d["ids_at_build"], dtype=np.int64)
+        self.chunk_bounds = np.ascontiguousarray(d["chunk_bounds"], dtype=np.int64)
+        self.capacity = int(d["capacity"])
+        self.skin = float(d["skin"])
+        self.rebuilds = int(d["rebuilds"])
+        self.overflows = int(d["overflows"])
+        self.valid = bool(d["valid"])
 
     def nbytes(self) -> int:
         return (self.partners.nbytes + self.images.nbytes + self.count.nbytes + 2 * self.history.nbytes

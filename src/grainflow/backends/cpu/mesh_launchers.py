@@ -1,6 +1,6 @@
 """CPU launcher for triangle-mesh walls (:mod:`grainflow.geometry.mesh`).
 
-Particles are cut into ``nchunks`` equal index ranges (as in ``cpu_forces.particle_forces``);
+Particles are cut into ``nchunks`` equal index ranges (as in the particle passes of ``backends.cpu.launchers``);
 each particle writes only its own force row and history row, so the loop is race-free and
 deterministic. The per-particle work is :func:`mesh_body.mesh_particle`.
 """
@@ -8,8 +8,8 @@ deterministic. The per-particle work is :func:`mesh_body.mesh_particle`.
 import numpy as np
 from numba import prange
 
-from ..jit import cpu_launcher, cpu_serial
-from .mesh_body import N_SCRATCH_FLOAT, N_SCRATCH_INT, mesh_cell, mesh_particle
+from ...jit import cpu_launcher, cpu_serial
+from ...kernels.mesh_body import N_SCRATCH_FLOAT, N_SCRATCH_INT, mesh_cell, mesh_particle
 
 MESH_STAT_CONTACTS = 0
 MESH_STAT_MAX_OVERLAP = 1

@@ -1,0 +1,286 @@
+"""The CPU backend: the only code that launches CPU kernels or allocates their scratch.
+
+It owns the per-thread pair buffers, the spring scratch (the springs a force evaluation writes
+before a step is accepted), the statistics layout and the neighbour-list layout (a half list:
+each pair once, owner = lower index at build). Integrators call its methods with the
+:class:`~grainflow.system.System`, the force terms and records of trial state
+(:mod:`grainflow.backends.records`); the methods launch the fused kernels of
+:mod:`grainflow.backends.cpu.launchers`.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ... import runtime
+from ...forces.registry import particle_record
+from ...kernels.mesh_body import MESH_SLOTS
+from ...neighbors.verlet import NeighborList, balanced_bounds
+from ...kernels.records import POS, SPIN, VEL
+from . import launchers as L
+from .mesh_launchers import (MESH_N_STATS, MESH_STAT_CONTACTS, MESH_STAT_ENERGY,
+                             MESH_STAT_MAX_OVERLAP, MESH_STAT_OVERFLOW, mesh_forces)
+
+
+class MeshSlotOverflow(RuntimeError):
+    """More simultaneous mesh contacts at one particle than it has slots (count in args[0])."""
+
+
+class CpuBackend:
+    """Numba CPU backend with ``threads`` worker threads (default: all cores).
+
+    Scratch: ``pair_buffer`` (threads, n, 6), ``wall_history_next`` (n, n_walls, 3),
+    ``mesh_history_next`` (n, slots, 4), ``stats`` (threads, N_STATS). Resized by
+    :meth:`resize` when the particle count changes.
+    """
+
+    name = "cpu"
+    N_STATS = L.N_STATS
+
+    def __init__(self, threads: int | None = None):
+        runtime.configure()
+        if threads is not None:
+            numba.set_num_threads(int(threads))
+        self.threads = numba.get_num_threads()
+        self.stats = np.zeros((self.threads, L.N_STATS))
+        self.pair_buffer = np.zeros((self.threads, 0, 6))
+        self.wall_history_next = np.zeros((0, 0, 3))
+        self.mesh_history_next = np.zeros((0, 0, 4))
+        self._mesh_stats = np.zeros((self.threads, MESH_N_STATS))
+        self._mesh_part = np.zeros((self.threads, MESH_N_STATS))
+
+    # -- layout ------------------------------------------------------------------------------
+    def neighbor_list(self, skin: float) -> NeighborList:
+        """A neighbour list in this backend's layout (half list with per-slot springs)."""
+        return NeighborList(skin)
+
+    def resize(self, system) -> None:
+        """Size the scratch for the system's particle count."""
+        st = system.state
+        n = st.n
+        nw = len(system.walls)
+        self.pair_buffer = np.zeros((self.threads, n, 6))
+        self.wall_history_next = np.zeros((n, nw, 3))
+        self.mesh_history_next = np.full((n, MESH_SLOTS * len(system.meshes), 4), -1.0)
+
+    def new_kinematics(self, n: int) -> tuple:
+        """Uninitialised trial-state arrays for n particles: a kinematics record (x [m],
+        v [m/s], omega [rad/s]; :mod:`grainflow.kernels.records`)."""
+        return (np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)))
+
+    def new_loads(self, n: int) -> tuple:
+        """A loads record (force [N], torque [N m]) for n particles, zeroed."""
+        return (np.zeros((n, 3)), np.zeros((n, 3)))
+
+    def new_springs_like(self, system) -> tuple[np.ndarray, np.ndarray]:
+        """(pair springs, wall springs) arrays shaped like the committed ones, zeroed."""
+        return (np.zeros_like(system.neighbors.history),
+                np.zeros_like(system.state.arrays["wall_history"]))
+
+    # -- records -----------------------------------------------------------------------------
+    # (tuples in the layouts of :mod:`grainflow.kernels.records`)
+    @staticmethod
+    def kinematics(system) -> tuple:
+        a = system.state.arrays
+        return (a["x"], a["v"], a["omega"])
+
+    @staticmethod
+    def loads(system) -> tuple:
+        a = system.state.arrays
+        return (a["force"], a["torque"])
+
+    @staticmethod
+    def properties(system) -> tuple:
+        a = system.state.arrays
+        return (a["radius"], a["mass"], a["inertia"], a["type"])
+
+    @staticmethod
+    def law(system) -> tuple:
+        return (system.contacts.model, system.pp_table, system.pw_table)
+
+    @staticmethod
+    def pairs(system) -> tuple:
+        nl = system.neighbors
+        return (nl.chunk_bounds, nl.partners, nl.images, nl.count, nl.shifts)
+
+    @staticmethod
+    def bounds(system) -> tuple:
+        d = system.domain
+        return (d.lo_array, d.hi_array, d.periodic_array, system.neighbors.x_ref)
+
+    # -- neighbour list ------------------------------------------------------------------------
+    def needs_rebuild(self, system) -> bool:
+        return system.neighbors.needs_rebuild(system.state.x, self.threads)
+
+    def rebuild(self, system, skin: float | None = None) -> None:
+        """Wrap periodic positions and rebuild the list (springs carried by persistent id);
+        ``skin`` [m] replaces the list's skin (None: keep it)."""
+        st = system.state
+        d = system.domain
+        d.wrap(st.x)
+        system.neighbors.build(st.x, st.radius, st.id, d.lo_array, d.length, d.periodic_array,
+                               self.threads, skin=skin)
+
+    def rechunk(self, system) -> None:
+        """Cut the list into one chunk per thread of this backend (after a restore)."""
+        nl = system.neighbors
+        nl.chunk_bounds = balanced_bounds(nl.count, self.threads)
+
+    def permute(self, system, perm: np.ndarray) -> None:
+        system.state.permute(perm)
+        system.neighbors.permute(perm, self.threads)
+
+    def remove(self, system, keep: np.ndarray) -> None:
+        system.state.keep(keep)
+        system.neighbors.remove(keep, self.threads)
+
+    # -- force evaluations ---------------------------------------------------------------------
+    def _pair_stage(self, system, terms_list, dt, kin, pair_in, pair_out) -> np.ndarray:
+        L.pair_forces(self.pairs(system), kin, self.properties(system), self.law(system),
+                      pair_in, pair_out, dt, self.pair_buffer, self.stats)
+        if system.meshes:
+            self._mesh_pass(system, dt, kin)
+        return self.stats
+
+    def forces(self, system, terms, dt, kin=None, loads=None, pair_in=None, pair_out=None,
+               wall_in=None, wall_out=None) -> np.ndarray:
+        """Every force term at ``kin`` (default: the committed state) into ``loads`` (default
+        the state's force/torque), springs read from ``*_in`` (default: committed) and,
+        advanced by v_t dt, written to ``*_out`` (default: the scratch that
+        :meth:`commit_springs` makes current). Nothing committed is modified unless passed
+        as an output. Returns the per-chunk statistics."""
+        st = system.state
+        nl = system.neighbors
+        kin = self.kinematics(system) if kin is None else kin
+        loads = self.loads(system) if loads is None else loads
+        pair_in = nl.history if pair_in is None else pair_in
+        pair_out = nl.history_next if pair_out is None else pair_out
+        wall_in = st.arrays["wall_history"] if wall_in is None else wall_in
+        wall_out = self.wall_history_next if wall_out is None else wall_out
+        stats = self._pair_stage(system, terms, dt, kin, pair_in, pair_out)
+        L.particle_forces(st.n, self.threads, kin, self.properties(system), self.law(system),
+                          particle_record(terms, system), wall_in, wall_out, dt,
+                          self.pair_buffer, loads, stats)
+        self._merge_mesh_stats(system, stats)
+        return stats
+
+    def euler_step(self, system, terms, dt, out: tuple, loads: tuple):
+        """Forces at the committed state fused with a symplectic Euler step of dt [s] into
+        ``out`` (loads into ``loads``), springs into the scratch. Returns (stats, scan)."""
+        st = system.state
+        nl = system.neighbors
+        kin = self.kinematics(system)
+        stats = self._pair_stage(system, terms, dt, kin, nl.history, nl.history_next)
+        scan = L.euler_pass(st.n, self.threads, kin, self.properties(system), self.law(system),
+                            particle_record(terms, system), st.arrays["wall_history"],
+                            self.wall_history_next, dt, self.pair_buffer, loads, stats,
+                            self.bounds(system), out)
+        self._merge_mesh_stats(system, stats)
+        return stats, scan
+
+    def heun_predict(self, system, dt, out, pair_prev, pair_out, wall_prev, wall_out, c):
+        """Euler predictor from the committed state and loads into ``out``, and the
+        corrector's input springs (module :mod:`grainflow.integrators.adaptive`). Returns the
+        largest squared displacement of the prediction from the list reference [m^2]."""
+        st = system.state
+        nl = system.neighbors
+        return L.heun_predict(st.n, self.threads, self.kinematics(system), self.loads(system),
+                              self.properties(system), dt, out, nl.x_ref, nl.count, nl.history,
+                              pair_prev, pair_out, st.arrays["wall_history"], wall_prev,
+                              wall_out, c)
+
+    def heun_correct(self, system, terms, dt, s, trial, trial_loads, pair_in, wall_in, out):
+        """Forces at the predicted state ``trial`` with spring step ``s`` [s] (springs from
+        ``*_in`` into the scratch) fused with the trapezoidal corrector of step dt [s] into
+        ``out``. Returns (stats, reduced scan: see ``launchers.heun_correct``)."""
+        st = system.state
+        nl = system.neighbors
+        stats = self._pair_stage(system, terms, s, trial, pair_in, nl.history_next)
+        red = L.heun_correct(st.n, self.threads, trial, self.properties(system),
+                             self.law(system), particle_record(terms, system), wall_in,
+                             self.wall_history_next, s, self.pair_buffer, trial_loads, stats,
+                             self.kinematics(system), self.loads(system), dt, out,
+                             self.bounds(system))
+        self._merge_mesh_stats(system, stats)
+        return stats, red
+
+    def commit_springs(self, system) -> None:
+        """Make the springs of the last force evaluation current (swaps)."""
+        system.neighbors.commit_history()
+        arr = system.state.arrays
+        arr["wall_history"], self.wall_history_next = (self.wall_history_next,
+                                                       arr["wall_history"])
+        if system.meshes:
+            arr["mesh_history"], self.mesh_history_next = (self.mesh_history_next,
+                                                           arr["mesh_history"])
+
+    # -- meshes ----------------------------------------------------------------------------------
+    def _mesh_pass(self, system, dt, kin) -> None:
+        """Mesh-wall contacts added into the first pair buffer (so the particle pass sums
+        them), springs from the committed ``mesh_history`` into the scratch copy."""
+        st = system.state
+        self._mesh_stats[:] = 0.0
+        if st.n == 0:
+            return
+        cell = float(st.radius.max())
+        hist_in = st.arrays["mesh_history"]
+        part = self._mesh_part
+        for m, mesh in enumerate(system.meshes):
+            arrays = mesh.kernel_arrays(max(cell, getattr(mesh, "_cell_size", None) or 0.0))
+            sl = slice(m * MESH_SLOTS, (m + 1) * MESH_SLOTS)
+            velocity = (np.asarray(mesh.velocity, dtype=np.float64) if system.mesh_moving[m]
+                        else np.zeros(3))
+            mesh_forces(st.n, self.threads, kin[POS], kin[VEL], kin[SPIN], st.radius, st.mass,
+                        st.type, system.pw_table, system.contacts.model,
+                        system.contacts.wall_material_index(mesh.material), velocity,
+                        *arrays, hist_in[:, sl], self.mesh_history_next[:, sl], dt,
+                        self.pair_buffer[0], part)
+            s = self._mesh_stats
+            s[:, MESH_STAT_CONTACTS] += part[:, MESH_STAT_CONTACTS]
+            s[:, MESH_STAT_ENERGY] += part[:, MESH_STAT_ENERGY]
+            s[:, MESH_STAT_OVERFLOW] += part[:, MESH_STAT_OVERFLOW]
+            s[:, MESH_STAT_MAX_OVERLAP] = np.maximum(s[:, MESH_STAT_MAX_OVERLAP],
+                                                     part[:, MESH_STAT_MAX_OVERLAP])
+
+    def _merge_mesh_stats(self, system, stats: np.ndarray) -> None:
+        """Add the mesh pass's contacts, overlap and energy to the statistics; raise
+        :class:`MeshSlotOverflow` if a particle had more mesh contacts than slots."""
+        if not system.meshes:
+            return
+        s = self._mesh_stats
+        stats[:, L.STAT_WALL_CONTACTS] += s[:, MESH_STAT_CONTACTS]
+        stats[:, L.STAT_ENERGY] += s[:, MESH_STAT_ENERGY]
+        stats[:, L.STAT_MAX_OVERLAP] = np.maximum(stats[:, L.STAT_MAX_OVERLAP],
+                                                  s[:, MESH_STAT_MAX_OVERLAP])
+        if s[:, MESH_STAT_OVERFLOW].sum() > 0:
+            raise MeshSlotOverflow(int(s[:, MESH_STAT_OVERFLOW].sum()))
+
+    # -- checks and statistics -----------------------------------------------------------------
+    def scan_state(self, system) -> np.ndarray:
+        """(nchunks, 2): first non-finite index, first index outside the box, per chunk."""
+        st = system.state
+        d = system.domain
+        return L.scan_state(st.x, st.v, st.n, d.lo_array, d.hi_array, d.periodic_array,
+                            self.threads)
+
+    @staticmethod
+    def max_overlap(stats: np.ndarray) -> float:
+        return float(stats[:, L.STAT_MAX_OVERLAP].max())
+
+    @staticmethod
+    def summarize(stats: np.ndarray | None) -> dict:
+        """Contact counts, largest overlap / diameter and elastic energy [J] of a statistics
+        array (None: before any step)."""
+        if stats is None:
+            return {"contacts": 0, "wall_contacts": 0, "max_overlap_ratio": 0.0,
+                    "elastic_energy": 0.0}
+        return {"contacts": int(stats[:, L.STAT_CONTACTS].sum()),
+                "wall_contacts": int(stats[:, L.STAT_WALL_CONTACTS].sum()),
+                "max_overlap_ratio": float(stats[:, L.STAT_MAX_OVERLAP].max()),
+                "elastic_energy": float(stats[:, L.STAT_ENERGY].sum())}
+
+    def nbytes(self) -> int:
+        """Bytes of this backend's scratch."""
+        return (self.pair_buffer.nbytes + self.wall_history_next.nbytes
+                + self.mesh_history_next.nbytes + self.stats.nbytes)

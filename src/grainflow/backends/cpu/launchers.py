@@ -1,0 +1,327 @@
+"""CPU launchers: the only CPU code that runs loops over particles and pairs.
+
+Parallel layout. The half neighbour list is cut into ``nchunks`` ranges of owner indices with
+similar pair counts (``PairList.chunk_bounds``); chunk c accumulates its contact loads into its
+own buffer ``pair_buffer[c]`` (race-free, deterministic for a given thread count), and the
+particle passes sum the buffers in chunk order (:func:`particle_loads`), add the particle-stage
+force terms (:func:`grainflow.forces.registry.add_particle_terms`) and, fused in the same
+parallel region, apply an integrator's update body and the post-step scan. One force
+evaluation is therefore two parallel regions: the pair pass and one particle pass.
+
+Statistics layout, per chunk (``stats[c]``): :data:`STAT_CONTACTS`, :data:`STAT_MAX_OVERLAP`
+(overlap / diameter), :data:`STAT_ENERGY` [J], :data:`STAT_WALL_CONTACTS`.
+"""
+
+import numpy as np
+from numba import prange
+
+from ...forces.registry import add_particle_terms
+from ...jit import body, cpu_launcher
+from ...kernels.pair_body import pair_separation, particle_pair
+from ...kernels.records import (CHUNKS, COUNT, FORCE, IMAGES, MASS, MODEL, PARTNERS, POS, PP,
+                               RADIUS, SHIFTS, SPIN, TORQUE, TYPE, VEL)
+from ...kernels.update_body import (euler_particle, heun_correct_particle,
+                                    heun_predict_particle, scan_particle)
+
+STAT_CONTACTS = 0
+STAT_MAX_OVERLAP = 1
+STAT_ENERGY = 2
+STAT_WALL_CONTACTS = 3
+N_STATS = 4
+
+# columns of the Heun corrector's reduced scan
+C_ERR, C_VMAX2, C_VSUM2, C_DISP2, C_BAD, C_OUT, C_OVERLAP = range(7)
+
+
+@cpu_launcher
+def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, pair_buffer, stats):
+    """Contact loads of all listed pairs into ``pair_buffer[c, i, 0:6]`` (force, torque).
+
+    Writes the new springs to ``hist_out`` (``hist_in`` is not modified) and per-chunk
+    statistics (contacts, max overlap / diameter, elastic energy [J]) to ``stats[c]``.
+    """
+    chunk_bounds = pairs[CHUNKS]
+    partners = pairs[PARTNERS]
+    images = pairs[IMAGES]
+    count = pairs[COUNT]
+    shifts = pairs[SHIFTS]
+    x = kin[POS]
+    radius = props[RADIUS]
+    ptype = props[TYPE]
+    table = law[PP]
+    nchunks = chunk_bounds.shape[0] - 1
+    for c in prange(nchunks):
+        buf = pair_buffer[c]
+        buf[:, :] = 0.0
+        contacts = 0
+        max_ratio = 0.0
+        energy = 0.0
+        for i in range(chunk_bounds[c], chunk_bounds[c + 1]):
+            ti = ptype[i]
+            for k in range(count[i]):
+                j = partners[i, k]
+                code = images[i, k]
+                dx, dy, dz, dist2 = pair_separation(i, j, x, shifts[code, 0], shifts[code, 1],
+                                                    shifts[code, 2])
+                reach = radius[i] + radius[j]
+                if dist2 >= reach * reach:       # not touching: the spring resets
+                    hist_out[i, k, 0] = 0.0
+                    hist_out[i, k, 1] = 0.0
+                    hist_out[i, k, 2] = 0.0
+                    continue
+                (delta, fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, hx, hy, hz,
+                 e) = particle_pair(i, j, dx, dy, dz, dist2, x, kin[VEL], kin[SPIN], radius,
+                                    props[MASS], table[ti, ptype[j]], law[MODEL],
+                                    hist_in[i, k, 0], hist_in[i, k, 1], hist_in[i, k, 2], dt)
+                hist_out[i, k, 0] = hx
+                hist_out[i, k, 1] = hy
+                hist_out[i, k, 2] = hz
+                if delta > 0.0:
+                    buf[i, 0] += fx
+                    buf[i, 1] += fy
+                    buf[i, 2] += fz
+                    buf[i, 3] += tix
+                    buf[i, 4] += tiy
+                    buf[i, 5] += tiz
+                    buf[j, 0] -= fx
+                    buf[j, 1] -= fy
+                    buf[j, 2] -= fz
+                    buf[j, 3] += tjx
+                    buf[j, 4] += tjy
+                    buf[j, 5] += tjz
+                    contacts += 1
+                    ratio = delta / (2.0 * min(radius[i], radius[j]))
+                    if ratio > max_ratio:
+                        max_ratio = ratio
+                    energy += e
+        stats[c, STAT_CONTACTS] = contacts
+        stats[c, STAT_MAX_OVERLAP] = max_ratio
+        stats[c, STAT_ENERGY] = energy
+        stats[c, STAT_WALL_CONTACTS] = 0.0
+
+
+@body
+def particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt, pair_buffer, loads):
+    """Total force [N] and torque [N m] on particle i into ``loads``: the per-chunk pair
+    buffers summed in chunk order, then the particle-stage force terms. Returns the terms'
+    (contacts, max overlap / diameter, spring energy [J])."""
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
+    for b in range(pair_buffer.shape[0]):
+        fx += pair_buffer[b, i, 0]
+        fy += pair_buffer[b, i, 1]
+        fz += pair_buffer[b, i, 2]
+        tx += pair_buffer[b, i, 3]
+        ty += pair_buffer[b, i, 4]
+        tz += pair_buffer[b, i, 5]
+    (fx, fy, fz, tx, ty, tz, nw, ratio,
+     e) = add_particle_terms(i, kin, props, law, terms, wall_in, wall_out, dt, fx, fy, fz, tx,
+                             ty, tz)
+    loads[FORCE][i, 0] = fx
+    loads[FORCE][i, 1] = fy
+    loads[FORCE][i, 2] = fz
+    loads[TORQUE][i, 0] = tx
+    loads[TORQUE][i, 1] = ty
+    loads[TORQUE][i, 2] = tz
+    return nw, ratio, e
+
+
+@body
+def _merge_term_stats(stats, c, wall_contacts, max_ratio, energy):
+    stats[c, STAT_WALL_CONTACTS] = wall_contacts
+    if max_ratio > stats[c, STAT_MAX_OVERLAP]:
+        stats[c, STAT_MAX_OVERLAP] = max_ratio
+    stats[c, STAT_ENERGY] += energy
+
+
+@cpu_launcher
+def particle_forces(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, pair_buffer,
+                    loads, stats):
+    """The particle pass alone (:func:`particle_loads` into ``loads``): a force evaluation
+    without an update, for callers that need the loads at a given state."""
+    step = (n + nchunks - 1) // nchunks
+    for c in prange(nchunks):
+        wall_contacts = 0
+        max_ratio = 0.0
+        energy = 0.0
+        for i in range(c * step, min(n, (c + 1) * step)):
+            nw, ratio, e = particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt,
+                                          pair_buffer, loads)
+            wall_contacts += nw
+            if ratio > max_ratio:
+                max_ratio = ratio
+            energy += e
+        _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
+
+
+@cpu_launcher
+def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, pair_buffer, loads,
+               stats, bounds, out):
+    """The particle pass (:func:`particle_loads` into ``loads``) fused with the symplectic
+    Euler update (:func:`~grainflow.kernels.update_body.euler_particle`, from ``kin`` into
+    ``out``) and the post-step scan, in one parallel region.
+
+    Returns an (nchunks, 3) array per chunk: the largest squared displacement of the new
+    positions since the neighbour build [m^2] (inf if non-finite), the first index with a
+    non-finite position or velocity, and the first index outside a non-periodic extent of the
+    domain (-1: none)."""
+    res = np.zeros((nchunks, 3))
+    step = (n + nchunks - 1) // nchunks
+    for c in prange(nchunks):
+        wall_contacts = 0
+        max_ratio = 0.0
+        energy = 0.0
+        worst = 0.0
+        first_bad = -1
+        first_out = -1
+        for i in range(c * step, min(n, (c + 1) * step)):
+            nw, ratio, e = particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt,
+                                          pair_buffer, loads)
+            wall_contacts += nw
+            if ratio > max_ratio:
+                max_ratio = ratio
+            energy += e
+            euler_particle(i, kin, loads, props, dt, out)
+            d2, bad, outside = scan_particle(i, out[POS], out[VEL], bounds)
+            if bad and first_bad < 0:
+                first_bad = i
+            if outside and first_out < 0:
+                first_out = i
+            if d2 > worst:
+                worst = d2
+        _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
+        res[c, 0] = worst
+        res[c, 1] = first_bad
+        res[c, 2] = first_out
+    return res
+
+
+@cpu_launcher
+def heun_predict(n, nchunks, kin, loads, props, dt, out, x_ref, count, hist, hist_prev,
+                 hist_out, wall_hist, wall_hist_prev, wall_hist_out, c):
+    """The Euler predictor (:func:`heun_predict_particle`, ``kin`` -> ``out``) fused with the
+    corrector's input springs, in one pass over the particles.
+
+    Springs: out = hist + c (hist - prev) over the used pair slots k < count[i] and every wall
+    slot of particle i [m]: the spring half-advanced with the previous step's rate
+    (c = dt / (2 s_prev); :mod:`grainflow.integrators.adaptive`); c = 0 copies. Returns the
+    largest squared displacement of x* from the neighbour list's reference positions
+    ``x_ref`` [m^2] (inf: non-finite)."""
+    res = np.zeros(nchunks)
+    step = (n + nchunks - 1) // nchunks
+    nw = wall_hist.shape[1]
+    for ch in prange(nchunks):
+        worst = 0.0
+        for i in range(ch * step, min(n, (ch + 1) * step)):
+            heun_predict_particle(i, kin, loads, props, dt, out)
+            d2 = 0.0
+            for a in range(3):
+                d = out[POS][i, a] - x_ref[i, a]
+                d2 += d * d
+            if not d2 < np.inf:
+                d2 = np.inf
+            if d2 > worst:
+                worst = d2
+            for k in range(count[i]):
+                for a in range(3):
+                    h = hist[i, k, a]
+                    hist_out[i, k, a] = h + c * (h - hist_prev[i, k, a])
+            for w in range(nw):
+                for a in range(3):
+                    h = wall_hist[i, w, a]
+                    wall_hist_out[i, w, a] = h + c * (h - wall_hist_prev[i, w, a])
+        res[ch] = worst
+    return res.max()
+
+
+@cpu_launcher
+def heun_correct(n, nchunks, trial, props, law, terms, wall_in, wall_out, s, pair_buffer,
+                 trial_loads, stats, kin, loads, dt, out, bounds):
+    """The particle pass of the corrector's force evaluation at the predicted state ``trial``
+    (:func:`particle_loads` with spring step ``s`` into ``trial_loads``) fused with the
+    trapezoidal corrector (:func:`heun_correct_particle`, step ``dt``, from ``kin`` into
+    ``out``) and the post-step scan, in one parallel region.
+
+    Returns a length-7 array reduced over the chunks (indices ``C_*``): largest error [m/s]
+    (inf if non-finite), largest |v'|^2, sum of |v'|^2 [m^2/s^2], largest squared displacement
+    from the list reference [m^2], 1 if a value is non-finite, 1 if a particle is outside a
+    non-periodic extent (else 0), largest overlap / diameter of the evaluation."""
+    res = np.zeros((nchunks, 6))
+    step = (n + nchunks - 1) // nchunks
+    for c in prange(nchunks):
+        wall_contacts = 0
+        max_ratio = 0.0
+        energy = 0.0
+        emax = 0.0
+        vmax2 = 0.0
+        vsum2 = 0.0
+        dmax2 = 0.0
+        first_bad = -1
+        first_out = -1
+        for i in range(c * step, min(n, (c + 1) * step)):
+            nw, ratio, e = particle_loads(i, trial, props, law, terms, wall_in, wall_out, s,
+                                          pair_buffer, trial_loads)
+            wall_contacts += nw
+            if ratio > max_ratio:
+                max_ratio = ratio
+            energy += e
+            err, v2 = heun_correct_particle(i, kin, loads, trial_loads, props, dt, trial, out)
+            d2, bad, outside = scan_particle(i, out[POS], out[VEL], bounds)
+            if outside and first_out < 0:
+                first_out = i
+            if bad or not (err < np.inf and v2 < np.inf):
+                err = np.inf
+                d2 = np.inf
+                if first_bad < 0:
+                    first_bad = i
+            emax = max(emax, err)
+            vmax2 = max(vmax2, v2)
+            vsum2 += v2
+            dmax2 = max(dmax2, d2)
+        _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
+        res[c, C_ERR] = emax
+        res[c, C_VMAX2] = vmax2
+        res[c, C_VSUM2] = vsum2
+        res[c, C_DISP2] = dmax2
+        res[c, C_BAD] = first_bad
+        res[c, C_OUT] = first_out
+    red = np.zeros(7)
+    for c in range(nchunks):
+        red[C_ERR] = max(red[C_ERR], res[c, C_ERR])
+        red[C_VMAX2] = max(red[C_VMAX2], res[c, C_VMAX2])
+        red[C_VSUM2] += res[c, C_VSUM2]
+        red[C_DISP2] = max(red[C_DISP2], res[c, C_DISP2])
+        if res[c, C_BAD] >= 0:
+            red[C_BAD] = 1.0
+        if res[c, C_OUT] >= 0:
+            red[C_OUT] = 1.0
+        red[C_OVERLAP] = max(red[C_OVERLAP], stats[c, STAT_MAX_OVERLAP])
+    return red
+
+
+@cpu_launcher
+def scan_state(x, v, n, box_lo, box_hi, periodic, nchunks):
+    """First index with a non-finite position/velocity, and first index outside a non-periodic
+    extent of the domain, per chunk (-1: none). Returns an (nchunks, 2) int64 array."""
+    res = np.full((nchunks, 2), -1, dtype=np.int64)
+    step = (n + nchunks - 1) // nchunks
+    for c in prange(nchunks):
+        for i in range(c * step, min(n, (c + 1) * step)):
+            bad = False
+            outside = False
+            for a in range(3):
+                xa = x[i, a]
+                va = v[i, a]
+                if not (np.isfinite(xa) and np.isfinite(va)):
+                    bad = True
+                elif not periodic[a] and (xa < box_lo[a] or xa > box_hi[a]):
+                    outside = True
+            if bad and res[c, 0] < 0:
+                res[c, 0] = i
+            if outside and res[c, 1] < 0:
+                res[c, 1] = i
+    return res

@@ -1,0 +1,60 @@
+"""Registration of the particle-stage force terms: the one body the fused particle passes call.
+
+A particle-stage term is a module of :mod:`grainflow.forces` with a ``@body`` that returns the
+loads on particle i, a term class with ``name``, ``stage = "particle"``, ``fields`` (the
+:class:`~grainflow.state.FieldSpec` it registers) and ``record(system)`` (its arrays). Adding
+one: write that module, give it a slot in :data:`TERM_SLOTS` (and a slot constant), and
+add its body's call to :func:`add_particle_terms` (ARCHITECTURE.md, "How to add a force term").
+Every backend's particle pass calls :func:`add_particle_terms` once per particle and
+evaluation, so the fixed step, both Heun evaluations and any later sub-stepping scheme see
+every term at the state they evaluate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry.walls import WALL_ROW
+from ..jit import body
+from .gravity import GravityTerm, gravity_force
+from .walls import AnalyticWallsTerm, analytic_wall_forces
+
+GRAVITY, WALL_ROWS = 0, 1
+"""Slots of the particle-terms record (a tuple): gravity [m/s^2] (3,), wall rows
+(n_walls, WALL_ROW)."""
+
+TERM_SLOTS = {"gravity": GravityTerm, "walls": AnalyticWallsTerm}
+"""Term name -> the term class that fills its slot, in slot order."""
+
+_EMPTY = {"gravity": lambda: np.zeros(3), "walls": lambda: np.zeros((0, WALL_ROW))}
+
+
+def particle_record(terms, system) -> tuple:
+    """The record (tuple, slots :data:`GRAVITY`, :data:`WALL_ROWS`) of the particle-stage ``terms`` (absent terms contribute
+    nothing: zero gravity, no wall rows)."""
+    by_name = {t.name: t for t in terms if t.stage == "particle"}
+    unknown = set(by_name) - set(TERM_SLOTS)
+    if unknown:
+        raise ValueError(f"force terms {sorted(unknown)} are not registered in "
+                         f"grainflow.forces.registry (known: {sorted(TERM_SLOTS)})")
+    values = [by_name[name].record(system) if name in by_name else _EMPTY[name]()
+              for name in TERM_SLOTS]
+    return tuple(values)
+
+
+@body
+def add_particle_terms(i, kin, props, law, terms, wall_in, wall_out, dt, fx, fy, fz, tx, ty,
+                       tz):
+    """Add every particle-stage term's loads on particle i to (fx, fy, fz [N], tx, ty, tz
+    [N m]) (the summed pair buffers): walls, then gravity. Returns the totals and the wall
+    statistics (contacts, max overlap / diameter, spring energy [J])."""
+    (wfx, wfy, wfz, wtx, wty, wtz, contacts, ratio,
+     energy) = analytic_wall_forces(i, kin, props, law, terms[WALL_ROWS], wall_in, wall_out, dt)
+    fx += wfx
+    fy += wfy
+    fz += wfz
+    tx += wtx
+    ty += wty
+    tz += wtz
+    gx, gy, gz = gravity_force(i, props, terms[GRAVITY])
+    return fx + gx, fy + gy, fz + gz, tx, ty, tz, contacts, ratio, energy

@@ -1,0 +1,114 @@
+"""Analytic walls (planes, surfaces of revolution) as a force term, and their prescribed motion.
+
+Each particle loops over the wall rows (:data:`grainflow.geometry.walls.WALL_ROW`) and the
+contact body of the row's kind (:func:`grainflow.kernels.pair_body.any_wall_contact`) gives the
+force, torque and new tangential spring against that wall. The springs are the per-particle
+field ``wall_history`` (one slot of 3 [m] per wall), registered by this term.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry.walls import (COL_MATERIAL, COL_POINT, COL_RIM_FLAGS, COL_VELOCITY,
+                              RevolvedWall, mark_joined_rims)
+from ..jit import body
+from ..kernels.pair_body import any_wall_contact
+from ..state import FieldSpec
+from ..kernels.records import MASS, MODEL, POS, PW, RADIUS, SPIN, TYPE, VEL
+
+WALL_HISTORY_FIELD = FieldSpec("wall_history", np.float64, ("n_walls", 3), 0.0, unit="m",
+                               doc="tangential spring displacement against each wall")
+
+
+@body
+def analytic_wall_forces(i, kin, props, law, rows, hist_in, hist_out, dt):
+    """Sum over the walls of particle i's contact loads; springs advanced into ``hist_out``.
+
+    Returns (fx, fy, fz [N], tx, ty, tz [N m], contacts, max overlap / diameter, spring
+    energy [J])."""
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
+    ti = props[TYPE][i]
+    contacts = 0
+    max_ratio = 0.0
+    energy = 0.0
+    for w in range(rows.shape[0]):
+        (delta, wfx, wfy, wfz, wtx, wty, wtz, hx, hy, hz,
+         e) = any_wall_contact(i, kin[POS], kin[VEL], kin[SPIN], props[RADIUS], props[MASS],
+                               law[PW][ti, int(rows[w, COL_MATERIAL])], law[MODEL],
+                               rows[w], hist_in[i, w, 0], hist_in[i, w, 1], hist_in[i, w, 2],
+                               dt)
+        hist_out[i, w, 0] = hx
+        hist_out[i, w, 1] = hy
+        hist_out[i, w, 2] = hz
+        if delta > 0.0:
+            fx += wfx
+            fy += wfy
+            fz += wfz
+            tx += wtx
+            ty += wty
+            tz += wtz
+            contacts += 1
+            ratio = delta / (2.0 * props[RADIUS][i])
+            if ratio > max_ratio:
+                max_ratio = ratio
+            energy += e
+    return fx, fy, fz, tx, ty, tz, contacts, max_ratio, energy
+
+
+class AnalyticWallsTerm:
+    """Contacts with the system's analytic walls (``system.wall_rows``). Registers
+    ``wall_history``; particle stage (inside the fused particle pass)."""
+
+    name = "walls"
+    stage = "particle"
+    fields = (WALL_HISTORY_FIELD,)
+
+    def record(self, system) -> np.ndarray:
+        return system.wall_rows
+
+
+def sync_wall_motion(system, time: float) -> None:
+    """Set each moving wall's (and mesh's) kernel velocity for the step starting at ``time``
+    [s]: its ``velocity`` once ``time`` >= its ``motion_start``, zero before (a gate that opens
+    at a set time). Re-marks rim joints while a surface of revolution moves."""
+    tol = 1e-12 * max(1.0, abs(time))
+    revolved_moving = False
+    rows = system.wall_rows
+    v = COL_VELOCITY
+    for k, w in enumerate(system.walls):
+        if any(w.velocity):
+            active = time >= getattr(w, "motion_start", 0.0) - tol
+            rows[k, v:v + 3] = w.velocity if active else (0.0, 0.0, 0.0)
+            revolved_moving |= active and isinstance(w, RevolvedWall)
+    system.mesh_moving = [bool(any(m.velocity)) and time >= getattr(m, "motion_start", 0.0) - tol
+                          for m in system.meshes]
+    if revolved_moving:          # joints of moving surfaces of revolution may open
+        mark_joined_rims(system.walls)
+        for k, w in enumerate(system.walls):
+            if isinstance(w, RevolvedWall):
+                rows[k, COL_RIM_FLAGS] = w.row(0)[COL_RIM_FLAGS]
+
+
+def walls_moving(system) -> bool:
+    """True when a wall row or a mesh has a non-zero velocity this step."""
+    return bool(system.wall_rows[:, COL_VELOCITY:COL_VELOCITY + 3].any()
+                or any(system.mesh_moving))
+
+
+def advance_walls(system, dt: float) -> None:
+    """Move every moving wall and mesh by its velocity times dt [s] (rigid translation)."""
+    rows = system.wall_rows
+    p, v = COL_POINT, COL_VELOCITY
+    for k, w in enumerate(system.walls):
+        if rows[k, v:v + 3].any():
+            w.point = tuple(np.asarray(w.point) + dt * rows[k, v:v + 3])
+            rows[k, p:p + 3] = w.point
+    for m, moving in zip(system.meshes, system.mesh_moving):
+        if moving:
+            m.translate(dt * np.asarray(m.velocity))

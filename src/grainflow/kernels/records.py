@@ -1,0 +1,36 @@
+"""The records a backend passes to its kernels: a few tuples of arrays instead of 18-26
+positional arrays per launcher.
+
+A record groups arrays that travel together; a new per-particle field joins the record that
+needs it (and the bodies that read it), not every launcher call. Records are plain tuples read
+with the named index constants below (``kin[POS][i, 0]``): Numba compiles them into plain
+structs, and a CUDA backend can build the same records from device arrays, so the bodies are
+unchanged across backends. (Named tuples would read better, but Numba 0.68 silently drops
+writes through a named tuple's arrays inside ``prange`` loops: measured, see
+tests/unit/test_backend.py.)
+
+- kinematics (POS x [m], VEL v [m/s], SPIN omega [rad/s]): the state a force evaluation is
+  done at (the committed state or an integrator's trial state);
+- properties (RADIUS [m], MASS [kg], INERTIA [kg m^2], TYPE): per-particle constants;
+- contact law (MODEL id, PP table, PW table): the pair parameter tables of
+  :mod:`grainflow.materials`;
+- pair list (CHUNKS bounds, PARTNERS, IMAGES, COUNT, SHIFTS [m]): the half neighbour list of
+  the CPU backend, cut into chunks balanced by pair count;
+- loads (FORCE [N], TORQUE [N m]): where a particle pass writes the total loads;
+- bounds (LO [m], HI [m], PERIODIC, XREF [m]): what the post-step scan checks against.
+"""
+
+POS, VEL, SPIN = 0, 1, 2
+RADIUS, MASS, INERTIA, TYPE = 0, 1, 2, 3
+MODEL, PP, PW = 0, 1, 2
+CHUNKS, PARTNERS, IMAGES, COUNT, SHIFTS = 0, 1, 2, 3, 4
+FORCE, TORQUE = 0, 1
+LO, HI, PERIODIC, XREF = 0, 1, 2, 3
+
+
+def kinematics(x, v, omega) -> tuple:
+    return (x, v, omega)
+
+
+def loads(force, torque) -> tuple:
+    return (force, torque)

@@ -1,0 +1,48 @@
+"""The System: the data of a DEM simulation, and nothing that acts on it.
+
+Particle state (:class:`~grainflow.state.ParticleState`), the neighbour list (whose layout the
+backend chooses), the domain, the materials and contact model with their parameter tables, the
+analytic walls with their kernel rows and the mesh walls, and gravity. Integrators and the
+backend read and write its arrays; only :class:`~grainflow.simulation.Simulation` commits a
+step into it.
+
+Version counter: :attr:`System.version` increases whenever particle data changes (a committed
+step, insertion, removal, a permutation, a restored checkpoint). An object that caches
+something computed from the particle data (the adaptive scheme's reused force, its spring
+rates) keys the cache on the version instead of on array identity.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class System:
+    """Data of a simulation. Attributes: ``domain``, ``materials``, ``contacts``
+    (:class:`~grainflow.materials.ContactModel`), ``pp_table`` / ``pw_table`` (pair parameter
+    tables), ``gravity`` [m/s^2], ``walls`` (analytic walls, in kernel-row order),
+    ``wall_rows`` (n_walls, WALL_ROW), ``meshes`` (mesh walls), ``mesh_moving`` (per mesh:
+    moving this step), ``state``, ``neighbors``, ``version``; ``t_collision`` [s] (shortest
+    collision time of the pairs present) and ``dt_default`` [s] (the default fixed step), kept
+    current by the Simulation."""
+
+    def __init__(self, domain, materials, contacts, gravity, walls, meshes, wall_rows, state,
+                 neighbors):
+        self.domain = domain
+        self.materials = materials
+        self.contacts = contacts
+        self.pp_table, self.pw_table = contacts.tables(materials)
+        self.gravity = np.ascontiguousarray(gravity, dtype=np.float64).reshape(3)
+        self.walls = walls
+        self.wall_rows = wall_rows
+        self.meshes = meshes
+        self.mesh_moving = [False] * len(meshes)
+        self.state = state
+        self.neighbors = neighbors
+        self.version = 0
+        self.t_collision: float | None = None
+        self.dt_default: float | None = None
+
+    def touch(self) -> None:
+        """Record that particle data changed (bumps :attr:`version`)."""
+        self.version += 1

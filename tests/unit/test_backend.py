@@ -1,0 +1,142 @@
+"""The backend seam, the force terms and the integrators, run against every backend
+(``backend_name``: tests/conftest.py). Absolute errors against closed forms; each group has a
+twin that perturbs the answer and must fail."""
+
+import math
+
+import numpy as np
+import pytest
+from numba import njit, prange
+
+import grainflow as gf
+from grainflow.forces import AnalyticWallsTerm, GravityTerm, MeshWallsTerm
+from grainflow.forces.registry import TERM_SLOTS, particle_record
+from grainflow.integrators.adaptive import AdaptiveIntegrator
+from grainflow.integrators.euler import EulerIntegrator
+from grainflow.kernels.records import FORCE, POS
+
+G = np.array([0.3, -0.2, -9.81])
+R = 1e-3
+K_N = 1.0e3
+
+
+def free_particle(backend_name, v0=(0.1, 0.2, 0.3), integrator=None, walls=()):
+    p = gf.LinearSpringDashpot(k_n=K_N, restitution=0.9, friction=0.3)
+    sim = gf.Simulation(gf.Domain((-1, -1, -1), (1, 1, 1)), [gf.Material("m", 2500.0)],
+                        gf.ContactModel(p, p), gravity=G, walls=walls, threads=1,
+                        backend=backend_name, integrator=integrator)
+    sim.add_particles([[0.0, 0.0, 0.5]], R, velocities=[v0])
+    return sim
+
+
+# -- records ------------------------------------------------------------------------------------
+FIRST, SECOND = 0, 1
+
+
+@njit(parallel=True)
+def _write_through(n, record):
+    for c in prange(2):
+        for i in range(c, n, 2):
+            record[FIRST][i] = 1.0 + record[SECOND][i]
+
+
+def test_plain_tuple_records_write_through_in_prange():
+    """The record layout the kernels rely on: writes through a plain tuple's arrays inside a
+    parallel loop reach the caller's arrays."""
+    a, b = np.zeros(5), np.arange(5.0)
+    _write_through(5, (a, b))
+    assert np.array_equal(a, 1.0 + b)
+    assert not np.array_equal(np.zeros(5), 1.0 + b)       # twin: the untouched array
+
+
+# -- force terms ----------------------------------------------------------------------------------
+def test_every_particle_stage_term_is_registered():
+    assert set(TERM_SLOTS) == {"gravity", "walls"}
+    assert TERM_SLOTS["gravity"] is GravityTerm and TERM_SLOTS["walls"] is AnalyticWallsTerm
+    assert MeshWallsTerm.stage == "pair"
+
+
+def test_gravity_term_gives_m_g(backend_name):
+    sim = free_particle(backend_name)
+    sim.compute_forces()
+    m = sim.state.mass[0]
+    assert np.abs(sim.state.force[0] - m * G).max() <= 1e-15 * m * 10
+    assert np.abs(sim.state.force[0] - m * G * 1.001).max() > 1e-15 * m * 10    # twin
+
+
+def test_an_absent_term_contributes_nothing(backend_name):
+    sim = free_particle(backend_name)
+    record = particle_record([AnalyticWallsTerm()], sim.system)      # no gravity term
+    assert np.array_equal(record[0], np.zeros(3))
+    with pytest.raises(ValueError, match="not registered"):
+        bogus = type("Bogus", (), {"name": "bogus", "stage": "particle"})()
+        particle_record([bogus], sim.system)
+
+
+def test_wall_term_is_the_lsd_force_at_rest(backend_name):
+    """A sphere at rest, overlapping a plane by delta: F = k_n delta along the normal (the
+    dashpot and the spring are zero at zero velocity), plus m g."""
+    delta = 1e-5
+    sim = free_particle(backend_name, v0=(0, 0, 0),
+                        walls=[gf.PlaneWall((0, 0, 0.5 - R + delta), (0, 0, -1.0))])
+    sim.compute_forces()
+    m = sim.state.mass[0]
+    want = m * G + np.array([0.0, 0.0, -K_N * delta])
+    err = np.abs(sim.state.force[0] - want).max()
+    assert err <= 1e-12 * K_N * delta
+    assert np.abs(sim.state.force[0] - (m * G + np.array([0, 0, -K_N * delta * 1.001]))).max() > 1e-12 * K_N * delta
+
+
+# -- integrators ----------------------------------------------------------------------------------
+def test_euler_step_is_the_symplectic_update_bitwise(backend_name):
+    sim = free_particle(backend_name)
+    x0, v0 = sim.state.x[0].copy(), sim.state.v[0].copy()
+    dt = 1e-4
+    sim.step(dt)
+    v1 = v0 + G * dt                     # F / m = g exactly (m g / m)
+    m = sim.state.mass[0]
+    v1 = v0 + (m * G) * (1.0 / m) * dt
+    assert np.array_equal(sim.state.v[0], v1)
+    assert np.array_equal(sim.state.x[0], x0 + v1 * dt)
+    assert not np.array_equal(sim.state.x[0], x0 + v0 * dt)        # twin: explicit Euler
+
+
+def test_heun_step_is_exact_in_free_flight(backend_name):
+    """Under constant gravity the trapezoidal corrector is exact: x = x0 + v0 t + g t^2 / 2."""
+    sim = free_particle(backend_name, integrator=AdaptiveIntegrator(tol=1e-3))
+    x0, v0 = sim.state.x[0].copy(), sim.state.v[0].copy()
+    sim.run(steps=5)
+    t = sim.time
+    want = x0 + v0 * t + 0.5 * G * t * t
+    assert np.abs(sim.state.x[0] - want).max() <= 1e-15 * 10
+    assert np.abs(sim.state.x[0] - (x0 + v0 * t)).max() > 1e-6 * t * t    # twin: no gravity
+
+
+def test_integrators_never_commit(backend_name):
+    """advance() leaves the system as it was; only the Simulation's commit changes it."""
+    for integ in (EulerIntegrator(), AdaptiveIntegrator(tol=1e-3)):
+        sim = free_particle(backend_name, integrator=integ)
+        sim.run(steps=2)
+        sim._prepare_step()
+        before = {k: a.copy() for k, a in sim.state.arrays.items()}
+        version = sim.system.version
+        result = integ.advance(sim.system, sim.backend, sim.terms)
+        assert sim.system.version == version
+        assert all(np.array_equal(before[k], sim.state.arrays[k]) for k in before)
+        assert not np.array_equal(result.kinematics[POS], before["x"])    # twin
+
+
+def test_advance_to_lands_exactly(backend_name):
+    for integ in (EulerIntegrator(), AdaptiveIntegrator(tol=1e-3)):
+        sim = free_particle(backend_name, integrator=integ)
+        t_end = 12.34567 * sim.dt
+        assert sim.advance_to(t_end)
+        assert sim.time == t_end
+        assert sim.step_count >= 1
+
+
+def test_backend_loads_record_is_the_state(backend_name):
+    sim = free_particle(backend_name)
+    loads = sim.backend.loads(sim.system)
+    assert loads[FORCE] is sim.state.force
+    assert math.isfinite(float(sim.backend.nbytes()))
