@@ -45,11 +45,16 @@ def variant_label(variant: str, best_method: str = "cell") -> str:
 
 
 def apply_variant(sim, variant: str, best_method: str = "cell", best_every: int = 10):
-    """``default``: the Simulation as built (no extra options); ``best``: spatial reordering
+    """``default``: the Simulation as built (no extra options; cell reordering); ``none``: no
+    reordering; ``best``: spatial reordering
     ``ReorderPolicy(method=best_method, every_rebuilds=best_every)`` installed; an ordering
     name: that ordering with the same interval. Returns the Reorderer (None for default)."""
     method = variant_method(variant, best_method)
     if method is None:
+        return None
+    if method == "none":                   # switch the default reordering off
+        from grainflow.ordering import uninstall
+        uninstall(sim)
         return None
     from grainflow.ordering import ReorderPolicy, install
     return install(sim, ReorderPolicy(method=method, every_rebuilds=best_every))
@@ -65,12 +70,13 @@ def gas_state(n: int, phi: float, seed: int = 1) -> dict:
 
 
 def gas_simulation(state: dict, phi: float, threads: int | None, seed: int = 1):
-    """The benchmark Simulation of :func:`grainflow.cases.throughput.build` (no ordering)."""
+    """The benchmark Simulation of :func:`grainflow.cases.throughput.build` with the
+    Simulation's default settings (cell reordering since issue 12)."""
     from grainflow.cases.throughput import build
     radius = np.asarray(state["radius"])
     s = {"x": state["x"], "v": state["v"], "radius": float(radius.flat[0]),
          "length": float(state["length"])}
-    return build(s["x"].shape[0], phi, threads, seed, s, "none")
+    return build(s["x"].shape[0], phi, threads, seed, s, "default")
 
 
 # -- bed ------------------------------------------------------------------------------------
@@ -209,7 +215,7 @@ def settle_bed(p: BedParams, threads: int | None, cache_dir: Path, log=print) ->
 # -- built-in case --------------------------------------------------------------------------
 def builtin_simulation(threads: int | None):
     """``grainflow run`` without a case file: the built-in settling bed, as the loader builds
-    it (its defaults: no reordering)."""
+    it (its defaults: cell reordering since issue 12)."""
     from grainflow.io.case_loader import build_simulation, load_builtin_case
     return build_simulation(load_builtin_case(), threads=threads)
 

@@ -28,6 +28,7 @@ collision time of all particle-particle and particle-wall pairs divided by ``tco
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -88,7 +89,13 @@ class Simulation:
     ``threads`` (Numba threads; default all), ``impact_speed`` [m/s] (Hertz only: the speed at
     which the collision time is evaluated; default twice the largest particle speed, at least
     1 m/s), ``seed`` (of :attr:`rng`), ``integrator`` (default
-    :class:`~grainflow.integrators.euler.EulerIntegrator`), ``backend`` ("cpu").
+    :class:`~grainflow.integrators.euler.EulerIntegrator`), ``backend`` ("cpu"),
+    ``adapt_workers`` (default True: the backend runs its ``threads`` chunks with the number
+    of worker threads it measures fastest, which matters on a loaded machine; results are the
+    same either way), ``ordering`` (spatial reordering of particle memory: a method name of
+    :data:`grainflow.ordering.ORDERINGS` or "auto", reordering every 10 neighbour rebuilds, or
+    a :class:`~grainflow.ordering.ReorderPolicy`; default "cell", the fastest measured
+    (docs/reordering.md); None or "none": off).
 
     Roles: :attr:`system` holds the data, :attr:`backend` launches the kernels,
     :attr:`terms` are the force terms, :attr:`integrator` computes steps; this object runs
@@ -99,7 +106,7 @@ class Simulation:
                  gravity=(0.0, 0.0, 0.0), walls: list[PlaneWall] = (), skin: float | None = None,
                  dt: float | None = None, tcoll_ratio: float = 50.0, threads: int | None = None,
                  impact_speed: float | None = None, seed: int = 0, integrator=None,
-                 backend: str = "cpu"):
+                 backend: str = "cpu", adapt_workers: bool = True, ordering="cell"):
         if not materials:
             raise ValueError("materials: at least one particle material is needed")
         names = [m.name for m in materials]
@@ -118,7 +125,7 @@ class Simulation:
         analytic = [w for w in walls if not isinstance(w, MeshWall)]
         meshes = [w for w in walls if isinstance(w, MeshWall)]
         mark_joined_rims(analytic)
-        self.backend = make_backend(backend, threads)
+        self.backend = make_backend(backend, threads, adapt_workers=adapt_workers)
         wall_rows = np.array([w.row(contacts.wall_material_index(w.material))
                               for w in analytic]).reshape(len(analytic), WALL_ROW)
         self.system = System(domain, list(materials), contacts, gravity, analytic, meshes,
@@ -163,6 +170,11 @@ class Simulation:
         self.integrator = integrator
         self.reorderer = None
         """The spatial-reordering hook installed by :func:`grainflow.ordering.install`, if any."""
+        if ordering is not None and ordering != "none":
+            from .ordering import ReorderPolicy, install
+            policy = ordering if isinstance(ordering, ReorderPolicy) else \
+                ReorderPolicy(ordering, every_rebuilds=10)
+            self.reorderer = install(self, policy)
 
     # -- the roles' data, for scripts -----------------------------------------------------------
     state = property(lambda self: self.system.state, doc="The particle state (SoA arrays).")
@@ -361,6 +373,7 @@ class Simulation:
     def _prepare_step(self) -> None:
         """Stages 1-3 of the contract: pre-force hooks, wall motion, neighbour check."""
         self._run_hooks("pre_force")
+        self.backend.begin_step()
         sync_wall_motion(self.system, self.time)
         try:
             self.system.t_collision = self.collision_time
@@ -378,6 +391,7 @@ class Simulation:
         this step's size (fixed-step schemes only; default the scheme's); ``dt_limit`` [s]: a
         cap on it; ``land_on`` [s]: when the step taken is exactly ``dt_limit``, the time
         becomes ``land_on`` (:meth:`advance_to` lands on a time so, free of round-off)."""
+        started = time.perf_counter()
         self._prepare_step()
         try:
             result = self.integrator.advance(self.system, self.backend, self.terms,
@@ -389,10 +403,11 @@ class Simulation:
                 f"more than {MESH_SLOTS} mesh features at once (a mesh much finer than the "
                 f"particles, or a deep overlap). Coarsen the mesh or reduce dt.") from None
         landed = land_on is not None and dt_limit is not None and result.dt == dt_limit
-        self._commit(result, land_on=land_on if landed else None)
+        self._commit(result, land_on=land_on if landed else None,
+                     started=started)
         return result.dt
 
-    def _commit(self, result, land_on: float | None) -> None:
+    def _commit(self, result, land_on: float | None, started: float | None = None) -> None:
         """Stages 5-7: make the step current, check it, run the post-step hooks."""
         st = self.state
         arr = st.arrays
@@ -416,6 +431,8 @@ class Simulation:
         if (result.found_bad or result.found_outside
                 or self.backend.max_overlap(result.stats) > MAX_OVERLAP_RATIO):
             self.check_state(result.stats)
+        if started is not None:
+            self.backend.record_step(time.perf_counter() - started)
         self._run_hooks("post_step")
 
     def advance_to(self, t_end: float, should_stop: Callable[[], bool] | None = None) -> bool:

@@ -22,7 +22,8 @@ class System:
     (:class:`~grainflow.materials.ContactModel`), ``pp_table`` / ``pw_table`` (pair parameter
     tables), ``gravity`` [m/s^2], ``walls`` (analytic walls, in kernel-row order),
     ``wall_rows`` (n_walls, WALL_ROW), ``meshes`` (mesh walls), ``mesh_moving`` (per mesh:
-    moving this step), ``state``, ``neighbors``, ``version``; ``t_collision`` [s] (shortest
+    moving this step), ``walls_moving`` (any wall or mesh moving this step), ``state``,
+    ``neighbors``, ``version``; ``t_collision`` [s] (shortest
     collision time of the pairs present) and ``dt_default`` [s] (the default fixed step), kept
     current by the Simulation."""
 
@@ -37,6 +38,7 @@ class System:
         self.wall_rows = wall_rows
         self.meshes = meshes
         self.mesh_moving = [False] * len(meshes)
+        self.walls_moving = False
         self.state = state
         self.neighbors = neighbors
         self.version = 0

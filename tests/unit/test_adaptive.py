@@ -250,13 +250,14 @@ def periodic_gas(gravity=(0.0, 0.0, 0.0), n=150, phi=0.1, seed=3):
 
 def momentum_drift(sim, steps=300):
     integ = adaptive(sim, tol=1e-3)
-    m = sim.state.mass[:, None]
-    p0 = (m * sim.state.v).sum(0)
+    def momentum():                  # masses read each time: memory is reordered
+        return (sim.state.mass[:, None] * sim.state.v).sum(0)
+    p0 = momentum()
     worst = 0.0
     for _ in range(steps // 50):
         sim.run(steps=50)
         scale = float(np.sum(sim.state.mass * np.linalg.norm(sim.state.v, axis=1)))
-        worst = max(worst, float(np.abs((m * sim.state.v).sum(0) - p0).max()) / scale)
+        worst = max(worst, float(np.abs(momentum() - p0).max()) / scale)
     assert sim.diagnostics()["contacts"] >= 0 and integ.accepted == steps
     return worst, integ
 

@@ -78,13 +78,14 @@ def test_wall_term_is_the_lsd_force_at_rest(backend_name):
     dashpot and the spring are zero at zero velocity), plus m g."""
     delta = 1e-5
     sim = free_particle(backend_name, v0=(0, 0, 0),
-                        walls=[gf.PlaneWall((0, 0, 0.5 - R + delta), (0, 0, -1.0))])
+                        walls=[gf.PlaneWall((0, 0, 0.5 - R + delta), (0, 0, 1.0))])
     sim.compute_forces()
     m = sim.state.mass[0]
-    want = m * G + np.array([0.0, 0.0, -K_N * delta])
-    err = np.abs(sim.state.force[0] - want).max()
-    assert err <= 1e-12 * K_N * delta
-    assert np.abs(sim.state.force[0] - (m * G + np.array([0, 0, -K_N * delta * 1.001]))).max() > 1e-12 * K_N * delta
+    want = m * G + np.array([0.0, 0.0, K_N * delta])
+    tol = 1e-9 * K_N * delta               # round-off of R - gap at |x| ~ 0.5 m
+    assert np.abs(sim.state.force[0] - want).max() <= tol
+    twin = m * G + np.array([0.0, 0.0, K_N * delta * 1.001])
+    assert np.abs(sim.state.force[0] - twin).max() > tol
 
 
 # -- integrators ----------------------------------------------------------------------------------

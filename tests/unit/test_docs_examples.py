@@ -34,7 +34,7 @@ def test_example_case_runs_shortened(case, tmp_path):
 
 def test_case_file_ordering_and_adaptive_scheme_take_effect(tmp_path):
     """[ordering] installs the reordering hook and scheme = "adaptive" the adaptive integrator;
-    the twin (defaults) has neither."""
+    the twin (defaults) has the Euler scheme and the default cell reordering."""
     from grainflow.io.case_loader import build_simulation, load_case_text
 
     base = (ROOT / "examples" / "settling_bed.toml").read_text()
@@ -42,9 +42,9 @@ def test_case_file_ordering_and_adaptive_scheme_take_effect(tmp_path):
     text = text.replace('tcoll_ratio = 50                     # dt = t_c / 50', '')
     text += '\n[ordering]\nmethod = "morton"\nevery = 1\n'
     sim = build_simulation(load_case_text(text, name="adaptive+morton"))
-    assert sim.integrator.name == "adaptive" and sim.reorderer is not None
+    assert sim.integrator.name == "adaptive" and sim.reorderer.policy.method == "morton"
     sim.run(steps=30)
     d = sim.diagnostics()
     assert d["steps_accepted"] == 30 and sim.reorderer.reorders >= 1
     plain = build_simulation(load_case_text(base, name="plain"))
-    assert plain.integrator.name == "euler" and plain.reorderer is None
+    assert plain.integrator.name == "euler" and plain.reorderer.policy.method == "cell"

@@ -242,4 +242,5 @@ def test_gate_closes_orifice_then_opens_at_motion_start():
     sim.run(time=0.06)
     assert plate.rim_edges == (True, True)
     assert gate.point[2] < -0.004
-    assert sim.state.x[1, 2] < -RADIUS                # the centre one fell through the hole
+    centre = sim.state.index_of_id[1]                 # memory may have been reordered
+    assert sim.state.x[centre, 2] < -RADIUS           # the centre one fell through the hole

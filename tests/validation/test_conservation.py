@@ -52,13 +52,17 @@ def test_twin_dissipative_gas_fails_the_energy_check():
 
 
 def momentum_errors(sim, steps, every):
-    m = sim.state.mass[:, None]
-    p0 = (m * sim.state.v).sum(0)
+    """Relative momentum error every ``every`` steps (masses read at each sample: the default
+    reordering permutes particle memory)."""
+    def momentum():
+        return (sim.state.mass[:, None] * sim.state.v).sum(0)
+    p0 = momentum()
     errors = []
     for _ in range(steps // every):
         sim.run(steps=every)
         scale = float(np.sum(sim.state.mass * np.linalg.norm(sim.state.v, axis=1)))
-        errors.append(float(np.abs((m * sim.state.v).sum(0) - p0).max() / scale))
+        errors.append(float(np.abs(momentum() - p0).max() / scale))
+    assert sim.reorderer is not None and sim.reorderer.reorders > 0     # the permuted case
     return errors
 
 

@@ -9,14 +9,27 @@ published range 1.3-2.9; the particle count balance exact at every step. (The fi
 in quick mode, lies below the published range 0.55-0.65: reported, not gated.)
 """
 
+import os
+
 import pytest
 
 from grainflow.cases import hopper
 
+REPORT_DIR = os.environ.get("GRAINFLOW_VALIDATION_REPORT_DIR")
+"""When set (CI: .ci/run), the hopper report of this run is written there, so CI checks the
+`grainflow validate hopper --quick` report without running the case a second time."""
+
 
 @pytest.fixture(scope="module")
 def data(full_mode):
-    return hopper.measure(quick=not full_mode)
+    measured = hopper.measure(quick=not full_mode)
+    if REPORT_DIR:
+        from grainflow.cases.report import write_report
+        mode = "full" if full_mode else "quick"
+        write_report({"hopper": hopper.evaluate(measured)}, REPORT_DIR, quick=not full_mode,
+                     command=f"python -m pytest tests/validation/test_hopper.py ({mode} mode, "
+                             f"the case of grainflow validate hopper --{mode})")
+    return measured
 
 
 def test_discharge_follows_beverloo(data):
@@ -26,9 +39,11 @@ def test_discharge_follows_beverloo(data):
     assert 0.55 < res.info["bulk_solid_fraction"] < 0.65
 
 
-@pytest.mark.parametrize("perturb", [0.3, -0.3])
-def test_twin_rates_off_by_thirty_percent_fail(data, perturb):
-    """Rates 30 % off fail every per-orifice Beverloo check and the fitted C."""
+@pytest.mark.parametrize("perturb", [0.3, 0.5])
+def test_twin_rates_moved_away_from_beverloo_fail(data, perturb):
+    """Rates moved 30 % (50 %) further from Beverloo fail every per-orifice Beverloo check and
+    the fitted C (hopper.evaluate: the perturbation keeps each rate's side of the
+    correlation; a plain +30 % factor can carry a rate 14 % below it into the band)."""
     twin = hopper.evaluate(data, perturb=perturb)
     beverloo = [m for m in twin.metrics if "vs Beverloo" in m.name]
     assert beverloo and all(not m.passed for m in beverloo)

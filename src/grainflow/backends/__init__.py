@@ -12,9 +12,9 @@ from __future__ import annotations
 BACKENDS = ("cpu",)
 
 
-def make_backend(name: str = "cpu", threads: int | None = None):
+def make_backend(name: str = "cpu", threads: int | None = None, adapt_workers: bool = True):
     """The backend called ``name`` ("cpu"; the CUDA backend is a later issue)."""
     if name == "cpu":
         from .cpu import CpuBackend
-        return CpuBackend(threads)
+        return CpuBackend(threads, adapt_workers=adapt_workers)
     raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {name!r}")

@@ -39,7 +39,8 @@ def collide(restitution: float, tcoll_ratio: float, wall: bool, scheme: str = "e
     contacts = ContactModel(params, params)
     dom = Domain((-0.01, -0.01, -0.01), (0.01, 0.01, 0.01))
     walls = [PlaneWall((0.0, 0.0, 0.0), (-1.0, 0.0, 0.0))] if wall else []
-    sim = Simulation(dom, [mat], contacts, walls=walls, tcoll_ratio=tcoll_ratio, threads=1)
+    sim = Simulation(dom, [mat], contacts, walls=walls, tcoll_ratio=tcoll_ratio, threads=1,
+                     ordering=None)
     if wall:
         sim.add_particles([[-r, 0, 0]], r, velocities=[[SPEED, 0, 0]])
         m_eff = sim.state.mass[0]
@@ -81,7 +82,7 @@ def discrete_restitution(k_n: float, restitution: float, radius: float, density:
     (touching at t = 0, approach speed [m/s]). Differs from e by the scheme's O(dt) error."""
     params = LinearSpringDashpot(k_n=k_n, restitution=restitution)
     sim = Simulation(Domain((-1.0,) * 3, (1.0,) * 3), [Material("m", density)],
-                     ContactModel(params), dt=dt, threads=1)
+                     ContactModel(params), dt=dt, threads=1, ordering=None)
     sim.add_particles([[-radius, 0, 0], [radius, 0, 0]], radius,
                       velocities=[[0.5 * speed, 0, 0], [-0.5 * speed, 0, 0]])
     for _ in range(1000000):

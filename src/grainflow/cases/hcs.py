@@ -50,7 +50,7 @@ def build(n: int, phi: float, restitution: float, seed: int = 1,
     params = LinearSpringDashpot(k_n=k_n, restitution=restitution, friction=0.0)
     sim = Simulation(Domain((0.0,) * 3, (length,) * 3, (True, True, True)),
                      [Material("grain", DENSITY)], ContactModel(params, params),
-                     skin=0.1 * DIAMETER, threads=threads)
+                     skin=0.1 * DIAMETER, threads=threads, ordering=None)
     x = random_fill((0.0,) * 3, (length,) * 3, np.full(n, 0.5 * DIAMETER),
                     periodic=(True, True, True), seed=seed)
     sim.add_particles(x, 0.5 * DIAMETER,

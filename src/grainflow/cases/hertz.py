@@ -29,7 +29,7 @@ def collide(wall: bool, tcoll_ratio: float = 50.0, scheme: str = "euler") -> dic
     contacts = ContactModel(params, params, wall_materials=[GLASS])
     walls = [PlaneWall((0.0, 0.0, 0.0), (-1.0, 0.0, 0.0), material="glass")] if wall else []
     sim = Simulation(Domain((-0.05,) * 3, (0.05,) * 3), [ALUMINA], contacts, walls=walls,
-                     tcoll_ratio=tcoll_ratio, threads=1, impact_speed=SPEED)
+                     tcoll_ratio=tcoll_ratio, threads=1, impact_speed=SPEED, ordering=None)
     apply_scheme(sim, scheme)
     if wall:
         sim.add_particles([[-r, 0, 0]], r, velocities=[[SPEED, 0, 0]])

@@ -94,7 +94,7 @@ def _domain(silo_d: float, height_d: float) -> Domain:
 def _simulation(silo_d, height_d, orifice_d, threads, contacts):
     return Simulation(_domain(silo_d, height_d), [Material("glass", DENSITY)], contacts,
                       gravity=(0.0, 0.0, -GRAVITY), walls=_silo_walls(silo_d, height_d, orifice_d),
-                      threads=threads)
+                      threads=threads, ordering=None)
 
 
 def settle(silo_d: float, fill_d: float, threads: int | None = None, seed: int = 1,
@@ -202,7 +202,11 @@ def evaluate(data: dict, perturb: float = 0.0) -> CaseResult:
     tolerance: W is proportional to C) and the fitted k within the published range 1.3-2.9.
     Whether the fitted C lies in the published range 0.55-0.65 is reported (``info``), not
     gated: a first design gated on it, and the measured 0.533 missed it (docs/validation.md).
-    ``perturb`` scales the measured rates by (1 + perturb) (the must-fail twin)."""
+    ``perturb`` (the must-fail twin) scales each orifice's measured rates by (1 + perturb s),
+    s = +1 if its W >= W_Beverloo else -1: perturb > 0 moves every rate that much further from
+    the correlation, whichever side of it the realization fell (a plain (1 + perturb) factor
+    moved a rate 14 % below Beverloo to 11 % above, inside the band: realizations of the
+    D0/d = 6 discharge differ by 7 points between fills, docs/validation.md)."""
     bed, mode = data["bed"], data["mode"]
     rho_b, d = bed["rho_b"], bed["mean_diameter"]
     t0, t1 = mode["t_start"] * TAU, mode["t_end"] * TAU
@@ -210,11 +214,13 @@ def evaluate(data: dict, perturb: float = 0.0) -> CaseResult:
     orifices, worst_count, worst_mass = [], 0, 0.0
     for run in data["runs"]:
         d0 = run["orifice_d"] * DIAMETER
-        w = discharge_rate(run["t"], run["mass"], t0, t1) * (1 + perturb)
-        tm = 0.5 * (t0 + t1)
-        w1 = discharge_rate(run["t"], run["mass"], t0, tm) * (1 + perturb)
-        w2 = discharge_rate(run["t"], run["mass"], tm, t1) * (1 + perturb)
         wb = beverloo(rho_b, d0, d)
+        w = discharge_rate(run["t"], run["mass"], t0, t1)
+        factor = 1.0 + perturb * (1.0 if w >= wb else -1.0)
+        w *= factor
+        tm = 0.5 * (t0 + t1)
+        w1 = discharge_rate(run["t"], run["mass"], t0, tm) * factor
+        w2 = discharge_rate(run["t"], run["mass"], tm, t1) * factor
         label = f"D0/d={run['orifice_d']:g}"
         res.add(f"{label} discharge rate W vs Beverloo", w, wb, RATE_TOLERANCE * wb, "kg/s")
         res.add(f"{label} fill-height independence W(first half) vs W(second half)", w1, w2,

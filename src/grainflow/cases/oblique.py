@@ -45,7 +45,7 @@ def impact(theta_deg: float, tcoll_ratio: float = 50.0, scheme: str = "euler",
     sim = Simulation(Domain((-0.05, -0.05, -0.05), (0.05, 0.05, 0.05)), [mat],
                      ContactModel(params, params),
                      walls=[PlaneWall((0.0, 0.0, 0.0), (0.0, 0.0, 1.0))],
-                     tcoll_ratio=tcoll_ratio, threads=1)
+                     tcoll_ratio=tcoll_ratio, threads=1, ordering=None)
     th = math.radians(theta_deg)
     vt, vn = SPEED * math.sin(th), SPEED * math.cos(th)
     sim.add_particles([[0.0, 0.0, r]], r, velocities=[[vt, 0.0, -vn]])

@@ -37,17 +37,17 @@ def initial_state(n: int, phi: float, seed: int = 1) -> dict:
 def build(n: int, phi: float, threads: int | None = None, seed: int = 1,
           state: dict | None = None, ordering: str = "none") -> Simulation:
     """The benchmark Simulation (``state`` from :func:`initial_state`, made here if None);
-    ``ordering`` installs spatial reordering (every 10 rebuilds) unless "none"."""
+    ``ordering``: spatial reordering (every 10 rebuilds), "none" for none, "default" for the
+    Simulation's default (cell order)."""
     state = initial_state(n, phi, seed) if state is None else state
     length = state["length"]
     params = LinearSpringDashpot(k_n=1.0e4, restitution=0.9, friction=0.3)
     sim = Simulation(Domain((0.0,) * 3, (length,) * 3, (True, True, True)),
                      [Material("glass", DENSITY)], ContactModel(params), skin=0.1 * DIAMETER,
-                     threads=threads, tcoll_ratio=50.0)
+                     threads=threads, tcoll_ratio=50.0,
+                     **({} if ordering == "default"
+                        else {"ordering": None if ordering == "none" else ordering}))
     sim.add_particles(state["x"], state["radius"], velocities=state["v"])
-    if ordering != "none":
-        from ..ordering import install
-        install(sim, ordering)
     return sim
 
 

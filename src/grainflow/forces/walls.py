@@ -79,6 +79,7 @@ def sync_wall_motion(system, time: float) -> None:
     at a set time). Re-marks rim joints while a surface of revolution moves."""
     tol = 1e-12 * max(1.0, abs(time))
     revolved_moving = False
+    any_moving = False
     rows = system.wall_rows
     v = COL_VELOCITY
     for k, w in enumerate(system.walls):
@@ -86,8 +87,13 @@ def sync_wall_motion(system, time: float) -> None:
             active = time >= getattr(w, "motion_start", 0.0) - tol
             rows[k, v:v + 3] = w.velocity if active else (0.0, 0.0, 0.0)
             revolved_moving |= active and isinstance(w, RevolvedWall)
-    system.mesh_moving = [bool(any(m.velocity)) and time >= getattr(m, "motion_start", 0.0) - tol
-                          for m in system.meshes]
+            any_moving |= active
+    if system.meshes:
+        system.mesh_moving = [bool(any(m.velocity))
+                              and time >= getattr(m, "motion_start", 0.0) - tol
+                              for m in system.meshes]
+        any_moving |= any(system.mesh_moving)
+    system.walls_moving = any_moving
     if revolved_moving:          # joints of moving surfaces of revolution may open
         mark_joined_rims(system.walls)
         for k, w in enumerate(system.walls):
@@ -96,9 +102,9 @@ def sync_wall_motion(system, time: float) -> None:
 
 
 def walls_moving(system) -> bool:
-    """True when a wall row or a mesh has a non-zero velocity this step."""
-    return bool(system.wall_rows[:, COL_VELOCITY:COL_VELOCITY + 3].any()
-                or any(system.mesh_moving))
+    """True when a wall row or a mesh has a non-zero velocity this step (as set by
+    :func:`sync_wall_motion`)."""
+    return system.walls_moving
 
 
 def advance_walls(system, dt: float) -> None:

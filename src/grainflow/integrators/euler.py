@@ -50,8 +50,8 @@ class EulerIntegrator:
             step = min(step, dt_limit)
         kin, loads = self._buffers(backend, system.state.n)
         stats, scan = backend.euler_step(system, terms, step, kin, loads)
-        return StepResult(step, kin, loads, stats, float(scan[:, 0].max()),
-                          bool((scan[:, 1] >= 0).any()), bool((scan[:, 2] >= 0).any()))
+        return StepResult(step, kin, loads, stats, float(scan[0]), bool(scan[1] > 0),
+                          bool(scan[2] > 0))
 
     def committed(self, system, result: StepResult, released_kin, released_loads) -> None:
         """The state's previous arrays become the next step's trial buffers."""

@@ -485,14 +485,13 @@ def build_simulation(case: Case, threads: int | None = None, particles: bool = T
     materials = [Material(n, m.density, m.youngs_modulus, m.poisson_ratio)
                  for n, m in case.materials.items()]
     t = case.time
+    from ..ordering import ReorderPolicy
+    ordering = (None if case.ordering.method == "none"
+                else ReorderPolicy(case.ordering.method, every_rebuilds=case.ordering.every))
     sim = Simulation(domain, materials, _contact_model(case, materials), tuple(case.gravity),
                      _walls(case), skin=t.skin, dt=t.dt, tcoll_ratio=t.tcoll_ratio,
                      threads=threads if threads is not None else case.threads,
-                     impact_speed=case.contacts.impact_speed)
-    if case.ordering.method != "none":
-        from ..ordering import ReorderPolicy, install
-        sim.reorderer = install(sim, ReorderPolicy(case.ordering.method,
-                                                   every_rebuilds=case.ordering.every))
+                     impact_speed=case.contacts.impact_speed, ordering=ordering)
     if t.scheme == "adaptive":
         from ..integrators.adaptive import DEFAULT_TOLERANCE, AdaptiveIntegrator
         sim.integrator = AdaptiveIntegrator(tol=t.tolerance or DEFAULT_TOLERANCE,

@@ -589,10 +589,11 @@ class OrderingSpec(_Model):
     """[ordering]: spatial reordering of particle memory (docs/reordering.md)."""
 
     method: Literal["none", "cell", "morton", "morton-kdtree", "auto"] = Field(
-        default="none", description="Particle memory ordering: none, cell (row-major neighbour "
-        "cells), morton (Z-order on a one-diameter grid), morton-kdtree (Z-order of kD-tree "
-        "leaves), auto (timed at run time). With reordering on, a restart continues the run "
-        "but not bitwise. Default: 'none'.")
+        default="cell", description="Particle memory ordering: none, cell (row-major neighbour "
+        "cells; the fastest measured, docs/reordering.md), morton (Z-order on a one-diameter "
+        "grid), morton-kdtree (Z-order of kD-tree leaves), auto (timed at run time). A restart "
+        "continues bitwise with a fixed method, not with auto (its choices depend on timings). "
+        "Default: 'cell'.")
     every: Annotated[int, Field(ge=1)] = Field(default=10, description="Reorder at every N-th "
                                                "neighbour-list rebuild [-], >= 1. Default: 10.")
 
@@ -663,7 +664,7 @@ class Case(_Model):
                                       "Default: none.")
     time: TimeSpec = Field(description="Time integration. Required (end_time).")
     ordering: OrderingSpec = Field(default_factory=OrderingSpec, description="Spatial "
-                                   "reordering of particle memory. Default: none.")
+                                   "reordering of particle memory. Default: cell.")
     output: OutputSpec = Field(default_factory=OutputSpec, description="Output settings. "
                                                                        "Default: see [output].")
     threads: Annotated[int, Field(ge=1)] | None = Field(

@@ -18,9 +18,9 @@ from __future__ import annotations
 from .cell import cell_order
 from .kdtree import kdtree_leaves, kdtree_order
 from .morton import morton_code, morton_order, radix_argsort
-from .policy import ReorderPolicy, Reorderer, install
+from .policy import ReorderPolicy, Reorderer, install, uninstall
 from .registry import METHODS, ORDERINGS, identity_order, ordering
 
-__all__ = ["ORDERINGS", "METHODS", "ordering", "identity_order", "cell_order", "morton_order",
+__all__ = ["ORDERINGS", "METHODS", "ordering", "identity_order", "cell_order", "uninstall", "morton_order",
            "kdtree_order", "kdtree_leaves", "morton_code", "radix_argsort", "ReorderPolicy",
            "Reorderer", "install"]

@@ -195,10 +195,40 @@ class Reorderer:
         self.log.append({"step": sim.step_count, "method": method, "seconds": seconds})
         return seconds
 
+    # -- checkpoint -----------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """The counters that decide the next reordering (so a restart of a fixed method
+        reorders at the steps the uninterrupted run does: bitwise). ``auto`` restarts its race
+        (its choices depend on step timings, which no restart reproduces)."""
+        return {"method": self.policy.method, "reorders": self.reorders,
+                "last_step": self._last_step, "rebuilds_at_last": self._rebuilds_at_last,
+                "seen": self._seen, "natural_since": self._natural_since}
+
+    def load_state_dict(self, d: dict) -> None:
+        if d.get("method") != self.policy.method:
+            raise ValueError(f"reorderer state of method {d.get('method')!r}, this run "
+                             f"reorders with {self.policy.method!r}")
+        self.reorders = int(d["reorders"])
+        self._last_step = int(d["last_step"])
+        self._rebuilds_at_last = int(d["rebuilds_at_last"])
+        self._seen = int(d["seen"])
+        self._natural_since = int(d["natural_since"])
+        self._tick = None
+
     def summary(self) -> dict:
         return {"method": self.policy.method, "in_use": self.method, "reorders": self.reorders,
                 "reorder_seconds": self.seconds,
                 "choices": self.choices}
+
+
+def uninstall(sim) -> None:
+    """Remove the installed reordering (if any): its hooks and its checkpointed state."""
+    old = getattr(sim, "reorderer", None)
+    if old is None:
+        return
+    sim.hooks = [h for h in sim.hooks if getattr(h.fn, "__self__", None) is not old]
+    sim.components.pop("reorderer", None)
+    sim.reorderer = None
 
 
 def install(sim, policy: ReorderPolicy | str, clock=time.perf_counter) -> Reorderer:
@@ -206,7 +236,10 @@ def install(sim, policy: ReorderPolicy | str, clock=time.perf_counter) -> Reorde
     the :class:`Reorderer` holding its counts. ``clock``: see :class:`Reorderer`."""
     if isinstance(policy, str):
         policy = ReorderPolicy(policy)
+    uninstall(sim)                      # replace the installed policy (e.g. the default)
     r = Reorderer(sim, policy, clock)
+    sim.reorderer = r
+    sim.components["reorderer"] = r
     if policy.when == "before_rebuild":
         sim.add_hook(r.pre_force, stage="pre_force")
     else:

@@ -19,6 +19,7 @@ from ...kernels.mesh_body import MESH_SLOTS
 from ...neighbors.verlet import NeighborList, balanced_bounds
 from ...kernels.records import POS, SPIN, VEL
 from . import launchers as L
+from .workers import WorkerChooser
 from .mesh_launchers import (MESH_N_STATS, MESH_STAT_CONTACTS, MESH_STAT_ENERGY,
                              MESH_STAT_MAX_OVERLAP, MESH_STAT_OVERFLOW, mesh_forces)
 
@@ -28,7 +29,10 @@ class MeshSlotOverflow(RuntimeError):
 
 
 class CpuBackend:
-    """Numba CPU backend with ``threads`` worker threads (default: all cores).
+    """Numba CPU backend with ``threads`` chunks of work (default: one per core), run by as
+    many worker threads as :class:`~grainflow.backends.cpu.workers.WorkerChooser` finds
+    fastest (``adapt_workers=True``, the default) or by ``threads`` workers. Results do not
+    depend on the worker count, only on ``threads``.
 
     Scratch: ``pair_buffer`` (threads, n, 6), ``wall_history_next`` (n, n_walls, 3),
     ``mesh_history_next`` (n, slots, 4), ``stats`` (threads, N_STATS). Resized by
@@ -38,17 +42,39 @@ class CpuBackend:
     name = "cpu"
     N_STATS = L.N_STATS
 
-    def __init__(self, threads: int | None = None):
+    def __init__(self, threads: int | None = None, adapt_workers: bool = True):
         runtime.configure()
-        if threads is not None:
-            numba.set_num_threads(int(threads))
-        self.threads = numba.get_num_threads()
+        cores = numba.config.NUMBA_NUM_THREADS
+        if threads is not None and not 1 <= int(threads) <= cores:
+            raise ValueError(f"threads: expected 1 .. {cores} (the cores Numba may use), got "
+                             f"{threads}")
+        self.threads = int(threads) if threads is not None else cores
+        self.chooser = WorkerChooser(self.threads) if adapt_workers else None
+        self.workers = self.chooser.current if self.chooser else self.threads
+        numba.set_num_threads(self.workers)
         self.stats = np.zeros((self.threads, L.N_STATS))
         self.pair_buffer = np.zeros((self.threads, 0, 6))
         self.wall_history_next = np.zeros((0, 0, 3))
         self.mesh_history_next = np.zeros((0, 0, 4))
+        self._terms_key = None
+        self._terms_record = None
         self._mesh_stats = np.zeros((self.threads, MESH_N_STATS))
         self._mesh_part = np.zeros((self.threads, MESH_N_STATS))
+
+    # -- workers -----------------------------------------------------------------------------
+    def begin_step(self) -> None:
+        """Make this backend's worker count current (several simulations may share a
+        process)."""
+        if numba.get_num_threads() != self.workers:
+            numba.set_num_threads(self.workers)
+
+    def record_step(self, seconds: float) -> None:
+        """Report one step's wall time [s] to the worker chooser."""
+        if self.chooser is not None:
+            change = self.chooser.record(seconds)
+            if change is not None:
+                self.workers = change
+                numba.set_num_threads(change)
 
     # -- layout ------------------------------------------------------------------------------
     def neighbor_list(self, skin: float) -> NeighborList:
@@ -109,6 +135,14 @@ class CpuBackend:
         d = system.domain
         return (d.lo_array, d.hi_array, d.periodic_array, system.neighbors.x_ref)
 
+    def terms_record(self, system, terms) -> tuple:
+        """The particle-stage terms' record (cached: its arrays are updated in place)."""
+        key = (id(terms), len(terms), id(system.wall_rows), id(system.gravity))
+        if key != self._terms_key:
+            self._terms_record = particle_record(terms, system)
+            self._terms_key = key
+        return self._terms_record
+
     # -- neighbour list ------------------------------------------------------------------------
     def needs_rebuild(self, system) -> bool:
         return system.neighbors.needs_rebuild(system.state.x, self.threads)
@@ -160,7 +194,7 @@ class CpuBackend:
         wall_out = self.wall_history_next if wall_out is None else wall_out
         stats = self._pair_stage(system, terms, dt, kin, pair_in, pair_out)
         L.particle_forces(st.n, self.threads, kin, self.properties(system), self.law(system),
-                          particle_record(terms, system), wall_in, wall_out, dt,
+                          self.terms_record(system, terms), wall_in, wall_out, dt,
                           self.pair_buffer, loads, stats)
         self._merge_mesh_stats(system, stats)
         return stats
@@ -173,7 +207,7 @@ class CpuBackend:
         kin = self.kinematics(system)
         stats = self._pair_stage(system, terms, dt, kin, nl.history, nl.history_next)
         scan = L.euler_pass(st.n, self.threads, kin, self.properties(system), self.law(system),
-                            particle_record(terms, system), st.arrays["wall_history"],
+                            self.terms_record(system, terms), st.arrays["wall_history"],
                             self.wall_history_next, dt, self.pair_buffer, loads, stats,
                             self.bounds(system), out)
         self._merge_mesh_stats(system, stats)
@@ -198,7 +232,7 @@ class CpuBackend:
         nl = system.neighbors
         stats = self._pair_stage(system, terms, s, trial, pair_in, nl.history_next)
         red = L.heun_correct(st.n, self.threads, trial, self.properties(system),
-                             self.law(system), particle_record(terms, system), wall_in,
+                             self.law(system), self.terms_record(system, terms), wall_in,
                              self.wall_history_next, s, self.pair_buffer, trial_loads, stats,
                              self.kinematics(system), self.loads(system), dt, out,
                              self.bounds(system))

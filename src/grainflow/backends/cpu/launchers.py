@@ -165,10 +165,10 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, pair_b
     Euler update (:func:`~grainflow.kernels.update_body.euler_particle`, from ``kin`` into
     ``out``) and the post-step scan, in one parallel region.
 
-    Returns an (nchunks, 3) array per chunk: the largest squared displacement of the new
-    positions since the neighbour build [m^2] (inf if non-finite), the first index with a
-    non-finite position or velocity, and the first index outside a non-periodic extent of the
-    domain (-1: none)."""
+    Returns a length-3 array reduced over the chunks: the largest squared displacement of the
+    new positions since the neighbour build [m^2] (inf if non-finite), 1 if a position or
+    velocity is non-finite, 1 if a particle is outside a non-periodic extent of the domain
+    (else 0)."""
     res = np.zeros((nchunks, 3))
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
@@ -197,7 +197,14 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, pair_b
         res[c, 0] = worst
         res[c, 1] = first_bad
         res[c, 2] = first_out
-    return res
+    red = np.zeros(3)
+    for c in range(nchunks):
+        red[0] = max(red[0], res[c, 0])
+        if res[c, 1] >= 0:
+            red[1] = 1.0
+        if res[c, 2] >= 0:
+            red[2] = 1.0
+    return red
 
 
 @cpu_launcher

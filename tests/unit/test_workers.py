@@ -1,0 +1,81 @@
+"""The CPU backend's worker chooser: it keeps the faster worker count on simulated step times,
+follows a change of load, and results do not depend on the worker count (bitwise)."""
+
+import numpy as np
+
+import grainflow as gf
+from grainflow.backends.cpu.workers import WorkerChooser
+
+
+def drive(chooser, step_time, steps, rng):
+    """Feed ``steps`` step times (step_time(workers) with 10 % jitter and rare 3x spikes)."""
+    used = []
+    for _ in range(steps):
+        t = step_time(chooser.current) * rng.uniform(0.9, 1.1)
+        if rng.random() < 0.03:
+            t *= 3.0
+        chooser.record(t)
+        used.append(chooser.current)
+    return np.array(used)
+
+
+def test_a_small_gain_is_not_worth_a_switch():
+    """One worker 10 % faster (noise-level on a shared machine): the default stays."""
+    rng = np.random.default_rng(4)
+    ch = WorkerChooser(2)
+    used = drive(ch, lambda w: 1.0 if w == 1 else 1.1, 20000, rng)
+    assert (used == 2).mean() > 0.97
+
+
+def test_keeps_all_workers_when_they_are_faster():
+    rng = np.random.default_rng(0)
+    ch = WorkerChooser(2)
+    used = drive(ch, lambda w: 1.0 if w == 2 else 1.8, 20000, rng)
+    assert (used == 2).mean() > 0.97 and ch.switches == 0
+
+
+def test_switches_to_one_worker_under_load_and_back():
+    rng = np.random.default_rng(1)
+    ch = WorkerChooser(2)
+    loaded = lambda w: 1.0 if w == 1 else 20.0           # two-thread regions stall
+    used = drive(ch, loaded, 6000, rng)
+    assert (used[-3000:] == 1).mean() > 0.97
+    idle = lambda w: 1.0 if w == 2 else 1.8               # load gone: back to two
+    used = drive(ch, idle, 20000, rng)
+    assert (used[-10000:] == 2).mean() > 0.97 and ch.switches >= 2
+
+
+def test_twin_a_margin_of_half_keeps_the_slower_default():
+    """With a 50 % margin a candidate 44 % faster is not taken: the margin is what decides."""
+    rng = np.random.default_rng(2)
+    ch = WorkerChooser(2, margin=0.5)
+    used = drive(ch, lambda w: 1.0 if w == 1 else 1.8, 6000, rng)
+    assert (used[-3000:] == 2).mean() > 0.9
+
+
+def _gas(adapt):
+    p = gf.LinearSpringDashpot(k_n=1e3, restitution=0.9, friction=0.3)
+    sim = gf.Simulation(gf.Domain((0, 0, 0), (0.02,) * 3, (True,) * 3), [gf.Material("g", 2500.0)],
+                        gf.ContactModel(p), threads=2, adapt_workers=adapt)
+    rng = np.random.default_rng(3)
+    g = np.stack(np.meshgrid(*[np.arange(8)] * 3), -1).reshape(-1, 3) * 2.4e-3 + 1.2e-3
+    sim.add_particles(g, 1e-3, velocities=rng.normal(0, 0.5, g.shape))
+    return sim
+
+
+def test_results_do_not_depend_on_the_worker_count():
+    import numba
+    a, b = _gas(False), _gas(False)
+    a.run(steps=150)
+    seen = set()
+    for k in range(150):                  # b alternates between one and two workers
+        b.backend.workers = 1 + k % 2
+        b.step()
+        seen.add(numba.get_num_threads())
+    assert seen == {1, 2}
+    assert np.array_equal(a.state.x, b.state.x) and np.array_equal(a.state.v, b.state.v)
+    assert a.diagnostics()["contacts"] > 0
+    c = _gas(False)                       # twin: one step 1e-12 longer is seen bitwise
+    c.step(c.dt * (1.0 + 1e-12))
+    c.run(steps=149)
+    assert not np.array_equal(a.state.x, c.state.x)
