@@ -188,8 +188,14 @@ def beverloo(rho_b: float, orifice: float, diameter: float, c: float = BEVERLOO_
 
 
 def measure(quick: bool = True, scheme: str = "euler", threads: int | None = None) -> dict:
-    """Settle one bed and discharge it through each orifice of the mode."""
+    """Settle one bed and discharge it through each orifice of the mode. Quick mode runs on one
+    thread unless told otherwise, so that its realization (the chunk count fixes the order of
+    the force sums, and the flow through D0 = 6 d amplifies any difference) is the same on
+    every machine: the D0/d = 6 rate of single realizations spans -7.8 % to -19.1 % against
+    Beverloo (docs/validation.md, "Realizations of the quick silo")."""
     mode = QUICK if quick else FULL
+    if threads is None and quick:
+        threads = 1
     bed = settle(mode["silo_d"], mode["fill_d"], threads)
     runs = [discharge(bed, mode["silo_d"], d0, mode["t_end"], threads, scheme)
             for d0 in mode["orifices_d"]]
