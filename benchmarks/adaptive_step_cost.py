@@ -60,7 +60,7 @@ def _time(n, phi, frictional, threads, steps, repeat):
         best["fixed"] = min(best["fixed"], time.perf_counter() - t0)
         rebuilds["fixed"] = sim.neighbors.rebuilds - r0
         sim = _build(n, phi, frictional, threads)
-        integ = install(sim, AdaptiveIntegrator(dt=dt, adaptive=False))
+        install(sim, AdaptiveIntegrator(dt=dt, adaptive=False))
         sim.run(steps=20)
         r0 = sim.neighbors.rebuilds
         t0 = time.perf_counter()

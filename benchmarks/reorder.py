@@ -4,7 +4,8 @@ For each ordering method the same initial state (random sequential addition, so 
 in random memory order: that is ``none``) runs for ``--steps`` steps after a warm-up; the wall
 time of each part of ``Simulation.step`` is measured by wrapping ``sim.ensure_neighbors``
 (neighbour check, wrap and list build), ``sim.backend._pair_stage`` (contact forces), the fused kernel
-``forces_euler_and_scan`` (per-particle force sum, walls, gravity, Euler update and scan) and
+``backends.cpu.launchers.euler_pass`` (per-particle force sum, walls, gravity, Euler update and
+scan) and
 ``sim.backend.commit_springs`` (together: particle update), and the reordering hook (its own
 counter). The tables in docs/reordering.md were measured before the particle force pass was
 fused into the update kernel; there "forces" includes that pass. ``gather_seconds`` is the cache effect alone: one pass that
@@ -31,7 +32,7 @@ import time
 import numpy as np
 from numba import prange
 
-import grainflow.simulation as simulation_module
+import grainflow.backends.cpu.launchers as launchers_module
 from grainflow.cases.throughput import DIAMETER, build, initial_state
 from grainflow.geometry.fill import gaussian_velocities, random_fill
 from grainflow.jit import cpu_launcher
@@ -132,7 +133,7 @@ class Timers:
 
 
 _ACTIVE: list[Timers] = []
-_euler = simulation_module.forces_euler_and_scan
+_euler = launchers_module.euler_pass
 
 
 def _timed_euler(*a, **k):
@@ -143,7 +144,7 @@ def _timed_euler(*a, **k):
     return out
 
 
-simulation_module.forces_euler_and_scan = _timed_euler    # the step calls it by module name
+launchers_module.euler_pass = _timed_euler    # the backend calls it by module attribute
 
 
 AUTO_TRIALS: dict = {}
