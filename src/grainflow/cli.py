@@ -528,6 +528,23 @@ def schema() -> None:
     typer.echo(json.dumps(Case.model_json_schema(), indent=2))
 
 
+def _threading_layer_text() -> str:
+    """The layer grainflow's runtime selects (a tiny parallel launch starts it), and how."""
+    import os
+
+    import numpy as np
+
+    from . import runtime
+    from .backends.cpu.launchers import scan_state
+    scan_state(np.zeros((1, 3)), np.zeros((1, 3)), 1, np.zeros(3), np.ones(3),
+               np.zeros(3, dtype=np.bool_), 1)
+    how = ("forced by GRAINFLOW_THREADING_LAYER" if os.environ.get("GRAINFLOW_THREADING_LAYER")
+           else "chosen by the user's NUMBA_THREADING_LAYER" if
+           os.environ.get("NUMBA_THREADING_LAYER") else
+           f"grainflow's priority {', '.join(runtime.DEFAULT_LAYER_PRIORITY)}")
+    return f"{runtime.threading_layer()} ({how}; worker count chosen per run)"
+
+
 @app.command()
 def info() -> None:
     """Versions, threads, and whether CUDA and MPI are available."""
@@ -559,7 +576,7 @@ def info() -> None:
                  ("Python", f"{platform.python_version()} ({sys.executable})"),
                  ("NumPy", numpy.__version__), ("Numba", numba.__version__),
                  ("threads", f"{numba.get_num_threads()} (of {numba.config.NUMBA_NUM_THREADS})"),
-                 ("threading layer", str(numba.config.THREADING_LAYER)),
+                 ("threading layer", _threading_layer_text()),
                  ("CUDA", cuda_text), ("MPI", mpi_text)]:
         table.add_row(Text(k), Text(v))
     console.print(table)

@@ -264,8 +264,9 @@ def test_schema_command_prints_json():
 def test_info_command():
     result = runner.invoke(app, ["info"])
     assert result.exit_code == 0, result.output
-    for word in ("grainflow", "Python", "NumPy", "Numba", "CUDA", "MPI"):
+    for word in ("grainflow", "Python", "NumPy", "Numba", "CUDA", "MPI", "threading layer"):
         assert word in result.output
+    assert "tbb (grainflow" not in result.output      # grainflow's priority never starts TBB
 
 
 def test_parse_duration():
