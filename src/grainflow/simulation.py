@@ -38,7 +38,7 @@ from .backends import make_backend
 from .backends.cpu import MeshSlotOverflow
 from .forces import terms_for
 from .forces.mesh import MeshPosition
-from .forces.walls import advance_walls, sync_wall_motion, walls_moving
+from .forces.walls import advance_walls, sync_wall_motion
 from .geometry.domain import Domain
 from .geometry.mesh import MeshWall
 from .geometry.walls import WALL_ROW, PlaneWall, RevolvedWall, mark_joined_rims
@@ -418,7 +418,7 @@ class Simulation:
             released_loads = (arr["force"], arr["torque"])
             arr["force"], arr["torque"] = result.loads
         self.backend.commit_springs(self.system)
-        if walls_moving(self.system):
+        if self.system.walls_moving:            # set by sync_wall_motion
             advance_walls(self.system, result.dt)
         self.time = land_on if land_on is not None else self.time + result.dt
         self.step_count += 1

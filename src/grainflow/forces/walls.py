@@ -101,12 +101,6 @@ def sync_wall_motion(system, time: float) -> None:
                 rows[k, COL_RIM_FLAGS] = w.row(0)[COL_RIM_FLAGS]
 
 
-def walls_moving(system) -> bool:
-    """True when a wall row or a mesh has a non-zero velocity this step (as set by
-    :func:`sync_wall_motion`)."""
-    return system.walls_moving
-
-
 def advance_walls(system, dt: float) -> None:
     """Move every moving wall and mesh by its velocity times dt [s] (rigid translation)."""
     rows = system.wall_rows

@@ -77,7 +77,7 @@ import math
 import numpy as np
 
 from ..geometry.walls import COL_POINT, COL_VELOCITY
-from ..backends.cpu.launchers import C_BAD, C_DISP2, C_ERR, C_OUT, C_VMAX2, C_VSUM2
+from ..kernels.records import C_BAD, C_DISP2, C_ERR, C_OUT, C_VMAX2, C_VSUM2
 from .base import StepResult
 from .controller import StepController
 

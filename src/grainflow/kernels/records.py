@@ -17,7 +17,8 @@ tests/unit/test_backend.py.)
 - pair list (CHUNKS bounds, PARTNERS, IMAGES, COUNT, SHIFTS [m]): the half neighbour list of
   the CPU backend, cut into chunks balanced by pair count;
 - loads (FORCE [N], TORQUE [N m]): where a particle pass writes the total loads;
-- bounds (LO [m], HI [m], PERIODIC, XREF [m]): what the post-step scan checks against.
+- bounds (LO [m], HI [m], PERIODIC, XREF [m]): what the post-step scan checks against;
+- the Heun corrector's reduced scan (C_*): what every backend's corrector returns.
 """
 
 POS, VEL, SPIN = 0, 1, 2
@@ -26,6 +27,10 @@ MODEL, PP, PW = 0, 1, 2
 CHUNKS, PARTNERS, IMAGES, COUNT, SHIFTS = 0, 1, 2, 3, 4
 FORCE, TORQUE = 0, 1
 LO, HI, PERIODIC, XREF = 0, 1, 2, 3
+C_ERR, C_VMAX2, C_VSUM2, C_DISP2, C_BAD, C_OUT, C_OVERLAP = range(7)
+"""Columns of the Heun corrector's reduced scan (what ``heun_correct`` returns): largest error
+[m/s], largest and summed |v'|^2 [m^2/s^2], largest squared displacement [m^2], non-finite
+flag, outside-the-box flag, largest overlap / diameter."""
 
 
 def kinematics(x, v, omega) -> tuple:

@@ -99,12 +99,6 @@ class CpuBackend:
         """A loads record (force [N], torque [N m]) for n particles, zeroed."""
         return (np.zeros((n, 3)), np.zeros((n, 3)))
 
-    def new_springs_like(self, system) -> tuple[np.ndarray, np.ndarray]:
-        """(pair springs, wall springs) arrays shaped like the committed ones, zeroed."""
-        return (np.zeros_like(system.neighbors.history),
-                np.zeros_like(system.state.arrays["wall_history"]))
-
-    # -- records -----------------------------------------------------------------------------
     # (tuples in the layouts of :mod:`grainflow.kernels.records`)
     @staticmethod
     def kinematics(system) -> tuple:

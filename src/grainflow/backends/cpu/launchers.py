@@ -18,7 +18,8 @@ from numba import prange
 from ...forces.registry import add_particle_terms
 from ...jit import body, cpu_launcher
 from ...kernels.pair_body import pair_separation, particle_pair
-from ...kernels.records import (CHUNKS, COUNT, FORCE, IMAGES, MASS, MODEL, PARTNERS, POS, PP,
+from ...kernels.records import (C_BAD, C_DISP2, C_ERR, C_OUT, C_OVERLAP, C_VMAX2, C_VSUM2,
+                                CHUNKS, COUNT, FORCE, IMAGES, MASS, MODEL, PARTNERS, POS, PP,
                                RADIUS, SHIFTS, SPIN, TORQUE, TYPE, VEL)
 from ...kernels.update_body import (euler_particle, heun_correct_particle,
                                     heun_predict_particle, scan_particle)
@@ -28,9 +29,6 @@ STAT_MAX_OVERLAP = 1
 STAT_ENERGY = 2
 STAT_WALL_CONTACTS = 3
 N_STATS = 4
-
-# columns of the Heun corrector's reduced scan
-C_ERR, C_VMAX2, C_VSUM2, C_DISP2, C_BAD, C_OUT, C_OVERLAP = range(7)
 
 
 @cpu_launcher
