@@ -46,15 +46,16 @@ together), which a shared, overloaded machine perturbs less."""
 
 
 @cpu_launcher
-def neighbor_gather(x, v, omega, partners, count):
-    """Sum of the partners' x, v, omega over the half list: the memory traffic of the pair
-    pass without its arithmetic (one per-particle accumulator, no scatter)."""
-    n = count.shape[0]
+def neighbor_gather(x, v, omega, partners, start):
+    """Sum of the partners' x, v, omega over the half list (packed: owner i's partners are
+    ``partners[start[i]:start[i + 1]]``): the memory traffic of the pair pass without its
+    arithmetic (one per-particle accumulator, no scatter)."""
+    n = start.shape[0] - 1
     acc = np.zeros(n)
     for i in prange(n):
         s = 0.0
-        for k in range(count[i]):
-            j = partners[i, k]
+        for k in range(start[i], start[i + 1]):
+            j = partners[k]
             s += x[j, 0] + x[j, 1] + x[j, 2] + v[j, 0] + v[j, 1] + v[j, 2] + omega[j, 0] \
                 + omega[j, 1] + omega[j, 2]
         acc[i] = s
@@ -181,7 +182,7 @@ def run_method(method: str, state: dict, phi: float, threads: int, steps: int, e
     phases["other"] = max(0.0, total - sum(phases.values()))
     nl = sim.neighbors
     gather = min(_time(lambda: neighbor_gather(sim.state.x, sim.state.v, sim.state.omega,
-                                               nl.partners, nl.count)) for _ in range(5))
+                                               nl.partners, nl.start)) for _ in range(5))
     out = {"seconds_per_step": total / steps,
            "phases_seconds_per_step": {k: v / steps for k, v in phases.items()},
            "reorder_share": reorder_s / total, "reorders": reorders, "rebuilds": rebuilds,

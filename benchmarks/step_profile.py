@@ -39,7 +39,8 @@ def profile(threads: int, repeats: int = 2000, warm: int = 300) -> dict:
                                        sim.dt, b.pair_buffer, b.stats))
     particle = bench(lambda: L.euler_pass(st.n, b.threads, kin, props, law, rec,
                                           st.arrays["wall_history"], b.wall_history_next,
-                                          sim.dt, b.pair_buffer, loads, b.stats, bounds, out))
+                                          sim.dt, b.pair_buffer, loads, b.stats, bounds, out,
+                                          b._chunk_scan, b._euler_scan))
     t0 = time.perf_counter()
     sim.run(steps=repeats)
     step = (time.perf_counter() - t0) / repeats * 1e6

@@ -537,7 +537,7 @@ def _threading_layer_text() -> str:
     from . import runtime
     from .backends.cpu.launchers import scan_state
     scan_state(np.zeros((1, 3)), np.zeros((1, 3)), 1, np.zeros(3), np.ones(3),
-               np.zeros(3, dtype=np.bool_), 1)
+               np.zeros(3, dtype=np.bool_), 1, np.zeros((1, 2), dtype=np.int64))
     how = ("forced by GRAINFLOW_THREADING_LAYER" if os.environ.get("GRAINFLOW_THREADING_LAYER")
            else "chosen by the user's NUMBA_THREADING_LAYER" if
            os.environ.get("NUMBA_THREADING_LAYER") else

@@ -99,6 +99,18 @@ def cpu_launcher(fn):
     return _compile(fn, parallel=True, fastmath=False, error_model="numpy")
 
 
+def cpu_step_launcher(fn):
+    """Decorator for the per-step CPU launchers (the pair pass and the fused particle passes):
+    a :func:`cpu_launcher` compiled without Numba's reference counting (``_nrt=False``).
+
+    With reference counting on, every array a loop body takes out of a record or slices (a
+    wall row, a table row) costs an atomic increment and a decrement call per use that Numba's
+    pruning does not remove across the bodies' branches: measured 2.3x on the built-in case's
+    particle pass (docs/benchmarks.md, "Profile"). Such a launcher cannot allocate: its
+    outputs and per-chunk scratch come from the backend, which owns them anyway."""
+    return _compile(fn, parallel=True, fastmath=False, error_model="numpy", _nrt=False)
+
+
 def cpu_serial(fn):
     """Decorator for serial CPU helpers (sorting, lookups) that gain nothing from threads."""
     return _compile(fn, fastmath=False, error_model="numpy")

@@ -75,10 +75,10 @@ def springs_by_pair(sim):
     nl, ids = sim.neighbors, sim.state.id
     out = {}
     for i in range(sim.state.n):
-        for k in range(nl.count[i]):
-            h = nl.history[i, k]
+        for s in range(nl.start[i], nl.start[i + 1]):
+            h = nl.history[s]
             if np.any(h != 0):
-                a, b = int(ids[i]), int(ids[nl.partners[i, k]])
+                a, b = int(ids[i]), int(ids[nl.partners[s]])
                 out[(a, b)] = h.copy()
                 out[(b, a)] = -h
     return out
@@ -131,9 +131,10 @@ def test_twin_permute_with_partners_left_unrenumbered_is_detected():
     sim = sheared_bed()
     pairs_before = pairs_by_id(sim)
     perm = np.random.default_rng(5).permutation(sim.state.n)
-    old_partners = sim.neighbors.partners.copy()
+    nl = sim.neighbors
+    old_rows = [nl.partners[nl.start[i]:nl.start[i + 1]].copy() for i in range(sim.state.n)]
     sim.permute(perm)
-    sim.neighbors.partners[:] = old_partners[perm]      # rows moved, partners not renumbered
+    nl.partners[:] = np.concatenate([old_rows[i] for i in perm])   # rows moved, partners not renumbered
     assert pairs_by_id(sim) != pairs_before
 
 
@@ -144,14 +145,11 @@ def test_twin_history_keyed_by_index_would_be_misassigned():
     before = springs_by_pair(sim)
     perm = np.random.default_rng(5).permutation(sim.state.n)
     old_history = sim.neighbors.history.copy()
-    for i, c in enumerate(sim.neighbors.count):      # slots beyond a row's count hold nothing
-        old_history[i, c:] = 0.0
     sim.permute(perm)
     sim.neighbors.invalidate()
     sim.ensure_neighbors()
     k = min(old_history.shape[0], sim.neighbors.history.shape[0])
-    c = min(old_history.shape[1], sim.neighbors.history.shape[1])
-    sim.neighbors.history[:k, :c] = old_history[:k, :c]
+    sim.neighbors.history[:k] = old_history[:k]
     after = springs_by_pair(sim)
     mismatched = [key for key in before if key not in after
                   or not np.array_equal(after[key], before[key])]

@@ -55,7 +55,7 @@ def _restored(path, **kw):
 def test_bitwise_restart(reference):
     a, b, path = reference
     # the checkpoint carries live springs and the second half rebuilds the list
-    assert np.count_nonzero(b.neighbors.history[:, :, 0]) > 10
+    assert np.count_nonzero(b.neighbors.history[:, 0]) > 10
     assert np.count_nonzero(b.state.wall_history) > 0
     assert a.neighbors.rebuilds > b.neighbors.rebuilds + 2
     c = _restored(path)
@@ -67,9 +67,8 @@ def test_bitwise_restart(reference):
         assert np.array_equal(a.state.arrays[name], c.state.arrays[name]), name
     nl_a, nl_c = a.neighbors, c.neighbors
     assert np.array_equal(nl_a.count, nl_c.count)
-    used = np.arange(nl_a.partners.shape[1])[None, :] < nl_a.count[:, None]   # slots past
-    assert np.array_equal(nl_a.partners[used], nl_c.partners[used])         # count are unset
-    assert np.array_equal(nl_a.history[used], nl_c.history[used])
+    assert np.array_equal(nl_a.partners, nl_c.partners)
+    assert np.array_equal(nl_a.history, nl_c.history)
     assert (a.time, a.step_count, a.force_evaluations, nl_a.rebuilds) == \
         (c.time, c.step_count, c.force_evaluations, nl_c.rebuilds)
     assert a.diagnostics() == c.diagnostics()
@@ -293,18 +292,28 @@ def test_adaptive_checkpoint_with_wrong_integrator_arrays_is_refused(tmp_path):
     assert c.state.n == 0                     # nothing changed
 
 
-def test_unlisted_slots_are_written_as_zero(reference, tmp_path):
-    # list buffers are reused without clearing; a checkpoint must not carry what is left there
+def test_padded_rows_of_an_older_checkpoint_load_packed(reference):
+    # checkpoints written before the packed layout hold padded rows (capacity slots per
+    # particle, undefined past count): loading packs the listed slots and drops the rest
+    from grainflow.neighbors.verlet import NeighborList
     _, b, _ = reference
     nl = b.neighbors
-    used = nl.slots_in_use()
-    assert (~used).any()
-    nl.history[~used] = 7.0
-    nl.partners[~used] = 12345
-    path = f"{tmp_path}/ck.h5"
-    write_checkpoint(path, b)
-    with h5py.File(path, "r") as f:
-        hist, partners = f["neighbors/history"][...], f["neighbors/partners"][...]
-    assert np.all(hist[~used] == 0.0) and np.all(partners[~used] == 0)
-    assert np.array_equal(hist[used], nl.history[used])
-    assert np.array_equal(partners[used], nl.partners[used])
+    d = nl.state_dict()
+    n, cap = nl.count.shape[0], nl.capacity
+    used = np.arange(cap)[None, :] < nl.count[:, None]
+    padded = dict(d)
+    padded["partners"] = np.full((n, cap), 12345, np.int32)
+    padded["images"] = np.full((n, cap), 13, np.int8)
+    padded["history"] = np.full((n, cap, 3), 7.0)
+    padded["partners"][used], padded["images"][used] = d["partners"], d["images"]
+    padded["history"][used] = d["history"]
+    fresh = NeighborList(nl.skin)
+    assert fresh.check_state_dict(padded, n) is None
+    fresh.load_state_dict(padded, b.domain.length)
+    for name in ("start", "count", "partners", "images", "history"):
+        assert np.array_equal(getattr(fresh, name), getattr(nl, name)), name
+    # twin: a padded row whose count exceeds its capacity is refused
+    bad = dict(padded)
+    bad["count"] = nl.count.copy()
+    bad["count"][0] = cap + 1
+    assert fresh.check_state_dict(bad, n) is not None

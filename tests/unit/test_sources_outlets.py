@@ -32,10 +32,11 @@ def _pairs(sim):
 def _springs(sim):
     ids = sim.state.id
     out = {}
+    nl = sim.neighbors
     for i in range(sim.state.n):
-        for k in range(sim.neighbors.count[i]):
-            j = sim.neighbors.partners[i, k]
-            out[(int(ids[i]), int(ids[j]))] = sim.neighbors.history[i, k].copy()
+        for s in range(nl.start[i], nl.start[i + 1]):
+            j = nl.partners[s]
+            out[(int(ids[i]), int(ids[j]))] = nl.history[s].copy()
     return out
 
 

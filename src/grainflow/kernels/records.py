@@ -14,8 +14,9 @@ tests/unit/test_backend.py.)
 - properties (RADIUS [m], MASS [kg], INERTIA [kg m^2], TYPE): per-particle constants;
 - contact law (MODEL id, PP table, PW table): the pair parameter tables of
   :mod:`grainflow.materials`;
-- pair list (CHUNKS bounds, PARTNERS, IMAGES, COUNT, SHIFTS [m]): the half neighbour list of
-  the CPU backend, cut into chunks balanced by pair count;
+- pair list (CHUNKS bounds, PARTNERS, IMAGES, START, SHIFTS [m]): the half neighbour list of
+  the CPU backend, packed by owner (owner i's pairs are the slots START[i] .. START[i+1]-1),
+  cut into chunks balanced by pair count;
 - loads (FORCE [N], TORQUE [N m]): where a particle pass writes the total loads;
 - bounds (LO [m], HI [m], PERIODIC, XREF [m]): what the post-step scan checks against;
 - the Heun corrector's reduced scan (C_*): what every backend's corrector returns.
@@ -24,7 +25,7 @@ tests/unit/test_backend.py.)
 POS, VEL, SPIN = 0, 1, 2
 RADIUS, MASS, INERTIA, TYPE = 0, 1, 2, 3
 MODEL, PP, PW = 0, 1, 2
-CHUNKS, PARTNERS, IMAGES, COUNT, SHIFTS = 0, 1, 2, 3, 4
+CHUNKS, PARTNERS, IMAGES, START, SHIFTS = 0, 1, 2, 3, 4
 FORCE, TORQUE = 0, 1
 LO, HI, PERIODIC, XREF = 0, 1, 2, 3
 C_ERR, C_VMAX2, C_VSUM2, C_DISP2, C_BAD, C_OUT, C_OVERLAP = range(7)

@@ -3,8 +3,10 @@
 The list is explicit state (DESIGN.md practice 3): reference positions, skin, per-particle
 capacity with an overflow check, a rebuild counter. Pairs (i, j) are stored once, built with
 i < j in array order (a permutation without rebuild, :meth:`NeighborList.permute`, may leave
-i > j until the next build), as ``partners[i, k] = j`` for k < ``count[i]``; slot (i, k) also holds the
-tangential spring of that pair, seen from i. A pair is listed when its centre distance is below
+i > j until the next build), packed by owner (CSR): ``partners[s] = j`` for the slots
+``start[i] <= s < start[i + 1]`` of owner i; slot s also holds the tangential spring of that
+pair, seen from i (``history[s]``). The build fills padded rows of ``capacity`` slots per
+particle (its scratch), then packs them. A pair is listed when its centre distance is below
 r_i + r_j + skin; the list stays exact while no particle has moved more than skin / 2 since the
 build. On overflow the capacity grows and the build is redone: a caller never sees it.
 
@@ -191,32 +193,45 @@ def image_shifts(box_len: np.ndarray) -> np.ndarray:
 
 
 @cpu_launcher
-def _transfer_history(n, ids, partners, count, hist, old_index_of_id, old_ids, old_partners,
-                      old_count, old_hist):
+def _compress_rows(start, partners_rows, images_rows, partners, images):
+    """Copy the first count slots of each padded build row into the packed (CSR) arrays:
+    row i goes to slots start[i] .. start[i + 1] - 1."""
+    for i in prange(start.shape[0] - 1):
+        s0 = start[i]
+        for k in range(start[i + 1] - s0):
+            partners[s0 + k] = partners_rows[i, k]
+            images[s0 + k] = images_rows[i, k]
+
+
+@cpu_launcher
+def _transfer_history(n, ids, start, partners, hist, old_index_of_id, old_ids, old_start,
+                      old_partners, old_hist):
+    """Springs of the new list's pairs looked up by persistent id in the old list, under
+    either owner (negated when the owner changed); 0 for a new pair."""
     n_old_map = old_index_of_id.shape[0]
     for i in prange(n):
         pi = ids[i]
         io = old_index_of_id[pi] if pi < n_old_map else -1
-        for k in range(count[i]):
-            pj = ids[partners[i, k]]
-            hist[i, k, 0] = 0.0
-            hist[i, k, 1] = 0.0
-            hist[i, k, 2] = 0.0
+        for s in range(start[i], start[i + 1]):
+            pj = ids[partners[s]]
+            hist[s, 0] = 0.0
+            hist[s, 1] = 0.0
+            hist[s, 2] = 0.0
             found = False
             if io >= 0:
-                for q in range(old_count[io]):
-                    if old_ids[old_partners[io, q]] == pj:
+                for q in range(old_start[io], old_start[io + 1]):
+                    if old_ids[old_partners[q]] == pj:
                         for a in range(3):
-                            hist[i, k, a] = old_hist[io, q, a]
+                            hist[s, a] = old_hist[q, a]
                         found = True
                         break
             if not found:
                 jo = old_index_of_id[pj] if pj < n_old_map else -1
                 if jo >= 0:
-                    for q in range(old_count[jo]):
-                        if old_ids[old_partners[jo, q]] == pi:
+                    for q in range(old_start[jo], old_start[jo + 1]):
+                        if old_ids[old_partners[q]] == pi:
                             for a in range(3):
-                                hist[i, k, a] = -old_hist[jo, q, a]
+                                hist[s, a] = -old_hist[q, a]
                             break
 
 
@@ -238,41 +253,71 @@ def _max_displacement2(x, x_ref, n, nchunks):
 
 
 @cpu_launcher
-def _compact_rows(keep, new_index, partners, images, count, hist, out_partners, out_images,
-                  out_count, out_hist):
+def _kept_counts(keep, start, partners, out_count):
+    """Pairs of each kept row whose partner is kept too (0 for a removed row)."""
+    for i in prange(keep.shape[0]):
+        c = 0
+        if keep[i]:
+            for s in range(start[i], start[i + 1]):
+                if keep[partners[s]]:
+                    c += 1
+        out_count[i] = c
+
+
+@cpu_launcher
+def _compact_rows(keep, new_index, start, partners, images, hist, out_start, out_partners,
+                  out_images, out_hist):
     """Rows and pairs of the kept particles, renumbered by ``new_index`` (order preserved)."""
     for i in prange(keep.shape[0]):
         if not keep[i]:
             continue
-        r = new_index[i]
-        k2 = 0
-        for k in range(count[i]):
-            j = partners[i, k]
+        t = out_start[new_index[i]]
+        for s in range(start[i], start[i + 1]):
+            j = partners[s]
             if keep[j]:
-                out_partners[r, k2] = new_index[j]
-                out_images[r, k2] = images[i, k]
-                out_hist[r, k2, 0] = hist[i, k, 0]
-                out_hist[r, k2, 1] = hist[i, k, 1]
-                out_hist[r, k2, 2] = hist[i, k, 2]
-                k2 += 1
-        out_count[r] = k2
+                out_partners[t] = new_index[j]
+                out_images[t] = images[s]
+                out_hist[t, 0] = hist[s, 0]
+                out_hist[t, 1] = hist[s, 1]
+                out_hist[t, 2] = hist[s, 2]
+                t += 1
 
 
 @cpu_launcher
-def _permute_rows(perm, inv, partners, images, count, hist, out_partners, out_images,
-                  out_count, out_hist):
+def _permute_rows(perm, inv, start, partners, images, hist, out_start, out_partners,
+                  out_images, out_hist):
     """Row k of the output is old row perm[k], its partners renumbered by ``inv`` (the inverse
     permutation); slot order, image codes and springs unchanged."""
     for k in prange(perm.shape[0]):
         i = perm[k]
-        c = count[i]
-        out_count[k] = c
-        for s in range(c):
-            out_partners[k, s] = inv[partners[i, s]]
-            out_images[k, s] = images[i, s]
-            out_hist[k, s, 0] = hist[i, s, 0]
-            out_hist[k, s, 1] = hist[i, s, 1]
-            out_hist[k, s, 2] = hist[i, s, 2]
+        t = out_start[k]
+        for s in range(start[i], start[i + 1]):
+            out_partners[t] = inv[partners[s]]
+            out_images[t] = images[s]
+            out_hist[t, 0] = hist[s, 0]
+            out_hist[t, 1] = hist[s, 1]
+            out_hist[t, 2] = hist[s, 2]
+            t += 1
+
+
+def row_starts(count: np.ndarray) -> np.ndarray:
+    """(n + 1,) int64 offsets of the packed rows: row i holds slots start[i] .. start[i+1]-1."""
+    start = np.zeros(count.shape[0] + 1, dtype=np.int64)
+    np.cumsum(count, out=start[1:])
+    return start
+
+
+def packed_from_rows(count, rows_partners, rows_images=None, rows_history=None):
+    """The packed (CSR) arrays of padded rows (row i, slots k < count[i]): partners, images,
+    springs; for a checkpoint written before the packed layout (format 2, issue 12)."""
+    count = np.asarray(count)
+    used = np.arange(np.asarray(rows_partners).shape[1])[None, :] < count[:, None]
+    out = [np.asarray(rows_partners)[used]]
+    if rows_images is not None:
+        out.append(np.asarray(rows_images)[used])
+    if rows_history is not None:
+        out.append(np.asarray(rows_history)[used])
+    return out
 
 
 def balanced_bounds(count: np.ndarray, nchunks: int) -> np.ndarray:
@@ -286,14 +331,32 @@ def balanced_bounds(count: np.ndarray, nchunks: int) -> np.ndarray:
     return np.concatenate([[0], np.minimum(inner, n), [n]]).astype(np.int64)
 
 
-class NeighborList:
-    """Half Verlet list of particle pairs within r_i + r_j + skin, with per-pair history.
+def _slots(buffer: np.ndarray, m: int, shape_tail: tuple, dtype) -> np.ndarray:
+    """The first m slots of ``buffer`` (a view: no allocation, no page faults) when it holds
+    enough, else a new buffer with room to grow (x GROWTH), viewed to m slots."""
+    if buffer.shape[0] >= m and buffer.dtype == dtype and buffer.shape[1:] == shape_tail:
+        return buffer[:m]
+    return np.empty((int(m * GROWTH) + 1,) + shape_tail, dtype=dtype)[:m]
 
-    Attributes: ``partners`` [n, capacity] (int32), ``images`` [n, capacity] (int8 periodic
-    image code of the partner, constant between builds since positions are wrapped only at a
-    build), ``shifts`` [27, 3] (the shift [m] of each code), ``count`` [n], ``history`` [n, capacity, 3]
-    (tangential springs [m]), ``x_ref`` [n, 3] positions at the last build [m], ``rebuilds``
-    (builds so far), ``capacity`` (slots per particle, grows on overflow), ``overflows``.
+
+class NeighborList:
+    """Half Verlet list of particle pairs within r_i + r_j + skin, with per-pair history, in a
+    packed (CSR) layout: the pairs owned by particle i are the slots ``start[i]`` ..
+    ``start[i + 1] - 1``.
+
+    Attributes: ``start`` [n + 1] (int64 row offsets), ``count`` [n] (int32 pairs per row),
+    ``partners`` [m] (int32), ``images`` [m] (int8 periodic image code of the partner,
+    constant between builds since positions are wrapped only at a build), ``shifts`` [27, 3]
+    (the shift [m] of each code), ``history`` [m, 3] (tangential springs [m]), ``x_ref``
+    [n, 3] positions at the last build [m], ``rebuilds`` (builds so far), ``capacity``
+    (partners per particle the build's padded rows hold, grows on overflow),
+    ``overflows``; m = ``start[n]`` pairs.
+
+    Why packed: the pair pass reads and writes every listed spring each step; with padded
+    rows (capacity slots of 24 B per particle, ~4 used in a settled bed) the springs of
+    consecutive particles sit a row of 384 B apart, and on the 1e4 bed the padded layout made
+    the pair pass 1.6x slower (docs/benchmarks.md, "Profile"). Packed springs also cut the
+    list's memory from 2 x capacity x 24 B to 2 x (pairs per particle) x 24 B per particle.
     """
 
     def __init__(self, skin: float, capacity: int = INITIAL_CAPACITY):
@@ -303,16 +366,23 @@ class NeighborList:
         self.capacity = int(capacity)
         self.rebuilds = 0
         self.overflows = 0
-        self.partners = np.zeros((0, self.capacity), dtype=np.int32)
-        self.images = np.zeros((0, self.capacity), dtype=np.int8)
-        self.shifts = np.zeros((27, 3))
+        self.start = np.zeros(1, dtype=np.int64)
         self.count = np.zeros(0, dtype=np.int32)
-        self.history = np.zeros((0, self.capacity, 3))
-        self.history_next = np.zeros((0, self.capacity, 3))
+        self.partners = np.zeros(0, dtype=np.int32)
+        self.images = np.zeros(0, dtype=np.int8)
+        self.shifts = np.zeros((27, 3))
+        self.history = np.zeros((0, 3))
+        self.history_next = np.zeros((0, 3))
         self.x_ref = np.zeros((0, 3))
         self.ids_at_build = np.zeros(0, dtype=np.int64)
         self.chunk_bounds = np.zeros(2, dtype=np.int64)
         self.valid = False
+        self._rows_partners = np.zeros((0, self.capacity), dtype=np.int32)
+        self._rows_images = np.zeros((0, self.capacity), dtype=np.int8)
+
+    @property
+    def n_pairs(self) -> int:
+        return int(self.start[-1])
 
     def invalidate(self) -> None:
         """Force a rebuild at the next check (after a permutation, insertion or removal)."""
@@ -326,6 +396,15 @@ class NeighborList:
             return False
         m2 = _max_displacement2(x, self.x_ref, x.shape[0], nchunks).max()
         return not (m2 <= (0.5 * self.skin) ** 2)
+
+    def _set_pairs(self, start, count, partners, images, history) -> None:
+        """Install new packed arrays; the old spring buffer becomes the scratch
+        ``history_next`` (reused when large enough)."""
+        old = self.history
+        self.start, self.count = start, count
+        self.partners, self.images, self.history = partners, images, history
+        self.history_next = _slots(old.base if old.base is not None else old,
+                                   history.shape[0], (3,), np.float64)
 
     def build(self, x: np.ndarray, radius: np.ndarray, ids: np.ndarray, box_lo: np.ndarray,
               box_len: np.ndarray, periodic: np.ndarray, nchunks: int,
@@ -347,39 +426,44 @@ class NeighborList:
         cell_of, cell_start, sorted_index = bin_particles(x, n, box_lo, box_len, ncell)
         offsets = neighbor_cell_offsets(ncell, periodic)
         half_stencil = bool(np.all((ncell >= 3) | ~np.asarray(periodic, dtype=bool)))
+        count = np.empty(n, dtype=np.int32)
         while True:
-            partners = np.empty((n, self.capacity), dtype=np.int32)
-            images = np.empty((n, self.capacity), dtype=np.int8)
-            count = np.empty(n, dtype=np.int32)
+            # padded build rows (scratch kept between builds), packed below
+            if self._rows_partners.shape != (n, self.capacity):
+                self._rows_partners = np.empty((n, self.capacity), dtype=np.int32)
+                self._rows_images = np.empty((n, self.capacity), dtype=np.int8)
+            rows_p, rows_i = self._rows_partners, self._rows_images
             if half_stencil:
                 _build_half_stencil(x, radius, n, self.skin, box_len, ncell, periodic, cell_of,
-                                    cell_start, sorted_index, HALF_STENCIL, partners, images,
+                                    cell_start, sorted_index, HALF_STENCIL, rows_p, rows_i,
                                     count)
             else:
                 _build_half_list(x, radius, n, self.skin, box_len, ncell, periodic, cell_of,
-                                 cell_start, sorted_index, offsets, partners, images, count)
+                                 cell_start, sorted_index, offsets, rows_p, rows_i, count)
             need = int(count.max()) if n else 0
             if need <= self.capacity:
                 break
             self.overflows += 1
             self.capacity = max(int(need * GROWTH) + 1, self.capacity + 1)
-        shape = (n, self.capacity, 3)
-        # the springs go into the stale history_next buffer (no allocation, no page faults);
-        # the transfer writes every listed slot, the pair pass every slot it uses; partners
-        # and images are left uninitialised beyond count (nothing reads there)
-        history = self.history_next if self.history_next.shape == shape else np.empty(shape)
+        start = row_starts(count)
+        m = int(start[-1])
+        partners = np.empty(m, dtype=np.int32)
+        images = np.empty(m, dtype=np.int8)
+        _compress_rows(start, rows_p, rows_i, partners, images)
+        # the springs go into the stale history_next buffer when it is large enough (no
+        # allocation, no page faults); the transfer writes every slot
+        nxt = self.history_next
+        history = _slots(nxt.base if nxt.base is not None else nxt, m, (3,), np.float64)
         if self.ids_at_build.shape[0]:
             old_ids = self.ids_at_build
             old_map = np.full(int(max(old_ids.max(), ids.max() if n else 0)) + 1, -1, np.int64)
             old_map[old_ids] = np.arange(old_ids.shape[0])
-            _transfer_history(n, ids, partners, count, history, old_map, old_ids,
-                              self.partners, self.count, self.history)
+            _transfer_history(n, ids, start, partners, history, old_map, old_ids,
+                              self.start, self.partners, self.history)
         else:
             history[:] = 0.0
-        old_history = self.history
-        self.partners, self.images, self.count, self.history = partners, images, count, history
+        self._set_pairs(start, count, partners, images, history)
         self.shifts = image_shifts(box_len)
-        self.history_next = old_history if old_history.shape == shape else np.empty(shape)
         self.x_ref = x.copy()
         self.ids_at_build = ids.copy()
         self.chunk_bounds = balanced_bounds(count, nchunks)
@@ -395,16 +479,18 @@ class NeighborList:
         if not self.valid or keep.shape[0] != self.count.shape[0]:
             self.invalidate()
             return
-        n_new = int(keep.sum())
         new_index = (np.cumsum(keep) - 1).astype(np.int64)
-        partners = np.zeros((n_new, self.capacity), dtype=self.partners.dtype)
-        images = np.zeros((n_new, self.capacity), dtype=self.images.dtype)
-        count = np.zeros(n_new, dtype=self.count.dtype)
-        hist = np.zeros((n_new, self.capacity, 3))
-        _compact_rows(keep, new_index, self.partners, self.images, self.count, self.history,
-                      partners, images, count, hist)
-        self.partners, self.images, self.count, self.history = partners, images, count, hist
-        self.history_next = np.zeros_like(hist)
+        kept = np.empty(keep.shape[0], dtype=np.int32)
+        _kept_counts(keep, self.start, self.partners, kept)
+        count = np.ascontiguousarray(kept[keep])
+        start = row_starts(count)
+        m = int(start[-1])
+        partners = np.empty(m, dtype=np.int32)
+        images = np.empty(m, dtype=np.int8)
+        hist = np.empty((m, 3))
+        _compact_rows(keep, new_index, self.start, self.partners, self.images, self.history,
+                      start, partners, images, hist)
+        self._set_pairs(start, count, partners, images, hist)
         self.x_ref = np.ascontiguousarray(self.x_ref[keep])
         self.ids_at_build = np.ascontiguousarray(self.ids_at_build[keep])
         self.chunk_bounds = balanced_bounds(count, nchunks)
@@ -423,23 +509,23 @@ class NeighborList:
             return
         inv = np.empty(n, dtype=np.int64)
         inv[perm] = np.arange(n)
+        count = np.ascontiguousarray(self.count[perm])
+        start = row_starts(count)
+        m = self.n_pairs
         partners = np.empty_like(self.partners)
         images = np.empty_like(self.images)
-        count = np.empty_like(self.count)
-        hist = (self.history_next if self.history_next.shape == self.history.shape
-                else np.empty_like(self.history))   # history_next is stale until the next pass
-        _permute_rows(perm, inv, self.partners, self.images, self.count, self.history,
-                      partners, images, count, hist)
-        self.history_next = self.history
-        self.partners, self.images, self.count, self.history = partners, images, count, hist
+        nxt = self.history_next              # stale until the next pass: reused
+        hist = _slots(nxt.base if nxt.base is not None else nxt, m, (3,), np.float64)
+        _permute_rows(perm, inv, self.start, self.partners, self.images, self.history,
+                      start, partners, images, hist)
+        self._set_pairs(start, count, partners, images, hist)
         self.x_ref = np.ascontiguousarray(self.x_ref[perm])
         self.ids_at_build = np.ascontiguousarray(self.ids_at_build[perm])
         self.chunk_bounds = balanced_bounds(count, nchunks)
 
-    def slots_in_use(self) -> np.ndarray:
-        """(n, capacity) bool: slot k of row i is listed (k < count[i]); the others hold
-        undefined values (buffers are reused without clearing)."""
-        return np.arange(self.partners.shape[1])[None, :] < self.count[:, None]
+    def owners(self) -> np.ndarray:
+        """(m,) owner index of every slot."""
+        return np.repeat(np.arange(self.count.shape[0]), self.count)
 
     def commit_history(self) -> None:
         """Make the springs written by the last force evaluation the current ones (swap)."""
@@ -448,28 +534,30 @@ class NeighborList:
     def pairs(self) -> np.ndarray:
         """All listed pairs as an (m, 2) array of indices (owner, partner), for tests and
         analysis (owner < partner except after :meth:`permute`)."""
-        rows = np.repeat(np.arange(self.count.shape[0]), self.count)
-        cols = np.concatenate([self.partners[i, :c] for i, c in enumerate(self.count)]) \
-            if self.count.shape[0] else np.zeros(0, np.int64)
-        return np.stack([rows, cols.astype(np.int64)], axis=1) if rows.size else np.zeros((0, 2), np.int64)
+        if not self.n_pairs:
+            return np.zeros((0, 2), np.int64)
+        return np.stack([self.owners(), self.partners.astype(np.int64)], axis=1)
 
     # -- checkpoint ------------------------------------------------------------------------------
     ARRAYS = ("partners", "images", "count", "history", "x_ref", "ids_at_build", "chunk_bounds")
 
     def state_dict(self) -> dict:
         """The list completely (the order of its pairs fixes the order in which forces are
-        summed): arrays, with the unlisted slots written as zero (they hold undefined values),
-        and capacity, skin, counters, valid flag."""
-        used = self.slots_in_use()
-        d = {}
-        for name in self.ARRAYS:
-            arr = getattr(self, name)
-            if name in ("partners", "images", "history"):
-                mask = used if arr.ndim == 2 else used[:, :, None]
-                arr = np.where(mask, arr, 0).astype(arr.dtype)
-            d[name] = arr
+        summed): the packed arrays, and capacity, skin, counters, valid flag."""
+        d = {name: np.ascontiguousarray(getattr(self, name)) for name in self.ARRAYS}
         d.update(capacity=int(self.capacity), skin=float(self.skin), rebuilds=int(self.rebuilds),
                  overflows=int(self.overflows), valid=bool(self.valid))
+        return d
+
+    @staticmethod
+    def _packed(d: dict) -> dict:
+        """``d`` with padded rows (a checkpoint of the padded layout) converted to packed."""
+        if np.asarray(d["partners"]).ndim != 2:
+            return d
+        d = dict(d)
+        count = np.asarray(d["count"])
+        d["partners"], d["images"], d["history"] = packed_from_rows(
+            count, d["partners"], d["images"], d["history"])
         return d
 
     def check_state_dict(self, d: dict, n: int, where: str = "neighbors") -> str | None:
@@ -477,35 +565,46 @@ class NeighborList:
         for key in self.ARRAYS + ("capacity", "skin", "rebuilds", "overflows", "valid"):
             if key not in d:
                 return f"missing dataset '{where}/{key}'"
-        m = np.asarray(d["partners"]).shape[0]
-        cap = int(d["capacity"])
+        count = np.asarray(d["count"])
         p = np.asarray(d["partners"])
-        if (p.ndim != 2 or p.shape[1] != cap or np.asarray(d["images"]).shape != p.shape
-                or np.asarray(d["history"]).shape != (m, cap, 3)
-                or np.asarray(d["count"]).shape != (m,) or np.asarray(d["x_ref"]).shape != (m, 3)
-                or np.asarray(d["ids_at_build"]).shape != (m,)):
+        rows = count.shape[0]
+        if (count.ndim != 1 or np.asarray(d["x_ref"]).shape != (rows, 3)
+                or np.asarray(d["ids_at_build"]).shape != (rows,)):
+            return "the neighbour-list arrays have inconsistent shapes"
+        if p.ndim == 2 and (p.shape[0] != rows or np.asarray(d["images"]).shape != p.shape
+                            or np.asarray(d["history"]).shape != p.shape + (3,)
+                            or (rows and int(count.max()) > p.shape[1])):
+            return "the neighbour-list arrays have inconsistent shapes"
+        if rows and int(count.min()) < 0:
+            return f"'{where}/count' holds negative pair counts"
+        d = self._packed(d)
+        m = int(count.sum())
+        if (np.asarray(d["partners"]).shape != (m,) or np.asarray(d["images"]).shape != (m,)
+                or np.asarray(d["history"]).shape != (m, 3)):
             return "the neighbour-list arrays have inconsistent shapes"
         if not (float(d["skin"]) > 0):
             return f"'{where}/skin' must be > 0, got {d['skin']}"
         if not np.all(np.isfinite(d["history"])) or not np.all(np.isfinite(d["x_ref"])):
             return f"'{where}' holds non-finite springs or reference positions"
         if bool(d["valid"]):
-            count = np.asarray(d["count"])
-            if m != n or (n and (int(count.max()) > cap or int(count.min()) < 0)):
+            if rows != n:
                 return f"the neighbour list does not match the {n} particles"
-            used = np.arange(cap)[None, :] < count[:, None]
-            if n and (p[used].min(initial=0) < 0 or p[used].max(initial=0) >= n):
+            partners = np.asarray(d["partners"])
+            if m and (partners.min() < 0 or partners.max() >= n):
                 return f"'{where}/partners' holds indices outside the {n} particles"
         return None
 
     def load_state_dict(self, d: dict, box_len: np.ndarray) -> None:
-        """Inverse of :meth:`state_dict` (``d`` checked by :meth:`check_state_dict`);
-        ``box_len`` [m] gives the periodic image shifts."""
+        """Inverse of :meth:`state_dict` (``d`` checked by :meth:`check_state_dict`; padded
+        rows of an older checkpoint are packed); ``box_len`` [m] gives the periodic image
+        shifts."""
+        d = self._packed(d)
+        self.count = np.ascontiguousarray(d["count"], dtype=np.int32)
+        self.start = row_starts(self.count)
         self.partners = np.ascontiguousarray(d["partners"], dtype=np.int32)
         self.images = np.ascontiguousarray(d["images"], dtype=np.int8)
         self.shifts = image_shifts(box_len)
-        self.count = np.ascontiguousarray(d["count"], dtype=np.int32)
-        self.history = np.ascontiguousarray(d["history"], dtype=np.float64)
+        self.history = np.array(d["history"], dtype=np.float64, order="C")
         self.history_next = np.zeros_like(self.history)
         self.x_ref = np.ascontiguousarray(d["x_ref"], dtype=np.float64)
         self.ids_at_build = np.ascontiguousarray(d["ids_at_build"], dtype=np.int64)
@@ -517,5 +616,10 @@ class NeighborList:
         self.valid = bool(d["valid"])
 
     def nbytes(self) -> int:
-        return (self.partners.nbytes + self.images.nbytes + self.count.nbytes + 2 * self.history.nbytes
-                + self.x_ref.nbytes + self.ids_at_build.nbytes)
+        """Bytes held: packed arrays and spring buffers (their full allocations), the build's
+        padded rows, reference positions and ids."""
+        def held(a):
+            return (a.base if a.base is not None else a).nbytes
+        return (self.start.nbytes + self.count.nbytes + held(self.partners) + held(self.images)
+                + held(self.history) + held(self.history_next) + self._rows_partners.nbytes
+                + self._rows_images.nbytes + self.x_ref.nbytes + self.ids_at_build.nbytes)

@@ -49,8 +49,10 @@ def rolling_torque(wx, wy, wz, mu_roll, r_eff, fn_mag, i_eff, dt):
     contact (I_i I_j / (I_i + I_j); a wall: I_i); dt [s]: the step.
     |M_r| = min(mu_roll r_eff fn_mag, |w_rel| i_eff / dt), opposite to w_rel.
     """
+    if mu_roll <= 0.0:                  # off (the default): no square root per contact
+        return 0.0, 0.0, 0.0
     w = math.sqrt(wx * wx + wy * wy + wz * wz)
-    if mu_roll <= 0.0 or w <= 0.0:
+    if w <= 0.0:
         return 0.0, 0.0, 0.0
     mag = mu_roll * r_eff * fn_mag
     if dt > 0.0:

@@ -35,8 +35,10 @@ class CpuBackend:
     depend on the worker count, only on ``threads``.
 
     Scratch: ``pair_buffer`` (threads, n, 6), ``wall_history_next`` (n, n_walls, 3),
-    ``mesh_history_next`` (n, slots, 4), ``stats`` (threads, N_STATS). Resized by
-    :meth:`resize` when the particle count changes.
+    ``mesh_history_next`` (n, slots, 4), ``stats`` (threads, N_STATS), and the per-chunk and
+    reduced scans of the fused passes (the per-step launchers allocate nothing:
+    :func:`grainflow.jit.cpu_step_launcher`). Resized by :meth:`resize` when the particle
+    count changes. A returned scan array is this scratch: read it before the next launch.
     """
 
     name = "cpu"
@@ -60,6 +62,11 @@ class CpuBackend:
         self._terms_record = None
         self._mesh_stats = np.zeros((self.threads, MESH_N_STATS))
         self._mesh_part = np.zeros((self.threads, MESH_N_STATS))
+        self._chunk_scan = np.zeros((self.threads, 6))
+        self._euler_scan = np.zeros(3)
+        self._heun_scan = np.zeros(7)
+        self._chunk_disp = np.zeros(self.threads)
+        self._state_scan = np.zeros((self.threads, 2), dtype=np.int64)
 
     # -- workers -----------------------------------------------------------------------------
     def begin_step(self) -> None:
@@ -78,7 +85,8 @@ class CpuBackend:
 
     # -- layout ------------------------------------------------------------------------------
     def neighbor_list(self, skin: float) -> NeighborList:
-        """A neighbour list in this backend's layout (half list with per-slot springs)."""
+        """A neighbour list in this backend's layout (half list packed by owner, one spring
+        per pair slot)."""
         return NeighborList(skin)
 
     def resize(self, system) -> None:
@@ -122,7 +130,7 @@ class CpuBackend:
     @staticmethod
     def pairs(system) -> tuple:
         nl = system.neighbors
-        return (nl.chunk_bounds, nl.partners, nl.images, nl.count, nl.shifts)
+        return (nl.chunk_bounds, nl.partners, nl.images, nl.start, nl.shifts)
 
     @staticmethod
     def bounds(system) -> tuple:
@@ -200,10 +208,11 @@ class CpuBackend:
         nl = system.neighbors
         kin = self.kinematics(system)
         stats = self._pair_stage(system, terms, dt, kin, nl.history, nl.history_next)
-        scan = L.euler_pass(st.n, self.threads, kin, self.properties(system), self.law(system),
-                            self.terms_record(system, terms), st.arrays["wall_history"],
-                            self.wall_history_next, dt, self.pair_buffer, loads, stats,
-                            self.bounds(system), out)
+        scan = self._euler_scan
+        L.euler_pass(st.n, self.threads, kin, self.properties(system), self.law(system),
+                     self.terms_record(system, terms), st.arrays["wall_history"],
+                     self.wall_history_next, dt, self.pair_buffer, loads, stats,
+                     self.bounds(system), out, self._chunk_scan, scan)
         self._merge_mesh_stats(system, stats)
         return stats, scan
 
@@ -214,9 +223,9 @@ class CpuBackend:
         st = system.state
         nl = system.neighbors
         return L.heun_predict(st.n, self.threads, self.kinematics(system), self.loads(system),
-                              self.properties(system), dt, out, nl.x_ref, nl.count, nl.history,
+                              self.properties(system), dt, out, nl.x_ref, nl.start, nl.history,
                               pair_prev, pair_out, st.arrays["wall_history"], wall_prev,
-                              wall_out, c)
+                              wall_out, c, self._chunk_disp)
 
     def heun_correct(self, system, terms, dt, s, trial, trial_loads, pair_in, wall_in, out):
         """Forces at the predicted state ``trial`` with spring step ``s`` [s] (springs from
@@ -225,11 +234,11 @@ class CpuBackend:
         st = system.state
         nl = system.neighbors
         stats = self._pair_stage(system, terms, s, trial, pair_in, nl.history_next)
-        red = L.heun_correct(st.n, self.threads, trial, self.properties(system),
-                             self.law(system), self.terms_record(system, terms), wall_in,
-                             self.wall_history_next, s, self.pair_buffer, trial_loads, stats,
-                             self.kinematics(system), self.loads(system), dt, out,
-                             self.bounds(system))
+        red = self._heun_scan
+        L.heun_correct(st.n, self.threads, trial, self.properties(system), self.law(system),
+                       self.terms_record(system, terms), wall_in, self.wall_history_next, s,
+                       self.pair_buffer, trial_loads, stats, self.kinematics(system),
+                       self.loads(system), dt, out, self.bounds(system), self._chunk_scan, red)
         self._merge_mesh_stats(system, stats)
         return stats, red
 
@@ -289,8 +298,10 @@ class CpuBackend:
         """(nchunks, 2): first non-finite index, first index outside the box, per chunk."""
         st = system.state
         d = system.domain
-        return L.scan_state(st.x, st.v, st.n, d.lo_array, d.hi_array, d.periodic_array,
-                            self.threads)
+        found = self._state_scan
+        L.scan_state(st.x, st.v, st.n, d.lo_array, d.hi_array, d.periodic_array,
+                     self.threads, found)
+        return found
 
     @staticmethod
     def max_overlap(stats: np.ndarray) -> float:

@@ -16,11 +16,11 @@ import numpy as np
 from numba import prange
 
 from ...forces.registry import add_particle_terms
-from ...jit import body, cpu_launcher
+from ...jit import body, cpu_step_launcher
 from ...kernels.pair_body import pair_separation, particle_pair
 from ...kernels.records import (C_BAD, C_DISP2, C_ERR, C_OUT, C_OVERLAP, C_VMAX2, C_VSUM2,
-                                CHUNKS, COUNT, FORCE, IMAGES, MASS, MODEL, PARTNERS, POS, PP,
-                               RADIUS, SHIFTS, SPIN, TORQUE, TYPE, VEL)
+                                CHUNKS, FORCE, IMAGES, MASS, MODEL, PARTNERS, POS, PP,
+                               RADIUS, SHIFTS, SPIN, START, TORQUE, TYPE, VEL)
 from ...kernels.update_body import (euler_particle, heun_correct_particle,
                                     heun_predict_particle, scan_particle)
 
@@ -31,17 +31,17 @@ STAT_WALL_CONTACTS = 3
 N_STATS = 4
 
 
-@cpu_launcher
+@cpu_step_launcher
 def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, pair_buffer, stats):
     """Contact loads of all listed pairs into ``pair_buffer[c, i, 0:6]`` (force, torque).
 
-    Writes the new springs to ``hist_out`` (``hist_in`` is not modified) and per-chunk
+    Writes the new springs to ``hist_out`` (one per pair slot, (m, 3)) (``hist_in`` is not modified) and per-chunk
     statistics (contacts, max overlap / diameter, elastic energy [J]) to ``stats[c]``.
     """
     chunk_bounds = pairs[CHUNKS]
     partners = pairs[PARTNERS]
     images = pairs[IMAGES]
-    count = pairs[COUNT]
+    start = pairs[START]
     shifts = pairs[SHIFTS]
     x = kin[POS]
     radius = props[RADIUS]
@@ -56,24 +56,24 @@ def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, pair_buffer, stat
         energy = 0.0
         for i in range(chunk_bounds[c], chunk_bounds[c + 1]):
             ti = ptype[i]
-            for k in range(count[i]):
-                j = partners[i, k]
-                code = images[i, k]
+            for s in range(start[i], start[i + 1]):
+                j = partners[s]
+                code = images[s]
                 dx, dy, dz, dist2 = pair_separation(i, j, x, shifts[code, 0], shifts[code, 1],
                                                     shifts[code, 2])
                 reach = radius[i] + radius[j]
                 if dist2 >= reach * reach:       # not touching: the spring resets
-                    hist_out[i, k, 0] = 0.0
-                    hist_out[i, k, 1] = 0.0
-                    hist_out[i, k, 2] = 0.0
+                    hist_out[s, 0] = 0.0
+                    hist_out[s, 1] = 0.0
+                    hist_out[s, 2] = 0.0
                     continue
                 (delta, fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, hx, hy, hz,
                  e) = particle_pair(i, j, dx, dy, dz, dist2, x, kin[VEL], kin[SPIN], radius,
                                     props[MASS], table[ti, ptype[j]], law[MODEL],
-                                    hist_in[i, k, 0], hist_in[i, k, 1], hist_in[i, k, 2], dt)
-                hist_out[i, k, 0] = hx
-                hist_out[i, k, 1] = hy
-                hist_out[i, k, 2] = hz
+                                    hist_in[s, 0], hist_in[s, 1], hist_in[s, 2], dt)
+                hist_out[s, 0] = hx
+                hist_out[s, 1] = hy
+                hist_out[s, 2] = hz
                 if delta > 0.0:
                     buf[i, 0] += fx
                     buf[i, 1] += fy
@@ -136,7 +136,7 @@ def _merge_term_stats(stats, c, wall_contacts, max_ratio, energy):
     stats[c, STAT_ENERGY] += energy
 
 
-@cpu_launcher
+@cpu_step_launcher
 def particle_forces(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, pair_buffer,
                     loads, stats):
     """The particle pass alone (:func:`particle_loads` into ``loads``): a force evaluation
@@ -156,18 +156,17 @@ def particle_forces(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, p
         _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
 
 
-@cpu_launcher
+@cpu_step_launcher
 def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, pair_buffer, loads,
-               stats, bounds, out):
+               stats, bounds, out, res, red):
     """The particle pass (:func:`particle_loads` into ``loads``) fused with the symplectic
     Euler update (:func:`~grainflow.kernels.update_body.euler_particle`, from ``kin`` into
     ``out``) and the post-step scan, in one parallel region.
 
-    Returns a length-3 array reduced over the chunks: the largest squared displacement of the
-    new positions since the neighbour build [m^2] (inf if non-finite), 1 if a position or
-    velocity is non-finite, 1 if a particle is outside a non-periodic extent of the domain
-    (else 0)."""
-    res = np.zeros((nchunks, 3))
+    Writes into ``red`` (length 3), reduced over the chunks (per-chunk scratch ``res``,
+    (nchunks, 3)): the largest squared displacement of the new positions since the neighbour
+    build [m^2] (inf if non-finite), 1 if a position or velocity is non-finite, 1 if a particle
+    is outside a non-periodic extent of the domain (else 0)."""
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
         wall_contacts = 0
@@ -195,28 +194,28 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, pair_b
         res[c, 0] = worst
         res[c, 1] = first_bad
         res[c, 2] = first_out
-    red = np.zeros(3)
+    red[0] = 0.0
+    red[1] = 0.0
+    red[2] = 0.0
     for c in range(nchunks):
         red[0] = max(red[0], res[c, 0])
         if res[c, 1] >= 0:
             red[1] = 1.0
         if res[c, 2] >= 0:
             red[2] = 1.0
-    return red
 
 
-@cpu_launcher
-def heun_predict(n, nchunks, kin, loads, props, dt, out, x_ref, count, hist, hist_prev,
-                 hist_out, wall_hist, wall_hist_prev, wall_hist_out, c):
+@cpu_step_launcher
+def heun_predict(n, nchunks, kin, loads, props, dt, out, x_ref, start, hist, hist_prev,
+                 hist_out, wall_hist, wall_hist_prev, wall_hist_out, c, res):
     """The Euler predictor (:func:`heun_predict_particle`, ``kin`` -> ``out``) fused with the
     corrector's input springs, in one pass over the particles.
 
-    Springs: out = hist + c (hist - prev) over the used pair slots k < count[i] and every wall
-    slot of particle i [m]: the spring half-advanced with the previous step's rate
+    Springs: out = hist + c (hist - prev) over the pair slots of owner i (start[i] ..
+    start[i+1]-1) and every wall slot of particle i [m]: the spring half-advanced with the previous step's rate
     (c = dt / (2 s_prev); :mod:`grainflow.integrators.adaptive`); c = 0 copies. Returns the
     largest squared displacement of x* from the neighbour list's reference positions
-    ``x_ref`` [m^2] (inf: non-finite)."""
-    res = np.zeros(nchunks)
+    ``x_ref`` [m^2] (inf: non-finite); ``res`` (nchunks,) is per-chunk scratch."""
     step = (n + nchunks - 1) // nchunks
     nw = wall_hist.shape[1]
     for ch in prange(nchunks):
@@ -231,31 +230,35 @@ def heun_predict(n, nchunks, kin, loads, props, dt, out, x_ref, count, hist, his
                 d2 = np.inf
             if d2 > worst:
                 worst = d2
-            for k in range(count[i]):
+            for s in range(start[i], start[i + 1]):
                 for a in range(3):
-                    h = hist[i, k, a]
-                    hist_out[i, k, a] = h + c * (h - hist_prev[i, k, a])
+                    h = hist[s, a]
+                    hist_out[s, a] = h + c * (h - hist_prev[s, a])
             for w in range(nw):
                 for a in range(3):
                     h = wall_hist[i, w, a]
                     wall_hist_out[i, w, a] = h + c * (h - wall_hist_prev[i, w, a])
         res[ch] = worst
-    return res.max()
+    worst = 0.0
+    for ch in range(nchunks):
+        if not res[ch] <= worst:
+            worst = res[ch]
+    return worst
 
 
-@cpu_launcher
+@cpu_step_launcher
 def heun_correct(n, nchunks, trial, props, law, terms, wall_in, wall_out, s, pair_buffer,
-                 trial_loads, stats, kin, loads, dt, out, bounds):
+                 trial_loads, stats, kin, loads, dt, out, bounds, res, red):
     """The particle pass of the corrector's force evaluation at the predicted state ``trial``
     (:func:`particle_loads` with spring step ``s`` into ``trial_loads``) fused with the
     trapezoidal corrector (:func:`heun_correct_particle`, step ``dt``, from ``kin`` into
     ``out``) and the post-step scan, in one parallel region.
 
-    Returns a length-7 array reduced over the chunks (indices ``C_*``): largest error [m/s]
+    Writes into ``red`` (length 7), reduced over the chunks (per-chunk scratch ``res``,
+    (nchunks, 6)), at the indices ``C_*``: largest error [m/s]
     (inf if non-finite), largest |v'|^2, sum of |v'|^2 [m^2/s^2], largest squared displacement
     from the list reference [m^2], 1 if a value is non-finite, 1 if a particle is outside a
     non-periodic extent (else 0), largest overlap / diameter of the evaluation."""
-    res = np.zeros((nchunks, 6))
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
         wall_contacts = 0
@@ -294,7 +297,8 @@ def heun_correct(n, nchunks, trial, props, law, terms, wall_in, wall_out, s, pai
         res[c, C_DISP2] = dmax2
         res[c, C_BAD] = first_bad
         res[c, C_OUT] = first_out
-    red = np.zeros(7)
+    for k in range(7):
+        red[k] = 0.0
     for c in range(nchunks):
         red[C_ERR] = max(red[C_ERR], res[c, C_ERR])
         red[C_VMAX2] = max(red[C_VMAX2], res[c, C_VMAX2])
@@ -305,16 +309,16 @@ def heun_correct(n, nchunks, trial, props, law, terms, wall_in, wall_out, s, pai
         if res[c, C_OUT] >= 0:
             red[C_OUT] = 1.0
         red[C_OVERLAP] = max(red[C_OVERLAP], stats[c, STAT_MAX_OVERLAP])
-    return red
 
 
-@cpu_launcher
-def scan_state(x, v, n, box_lo, box_hi, periodic, nchunks):
+@cpu_step_launcher
+def scan_state(x, v, n, box_lo, box_hi, periodic, nchunks, res):
     """First index with a non-finite position/velocity, and first index outside a non-periodic
-    extent of the domain, per chunk (-1: none). Returns an (nchunks, 2) int64 array."""
-    res = np.full((nchunks, 2), -1, dtype=np.int64)
+    extent of the domain, per chunk (-1: none), into ``res`` ((nchunks, 2) int64)."""
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
+        res[c, 0] = -1
+        res[c, 1] = -1
         for i in range(c * step, min(n, (c + 1) * step)):
             bad = False
             outside = False
@@ -329,4 +333,3 @@ def scan_state(x, v, n, box_lo, box_hi, periodic, nchunks):
                 res[c, 0] = i
             if outside and res[c, 1] < 0:
                 res[c, 1] = i
-    return res
