@@ -141,6 +141,14 @@ def wall_contact(i, nx, ny, nz, delta, ux, uy, uz, v, omega, radius, mass, param
 
 
 @body
+def plane_gap(xi, yi, zi, px, py, pz, nx, ny, nz):
+    """Signed distance [m] of the point (xi, yi, zi) from the plane through (px, py, pz) with
+    unit normal (nx, ny, nz) pointing into the domain: (x - p) . n. A plane wall's contact
+    overlap is r_i minus this (one formula for the contact body and the walls' skip test)."""
+    return (xi - px) * nx + (yi - py) * ny + (zi - pz) * nz
+
+
+@body
 def plane_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx, hy, hz, dt):
     """Contact of particle i with an infinite plane wall.
 
@@ -150,9 +158,8 @@ def plane_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx, hy
     """
     p = COL_POINT
     d = COL_DIRECTION
-    gap = ((x[i, 0] - wall[p]) * wall[d] + (x[i, 1] - wall[p + 1]) * wall[d + 1]
-           + (x[i, 2] - wall[p + 2]) * wall[d + 2])
-    delta = radius[i] - gap
+    delta = radius[i] - plane_gap(x[i, 0], x[i, 1], x[i, 2], wall[p], wall[p + 1], wall[p + 2],
+                                  wall[d], wall[d + 1], wall[d + 2])
     if delta <= 0.0:
         return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     # contact normal from the particle towards the wall
