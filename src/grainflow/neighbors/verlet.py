@@ -350,7 +350,8 @@ class NeighborList:
     (the shift [m] of each code), ``history`` [m, 3] (tangential springs [m]), ``x_ref``
     [n, 3] positions at the last build [m], ``rebuilds`` (builds so far), ``capacity``
     (partners per particle the build's padded rows hold, grows on overflow),
-    ``overflows``; m = ``start[n]`` pairs.
+    ``overflows``; m = ``start[n]`` pairs. The packed arrays and spring buffers are views of
+    allocations with room to grow (x GROWTH), reused across builds.
 
     Why packed: the pair pass reads and writes every listed spring each step; with padded
     rows (capacity slots of 24 B per particle, ~4 used in a settled bed) the springs of
@@ -377,8 +378,6 @@ class NeighborList:
         self.ids_at_build = np.zeros(0, dtype=np.int64)
         self.chunk_bounds = np.zeros(2, dtype=np.int64)
         self.valid = False
-        self._rows_partners = np.zeros((0, self.capacity), dtype=np.int32)
-        self._rows_images = np.zeros((0, self.capacity), dtype=np.int8)
 
     @property
     def n_pairs(self) -> int:
@@ -428,11 +427,10 @@ class NeighborList:
         half_stencil = bool(np.all((ncell >= 3) | ~np.asarray(periodic, dtype=bool)))
         count = np.empty(n, dtype=np.int32)
         while True:
-            # padded build rows (scratch kept between builds), packed below
-            if self._rows_partners.shape != (n, self.capacity):
-                self._rows_partners = np.empty((n, self.capacity), dtype=np.int32)
-                self._rows_images = np.empty((n, self.capacity), dtype=np.int8)
-            rows_p, rows_i = self._rows_partners, self._rows_images
+            # padded build rows, packed below and dropped (5 x capacity bytes per particle
+            # that a run would otherwise hold between builds)
+            rows_p = np.empty((n, self.capacity), dtype=np.int32)
+            rows_i = np.empty((n, self.capacity), dtype=np.int8)
             if half_stencil:
                 _build_half_stencil(x, radius, n, self.skin, box_len, ncell, periodic, cell_of,
                                     cell_start, sorted_index, HALF_STENCIL, rows_p, rows_i,
@@ -616,10 +614,10 @@ class NeighborList:
         self.valid = bool(d["valid"])
 
     def nbytes(self) -> int:
-        """Bytes held: packed arrays and spring buffers (their full allocations), the build's
-        padded rows, reference positions and ids."""
+        """Bytes held between steps: packed arrays and spring buffers (their full
+        allocations), reference positions and ids (the build's padded rows are temporary)."""
         def held(a):
             return (a.base if a.base is not None else a).nbytes
         return (self.start.nbytes + self.count.nbytes + held(self.partners) + held(self.images)
-                + held(self.history) + held(self.history_next) + self._rows_partners.nbytes
-                + self._rows_images.nbytes + self.x_ref.nbytes + self.ids_at_build.nbytes)
+                + held(self.history) + held(self.history_next) + self.x_ref.nbytes
+                + self.ids_at_build.nbytes)
