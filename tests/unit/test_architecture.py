@@ -72,3 +72,29 @@ def test_bodies_and_terms_do_not_import_upper_layers():
                 bad.append((path.name, hit))
     assert not bad, bad
     assert _imports(SRC / "simulation.py") & {"backends"}     # twin: an upper layer does
+
+
+STEP_LAUNCHERS = ("pair_forces", "particle_forces", "euler_pass", "heun_predict",
+                  "heun_correct", "scan_state")
+
+
+def _compiled_without_refcounting(dispatcher) -> bool:
+    return dispatcher.targetoptions.get("_nrt") is False
+
+
+def test_every_per_step_launcher_runs_without_reference_counting():
+    # with Numba's reference counting on, the particle pass was 2.3x slower (docs/benchmarks.md):
+    # every per-step launcher of the CPU backend must be a cpu_step_launcher
+    from numba.core.dispatcher import Dispatcher
+
+    from grainflow.backends.cpu import launchers
+    found = {name for name, obj in vars(launchers).items()
+             if isinstance(obj, Dispatcher) and obj.targetoptions.get("parallel")}
+    assert found == set(STEP_LAUNCHERS)
+    for name in STEP_LAUNCHERS:
+        assert _compiled_without_refcounting(getattr(launchers, name)), name
+
+
+def test_twin_a_plain_cpu_launcher_is_seen_as_reference_counted():
+    from grainflow.neighbors import verlet
+    assert not _compiled_without_refcounting(verlet._transfer_history)
