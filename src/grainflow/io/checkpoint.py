@@ -26,7 +26,9 @@ Layout (format version 2)::
                       materials, walls, domain, mass balance (JSON)
     /particles/<name> one dataset per checkpointed schema field, shape (n, ...); attrs n, next_id
     /neighbors/...    partners, images, count, history, x_ref, ids_at_build, chunk_bounds
-                      (+ attrs capacity, skin, counters, valid)
+                      (+ attrs capacity, skin, counters, valid); packed by owner (pairs and
+                      springs (m,) and (m, 3)); a file written with padded rows (n, capacity)
+                      before the packed layout is packed on load
     /walls/           points, normals, rows of the analytic walls
     /components       attr: the run-time components' states (JSON)
     /last_stats       statistics of the last step (absent before any step)
