@@ -170,3 +170,31 @@ def test_permutation_does_not_change_the_trajectory():
     assert np.abs(dx).max() <= 1e-12 * length.max()
     vscale = np.abs(a.state.v).max()
     assert np.abs(a.state.v[order_a] - b.state.v[order_b]).max() <= 1e-9 * vscale
+
+
+def test_spring_buffers_never_share_memory_across_builds_permutations_and_removals():
+    # the packed list reuses its two spring buffers (views of allocations with room to grow):
+    # the committed springs and the scratch the pair pass writes must stay distinct memory
+    sim = sheared_bed()
+    nl = sim.neighbors
+    rng = np.random.default_rng(3)
+    for k in range(6):
+        if k % 3 == 0:
+            sim.permute(rng.permutation(sim.state.n))
+        elif k % 3 == 1:
+            nl.invalidate()
+            sim.ensure_neighbors()
+        else:
+            keep = np.ones(sim.state.n, bool)
+            keep[rng.integers(0, sim.state.n)] = False
+            sim.backend.remove(sim.system, keep)
+        sim.run(steps=3)
+        assert nl.history.shape == nl.history_next.shape == (nl.n_pairs, 3)
+        assert not np.shares_memory(nl.history, nl.history_next)
+
+
+def test_twin_shared_spring_buffers_are_detected():
+    sim = sheared_bed()
+    nl = sim.neighbors
+    nl.history_next = nl.history[:]           # a view of the same memory
+    assert np.shares_memory(nl.history, nl.history_next)
