@@ -54,7 +54,7 @@ def analytic_wall_forces(i, kin, props, law, rows, hist_in, hist_out, dt):
             hist_out[i, w, 2] = 0.0
             continue
         (delta, wfx, wfy, wfz, wtx, wty, wtz, hx, hy, hz,
-         e) = any_wall_contact(i, kin[POS], kin[VEL], kin[SPIN], props[RADIUS], props[MASS],
+         e) = any_wall_contact(i, x, kin[VEL], kin[SPIN], props[RADIUS], props[MASS],
                                law[PW][ti, int(rows[w, COL_MATERIAL])], law[MODEL],
                                rows[w], hist_in[i, w, 0], hist_in[i, w, 1], hist_in[i, w, 2],
                                dt)
@@ -69,7 +69,7 @@ def analytic_wall_forces(i, kin, props, law, rows, hist_in, hist_out, dt):
             ty += wty
             tz += wtz
             contacts += 1
-            ratio = delta / (2.0 * props[RADIUS][i])
+            ratio = delta / (2.0 * r)
             if ratio > max_ratio:
                 max_ratio = ratio
             energy += e

@@ -331,12 +331,18 @@ def balanced_bounds(count: np.ndarray, nchunks: int) -> np.ndarray:
     return np.concatenate([[0], np.minimum(inner, n), [n]]).astype(np.int64)
 
 
-def _slots(buffer: np.ndarray, m: int, shape_tail: tuple, dtype) -> np.ndarray:
-    """The first m slots of ``buffer`` (a view: no allocation, no page faults) when it holds
-    enough, else a new buffer with room to grow (x GROWTH), viewed to m slots."""
-    if buffer.shape[0] >= m and buffer.dtype == dtype and buffer.shape[1:] == shape_tail:
+def _allocation(a: np.ndarray) -> np.ndarray:
+    """The array that owns ``a``'s memory (``a`` itself, or the buffer it is a view of)."""
+    return a.base if a.base is not None else a
+
+
+def _spring_slots(previous: np.ndarray, m: int) -> np.ndarray:
+    """m spring slots (m, 3) in the allocation of ``previous`` (a view: no allocation, no page
+    faults) when it holds enough, else in a new one with room to grow (x GROWTH)."""
+    buffer = _allocation(previous)
+    if buffer.ndim == 2 and buffer.shape[0] >= m and buffer.dtype == np.float64:
         return buffer[:m]
-    return np.empty((int(m * GROWTH) + 1,) + shape_tail, dtype=dtype)[:m]
+    return np.empty((int(m * GROWTH) + 1, 3))[:m]
 
 
 class NeighborList:
@@ -402,8 +408,7 @@ class NeighborList:
         old = self.history
         self.start, self.count = start, count
         self.partners, self.images, self.history = partners, images, history
-        self.history_next = _slots(old.base if old.base is not None else old,
-                                   history.shape[0], (3,), np.float64)
+        self.history_next = _spring_slots(old, history.shape[0])
 
     def build(self, x: np.ndarray, radius: np.ndarray, ids: np.ndarray, box_lo: np.ndarray,
               box_len: np.ndarray, periodic: np.ndarray, nchunks: int,
@@ -450,8 +455,7 @@ class NeighborList:
         _compress_rows(start, rows_p, rows_i, partners, images)
         # the springs go into the stale history_next buffer when it is large enough (no
         # allocation, no page faults); the transfer writes every slot
-        nxt = self.history_next
-        history = _slots(nxt.base if nxt.base is not None else nxt, m, (3,), np.float64)
+        history = _spring_slots(self.history_next, m)
         if self.ids_at_build.shape[0]:
             old_ids = self.ids_at_build
             old_map = np.full(int(max(old_ids.max(), ids.max() if n else 0)) + 1, -1, np.int64)
@@ -512,8 +516,7 @@ class NeighborList:
         m = self.n_pairs
         partners = np.empty_like(self.partners)
         images = np.empty_like(self.images)
-        nxt = self.history_next              # stale until the next pass: reused
-        hist = _slots(nxt.base if nxt.base is not None else nxt, m, (3,), np.float64)
+        hist = _spring_slots(self.history_next, m)   # stale until the next pass: reused
         _permute_rows(perm, inv, self.start, self.partners, self.images, self.history,
                       start, partners, images, hist)
         self._set_pairs(start, count, partners, images, hist)
@@ -616,8 +619,7 @@ class NeighborList:
     def nbytes(self) -> int:
         """Bytes held between steps: packed arrays and spring buffers (their full
         allocations), reference positions and ids (the build's padded rows are temporary)."""
-        def held(a):
-            return (a.base if a.base is not None else a).nbytes
-        return (self.start.nbytes + self.count.nbytes + held(self.partners) + held(self.images)
-                + held(self.history) + held(self.history_next) + self.x_ref.nbytes
+        held = [_allocation(a).nbytes for a in (self.partners, self.images, self.history,
+                                                 self.history_next)]
+        return (self.start.nbytes + self.count.nbytes + sum(held) + self.x_ref.nbytes
                 + self.ids_at_build.nbytes)
