@@ -307,17 +307,12 @@ def row_starts(count: np.ndarray) -> np.ndarray:
     return start
 
 
-def packed_from_rows(count, rows_partners, rows_images=None, rows_history=None):
-    """The packed (CSR) arrays of padded rows (row i, slots k < count[i]): partners, images,
-    springs; for a checkpoint written before the packed layout (format 2, issue 12)."""
+def packed_from_rows(count, rows_partners, rows_images, rows_history):
+    """The packed (CSR) partners, images and springs of padded rows (row i, slots k <
+    count[i]); for a checkpoint written before the packed layout (format 2, issue 12)."""
     count = np.asarray(count)
     used = np.arange(np.asarray(rows_partners).shape[1])[None, :] < count[:, None]
-    out = [np.asarray(rows_partners)[used]]
-    if rows_images is not None:
-        out.append(np.asarray(rows_images)[used])
-    if rows_history is not None:
-        out.append(np.asarray(rows_history)[used])
-    return out
+    return [np.asarray(a)[used] for a in (rows_partners, rows_images, rows_history)]
 
 
 def balanced_bounds(count: np.ndarray, nchunks: int) -> np.ndarray:
