@@ -94,6 +94,21 @@ def body(fn):
     return _compile(fn, inline="always", fastmath=False, error_model="numpy")
 
 
+def contact_body(fn):
+    """Decorator for a :func:`body` that several launchers call but that runs only where a
+    contact is possible (the wall dispatch, behind the plane skip): compiled once as its own
+    function, not inlined, and without reference counting (it allocates nothing).
+
+    Inlined, its code is copied into each fused particle pass (three of them) and compiled
+    again there: measured in a fresh cache, the first Euler step plus the first adaptive steps
+    compiled in 94 s with every body inlined and in 39 s with the wall dispatch called; the
+    particle and pair passes ran equally fast (``benchmarks/step_profile.py``, built-in case
+    and bed, within the machine's noise) and the built-in case's state after 3,000 steps was
+    bitwise the same. The pair body stays inlined: called per contact, it ran 10-35 % slower
+    on the bed when it was not."""
+    return _compile(fn, fastmath=False, error_model="numpy", _nrt=False)
+
+
 def cpu_launcher(fn):
     """Decorator for CPU launchers: parallel loops over particles or chunks of particles."""
     return _compile(fn, parallel=True, fastmath=False, error_model="numpy")

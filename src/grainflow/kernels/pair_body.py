@@ -7,7 +7,7 @@ particles) and a future numba-cuda launcher call the same code.
 
 import math
 
-from ..jit import body
+from ..jit import body, contact_body
 from ..physics.hertz_mindlin import hertz_mindlin_coefficients
 from ..physics.lsd import lsd_coefficients
 from ..physics.pair_parameters import (
@@ -256,7 +256,7 @@ def revolved_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx,
     return (delta, fx, fy, fz, tx, ty, tz, hx, hy, hz, energy)
 
 
-@body
+@contact_body
 def any_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx, hy, hz, dt):
     """Dispatch on the wall kind (row column ``COL_KIND``): plane or surface of revolution."""
     if int(wall[COL_KIND]) == KIND_REVOLVED:
