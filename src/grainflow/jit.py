@@ -126,6 +126,14 @@ def cpu_step_launcher(fn):
     return _compile(fn, parallel=True, fastmath=False, error_model="numpy", _nrt=False)
 
 
+def cpu_step_sequence(fn):
+    """Decorator for a sequential driver that calls per-step launchers in a loop (several
+    steps in one call from Python): compiled like a :func:`cpu_step_launcher` (no reference
+    counting, allocates nothing) but not parallel itself; its launchers run their own
+    parallel regions."""
+    return _compile(fn, fastmath=False, error_model="numpy", _nrt=False)
+
+
 def cpu_serial(fn):
     """Decorator for serial CPU helpers (sorting, lookups) that gain nothing from threads."""
     return _compile(fn, fastmath=False, error_model="numpy")

@@ -18,7 +18,11 @@ Run-loop contract (DESIGN.md practice 8). One call of :meth:`Simulation.step` do
 7. ``post_step`` hooks (monitors, output, checkpoints, progress), each on its own trigger.
 
 :meth:`Simulation.advance_to` (land exactly on a time) is the one run-to-time loop, used by
-:meth:`Simulation.run`, the command line and (later) the fluid coupling's sub-stepping.
+:meth:`Simulation.run`, the command line and (later) the fluid coupling's sub-stepping. Where
+nothing needs Python between steps (no rebuild, check, hook or landing due; see
+:meth:`Simulation._steps_in_one_call`), it takes a run of fixed Euler steps in one backend call,
+with the results of as many :meth:`Simulation.step` calls, bitwise; stages 1-3 and 5-7 then
+happen once for the run.
 
 dt is an explicit input of each step (DESIGN.md practice 5); by default it is the shortest
 collision time of all particle-particle and particle-wall pairs divided by ``tcoll_ratio``
@@ -51,6 +55,13 @@ from .system import System
 MAX_OVERLAP_RATIO = 0.5
 """Overlap / diameter above which a state is unphysical (the run stops with an error)."""
 
+STEPS_PER_CALL = 1024
+"""Default :attr:`Simulation.steps_per_call`: the most steps run in one backend call."""
+
+MAX_SECONDS_PER_CALL = 0.05
+"""Wall time [s] one call of several steps should not exceed (estimated from the last step
+times), so that Ctrl-C, deadlines and the worker chooser act promptly."""
+
 
 class SimulationError(RuntimeError):
     """The run reached an unphysical state; the message names the particle, time and cause."""
@@ -59,19 +70,30 @@ class SimulationError(RuntimeError):
 @dataclass
 class Hook:
     """A callable ``fn(sim)`` run at ``stage`` ("pre_force" or "post_step") every ``every_steps``
-    steps or every ``every_time`` seconds of simulated time (whichever is given)."""
+    steps or every ``every_time`` seconds of simulated time (whichever is given).
+    ``only_at_rebuilds``: an every-step hook that does nothing unless the neighbour list is
+    rebuilt in (or, before the force pass, due for) that step, such as a reordering policy;
+    it does not stop :meth:`Simulation.run` from taking the steps between rebuilds in one
+    backend call."""
 
     fn: Callable[["Simulation"], None]
     stage: str = "post_step"
     every_steps: int | None = None
     every_time: float | None = None
     next_time: float = field(default=0.0)
+    only_at_rebuilds: bool = False
+
+    def stop_time(self) -> float:
+        """Earliest time [s] at which :meth:`due` would be true again (inf for step hooks)."""
+        if self.every_time is None:
+            return math.inf
+        return self.next_time - 1e-12 * max(1.0, abs(self.next_time))
 
     def due(self, sim: "Simulation") -> bool:
         if self.every_steps is not None:
             return sim.step_count % self.every_steps == 0
         if self.every_time is not None:
-            if sim.time >= self.next_time - 1e-12 * max(1.0, abs(self.next_time)):
+            if sim.time >= self.stop_time():
                 while self.next_time <= sim.time + 1e-12 * max(1.0, abs(sim.time)):
                     self.next_time += self.every_time
                 return True
@@ -158,6 +180,10 @@ class Simulation:
         self._last_dt: float | None = None
         self._last_stats: np.ndarray | None = None
         self._list_still_valid = False
+        self._seconds_per_step = 0.0
+        self.steps_per_call = STEPS_PER_CALL
+        """The most steps :meth:`run` and :meth:`advance_to` take in one backend call where
+        nothing needs Python between them (same results; 1: one call per step)."""
         self.added_count = 0
         self.added_mass = 0.0
         self.removed_count = 0
@@ -324,9 +350,10 @@ class Simulation:
         return self._dt_cache
 
     def add_hook(self, fn, stage: str = "post_step", every_steps: int | None = None,
-                 every_time: float | None = None) -> Hook:
+                 every_time: float | None = None, only_at_rebuilds: bool = False) -> Hook:
         """Run ``fn(sim)`` at ``stage`` ("pre_force" | "post_step") every ``every_steps`` steps
-        or every ``every_time`` [s] of simulated time (neither: every step)."""
+        or every ``every_time`` [s] of simulated time (neither: every step;
+        ``only_at_rebuilds``: see :class:`Hook`)."""
         if stage not in ("pre_force", "post_step"):
             raise ValueError(f"hook stage must be 'pre_force' or 'post_step', got {stage!r}")
         next_time = self.time
@@ -334,7 +361,8 @@ class Simulation:
             # keep the t = k * every_time grid of an uninterrupted run (restarts)
             tol = 1e-12 * max(1.0, abs(self.time))
             next_time = every_time * (math.floor((self.time + tol) / every_time) + 1)
-        hook = Hook(fn, stage, every_steps, every_time, next_time=next_time)
+        hook = Hook(fn, stage, every_steps, every_time, next_time=next_time,
+                    only_at_rebuilds=bool(only_at_rebuilds))
         self.hooks.append(hook)
         return hook
 
@@ -393,38 +421,100 @@ class Simulation:
         becomes ``land_on`` (:meth:`advance_to` lands on a time so, free of round-off)."""
         started = time.perf_counter()
         self._prepare_step()
+        result = self._advance(dt_limit=dt_limit, dt=dt)
+        landed = land_on is not None and dt_limit is not None and result.dt == dt_limit
+        self._commit(result, land_on=land_on if landed else None, started=started)
+        return result.dt
+
+    def _advance(self, **kwargs):
         try:
-            result = self.integrator.advance(self.system, self.backend, self.terms,
-                                             dt_limit=dt_limit, dt=dt)
+            return self.integrator.advance(self.system, self.backend, self.terms, **kwargs)
         except MeshSlotOverflow as exc:
             raise SimulationError(
                 f"{exc.args[0]} mesh contacts beyond the {MESH_SLOTS} slots per particle and "
                 f"mesh at t = {self.time:.6g} s (step {self.step_count}): a particle touches "
                 f"more than {MESH_SLOTS} mesh features at once (a mesh much finer than the "
                 f"particles, or a deep overlap). Coarsen the mesh or reduce dt.") from None
-        landed = land_on is not None and dt_limit is not None and result.dt == dt_limit
-        self._commit(result, land_on=land_on if landed else None,
-                     started=started)
-        return result.dt
+
+    def _full_steps(self, max_steps: int, dt: float | None = None, t_end: float = math.inf,
+                    eps_end: float = 0.0) -> int:
+        """Take at least one and at most ``max_steps`` full steps of the scheme (size ``dt``
+        [s] or its own), none of them ending within one step of ``t_end`` [s] except the
+        first (the caller checked it); returns the steps taken. Where nothing needs Python
+        between steps (:meth:`_steps_in_one_call`), they run in one backend call, with the
+        results of as many :meth:`step` calls, bitwise."""
+        started = time.perf_counter()
+        self._prepare_step()
+        k_max = self._steps_in_one_call(max_steps)
+        if k_max <= 1:
+            self._commit(self._advance(dt=dt), land_on=None, started=started)
+            return 1
+        skin = self.neighbors.skin
+        result = self.integrator.advance_steps(
+            self.system, self.backend, self.terms, k_max, self.time,
+            t_stop=min(h.stop_time() for h in self.hooks) if self.hooks else math.inf,
+            t_end=t_end, eps_end=eps_end, disp2_limit=(0.5 * skin) ** 2,
+            overlap_limit=MAX_OVERLAP_RATIO, dt=dt)
+        self._commit(result, land_on=None, started=started)
+        return result.steps
+
+    def _steps_in_one_call(self, max_steps: int) -> int:
+        """How many of the coming steps may run in one backend call (1: take one step the
+        usual way). They may when the scheme offers ``advance_steps`` (fixed-step Euler),
+        :attr:`steps_per_call` allows it, the list is valid, no wall or mesh can move, and every
+        hook has a trigger known in advance (steps, time) or acts only at rebuilds; the count
+        stops at the next step-count trigger, the worker chooser's next decision and about
+        ``MAX_SECONDS_PER_CALL`` of wall time (so Ctrl-C and deadlines stay prompt)."""
+        if max_steps <= 1 or self.steps_per_call <= 1:
+            return 1
+        if not hasattr(self.integrator, "advance_steps") or self.system.meshes:
+            return 1
+        st = self.state
+        nl = self.neighbors
+        if not (st.n and nl.valid and self._list_still_valid and nl.x_ref.shape[0] == st.n):
+            return 1
+        if any(any(w.velocity) for w in self.walls):
+            return 1
+        k = min(int(max_steps), int(self.steps_per_call))
+        for h in self.hooks:
+            if h.every_steps is not None:
+                k = min(k, h.every_steps - self.step_count % h.every_steps)
+            elif h.every_time is None and not h.only_at_rebuilds:
+                return 1
+        if self.hooks and self.time >= min(h.stop_time() for h in self.hooks):
+            return 1
+        k = min(k, self.backend.steps_to_decision())
+        if self._seconds_per_step > 0:
+            k = min(k, max(1, int(MAX_SECONDS_PER_CALL / self._seconds_per_step)))
+        return k
 
     def _commit(self, result, land_on: float | None, started: float | None = None) -> None:
-        """Stages 5-7: make the step current, check it, run the post-step hooks."""
+        """Stages 5-7: make the step current, check it, run the post-step hooks. A result
+        of several steps (``result.steps``, from ``advance_steps``) has swapped the state's
+        arrays with the scheme's that many times: after an even count the state already
+        holds them."""
         st = self.state
         arr = st.arrays
-        released_kin = (arr["x"], arr["v"], arr["omega"])
-        arr["x"], arr["v"], arr["omega"] = result.kinematics
-        released_loads = None
-        if result.loads is not None:
-            released_loads = (arr["force"], arr["torque"])
-            arr["force"], arr["torque"] = result.loads
-        self.backend.commit_springs(self.system)
-        if self.system.walls_moving:            # set by sync_wall_motion
+        k = result.steps
+        if k % 2 == 1:
+            released_kin = (arr["x"], arr["v"], arr["omega"])
+            arr["x"], arr["v"], arr["omega"] = result.kinematics
+            released_loads = None
+            if result.loads is not None:
+                released_loads = (arr["force"], arr["torque"])
+                arr["force"], arr["torque"] = result.loads
+            self.backend.commit_springs(self.system)
+        if self.system.walls_moving:            # set by sync_wall_motion (single steps only)
             advance_walls(self.system, result.dt)
-        self.time = land_on if land_on is not None else self.time + result.dt
-        self.step_count += 1
+        if land_on is not None:
+            self.time = land_on
+        else:
+            self.time = self.time + result.dt if k == 1 else result.end_time
+        self.step_count += k
         self.force_evaluations += result.force_evaluations
         self.system.touch()
-        self.integrator.committed(self.system, result, released_kin, released_loads)
+        if k % 2 == 1:
+            self.integrator.committed(self.system, result, released_kin, released_loads)
         self._last_stats = result.stats.copy()
         self._last_dt = result.dt
         self._list_still_valid = bool(result.max_displacement2 <= (0.5 * self.neighbors.skin) ** 2)
@@ -432,14 +522,17 @@ class Simulation:
                 or self.backend.max_overlap(result.stats) > MAX_OVERLAP_RATIO):
             self.check_state(result.stats)
         if started is not None:
-            self.backend.record_step(time.perf_counter() - started)
+            seconds = (time.perf_counter() - started) / k
+            self._seconds_per_step = seconds
+            self.backend.record_steps(seconds, k)
         self._run_hooks("post_step")
 
     def advance_to(self, t_end: float, should_stop: Callable[[], bool] | None = None) -> bool:
         """Advance until ``time`` == ``t_end`` [s] exactly: the scheme's own steps, the last
         one (or two, for an adaptive scheme) cut to land on ``t_end``. ``should_stop()``, if
-        given, is asked after every step; True ends the call early. Returns whether
-        ``t_end`` was reached."""
+        given, is asked after every step (or run of steps taken in one call: see
+        :meth:`_full_steps`); True ends the call early. Returns whether ``t_end`` was
+        reached."""
         if not math.isfinite(t_end):
             raise ValueError(f"advance_to: t_end must be finite, got {t_end}")
         eps = 1e-12 * max(1.0, abs(t_end))
@@ -448,8 +541,10 @@ class Simulation:
             if self.fixed_dt is not None or self.state.n or self._expected_radii:
                 self.system.dt_default = self.dt
             limit = self.integrator.landing_limit(remaining, self.system)
-            self.step(dt_limit=limit,
-                      land_on=t_end if limit is not None and limit == remaining else None)
+            if limit is None:
+                self._full_steps(1 << 30, t_end=t_end, eps_end=eps)
+            else:
+                self.step(dt_limit=limit, land_on=t_end if limit == remaining else None)
             if should_stop is not None and should_stop():
                 return self.time >= t_end - eps
         return True
@@ -461,8 +556,9 @@ class Simulation:
         if (time is None) == (steps is None):
             raise ValueError("run: give exactly one of time=... [s] or steps=...")
         if steps is not None:
-            for _ in range(int(steps)):
-                self.step(dt)
+            done = 0
+            while done < int(steps):
+                done += self._full_steps(int(steps) - done, dt=dt)
             return
         if not time >= 0:
             raise ValueError(f"run: time must be >= 0 s, got {time}")

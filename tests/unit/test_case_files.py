@@ -322,14 +322,16 @@ def test_ctrl_c_writes_checkpoint_and_exits_130(tmp_path, monkeypatch):
     from grainflow import Simulation
     case = _tiny_case(tmp_path)
     out = tmp_path / "out"
-    real_step = Simulation.step
+    real_commit = Simulation._commit
+    sent = []
 
-    def step(self, *args, **kw):
-        real_step(self, *args, **kw)
-        if self.step_count == 3:
+    def commit(self, *args, **kw):          # every step, or run of steps in one call, commits
+        real_commit(self, *args, **kw)
+        if self.step_count >= 3 and not sent:
+            sent.append(self.step_count)
             os.kill(os.getpid(), signal.SIGINT)
 
-    monkeypatch.setattr(Simulation, "step", step)
+    monkeypatch.setattr(Simulation, "_commit", commit)
     result = runner.invoke(app, ["run", str(case), "--out", str(out), "--threads", "1", "-q"])
     assert result.exit_code == 130, result.output
     assert (out / "checkpoint.h5").exists()

@@ -74,7 +74,7 @@ def forces(p: Particles, arrays: MeshArrays, velocity=(0.0, 0.0, 0.0), commit=Tr
     hout = np.full_like(p.hist, 7.0)            # garbage: the launcher must overwrite it all
     hin = p.hist.copy()
     stats = np.zeros((NCHUNKS, MESH_N_STATS))
-    mesh_forces(n, NCHUNKS, p.x, p.v, p.w, p.r, p.m, np.zeros(n, np.int64), PW, MODEL, 0,
+    mesh_forces(n, NCHUNKS, p.x, p.v, p.w, p.r, p.m, np.zeros(n, np.int32), PW, MODEL, 0,
                 np.asarray(velocity, float), *arrays, p.hist, hout, DT, acc, stats)
     np.testing.assert_array_equal(p.hist, hin)  # hist_in untouched
     if commit:

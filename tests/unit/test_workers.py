@@ -79,3 +79,23 @@ def test_results_do_not_depend_on_the_worker_count():
     c.step(c.dt * (1.0 + 1e-12))
     c.run(steps=149)
     assert not np.array_equal(a.state.x, c.state.x)
+
+
+def test_a_run_of_steps_reported_at_once_decides_as_the_steps_one_by_one():
+    """Steps taken in one call report their mean time k times (``record(t, k)``, k at most
+    ``steps_to_decision()``, as the Simulation asks): the same decisions as k single records."""
+    rng = np.random.default_rng(7)
+    single, runs = WorkerChooser(2), WorkerChooser(2)
+    step_time = lambda w: 1.0 if w == 1 else 5.0          # one worker is much faster
+    used_single, used_runs = [], []
+    for _ in range(400):
+        k = min(int(rng.integers(1, 40)), runs.steps_to_decision())
+        t = step_time(runs.current) * rng.uniform(0.9, 1.1)
+        assert single.current == runs.current and single.steps_to_decision() >= k
+        for _ in range(k):
+            single.record(t)
+        runs.record(t, k)
+        used_single.append(single.current)
+        used_runs.append(runs.current)
+    assert used_single == used_runs and runs.switches == 1 and runs.current == 1
+    assert runs.probes == single.probes > 3

@@ -17,7 +17,11 @@ Other members: ``name``; ``next_dt(system)`` (the step it would take next [s]);
 ``landing_limit(remaining, system)`` (the dt_limit that lands on a time ``remaining`` [s]
 ahead, or None to take a free step); ``attach(system)`` (validate against a system when
 installed); ``state_dict()`` / ``load_state_dict(d, system)`` (checkpoints, arrays included);
-``diagnostics()`` (monitor columns).
+``diagnostics()`` (monitor columns). A fixed-step scheme may also offer
+``advance_steps(system, backend, terms, k_max, t, t_stop, t_end, eps_end, disp2_limit,
+overlap_limit, dt=None) -> StepResult``: up to ``k_max`` steps in one backend call, stopping
+where the Simulation must act (see ``CpuBackend.euler_steps``), with the results of as many
+``advance`` calls and commits.
 """
 
 from __future__ import annotations
@@ -37,7 +41,9 @@ class StepResult:
     list's reference positions; ``first_bad`` / ``first_outside``: whether a non-finite value
     or a particle outside the box was seen; ``error`` [-] the scheme's error estimate (nan for
     fixed-step schemes); ``tries`` and ``force_evaluations`` spent on it; ``spring_step`` [s]
-    the spring increment of the accepted evaluation."""
+    the spring increment of the accepted evaluation. A result of ``steps`` > 1 (from a
+    scheme's ``advance_steps``) is that many steps of ``dt`` ending at ``end_time`` [s]; its
+    statistics and scan are the last step's."""
 
     dt: float
     kinematics: object
@@ -50,6 +56,8 @@ class StepResult:
     tries: int = 1
     force_evaluations: int = 1
     extra: dict = field(default_factory=dict)
+    steps: int = 1
+    end_time: float = math.nan
 
 
 def landing_step(remaining: float, trial: float) -> float | None:

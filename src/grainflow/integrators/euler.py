@@ -53,6 +53,21 @@ class EulerIntegrator:
         return StepResult(step, kin, loads, stats, float(scan[0]), bool(scan[1] > 0),
                           bool(scan[2] > 0))
 
+    def advance_steps(self, system, backend, terms, k_max: int, t: float, t_stop: float,
+                      t_end: float, eps_end: float, disp2_limit: float, overlap_limit: float,
+                      dt: float | None = None) -> StepResult:
+        """Up to ``k_max`` steps from time ``t`` [s] in one backend call
+        (``backend.euler_steps``: it stops before ``t_stop``, the landing on ``t_end`` and
+        after a step that the Simulation must check or rebuild after). After an odd count
+        the new state is in this scheme's trial arrays, after an even one in the state's."""
+        step = float(dt) if dt is not None else self.next_dt(system)
+        kin, loads = self._buffers(backend, system.state.n)
+        k, t_new, stats, scan = backend.euler_steps(
+            system, terms, step, k_max, t, t_stop, t_end, eps_end, disp2_limit,
+            overlap_limit, kin, loads)
+        return StepResult(step, kin, loads, stats, float(scan[0]), bool(scan[1] > 0),
+                          bool(scan[2] > 0), force_evaluations=k, steps=k, end_time=t_new)
+
     def committed(self, system, result: StepResult, released_kin, released_loads) -> None:
         """The state's previous arrays become the next step's trial buffers."""
         self._kin, self._loads = released_kin, released_loads

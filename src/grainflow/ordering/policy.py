@@ -240,8 +240,10 @@ def install(sim, policy: ReorderPolicy | str, clock=time.perf_counter) -> Reorde
     r = Reorderer(sim, policy, clock)
     sim.reorderer = r
     sim.components["reorderer"] = r
+    # a fixed method acts only at rebuilds; auto also times every step
+    quiet = r.auto is None
     if policy.when == "before_rebuild":
-        sim.add_hook(r.pre_force, stage="pre_force")
+        sim.add_hook(r.pre_force, stage="pre_force", only_at_rebuilds=quiet)
     else:
-        sim.add_hook(r.post_step, stage="post_step")
+        sim.add_hook(r.post_step, stage="post_step", only_at_rebuilds=quiet)
     return r

@@ -75,13 +75,19 @@ class CpuBackend:
         if numba.get_num_threads() != self.workers:
             numba.set_num_threads(self.workers)
 
-    def record_step(self, seconds: float) -> None:
-        """Report one step's wall time [s] to the worker chooser."""
+    def record_steps(self, seconds: float, steps: int = 1) -> None:
+        """Report ``steps`` steps of ``seconds`` [s] each (one call's mean) to the worker
+        chooser."""
         if self.chooser is not None:
-            change = self.chooser.record(seconds)
+            change = self.chooser.record(seconds, steps)
             if change is not None:
                 self.workers = change
                 numba.set_num_threads(change)
+
+    def steps_to_decision(self) -> int:
+        """Steps until the worker chooser decides again (a run of steps in one call ends
+        there, so that it keeps measuring each setting on its own steps)."""
+        return self.chooser.steps_to_decision() if self.chooser is not None else 1 << 30
 
     # -- layout ------------------------------------------------------------------------------
     def neighbor_list(self, skin: float) -> NeighborList:
@@ -215,6 +221,28 @@ class CpuBackend:
                      self.bounds(system), out, self._chunk_scan, scan)
         self._merge_mesh_stats(system, stats)
         return stats, scan
+
+    def euler_steps(self, system, terms, dt, k_max, t, t_stop, t_end, eps_end, disp2_limit,
+                    overlap_limit, out: tuple, loads: tuple):
+        """Up to ``k_max`` :meth:`euler_step` s and commits in one call
+        (:func:`~grainflow.backends.cpu.launchers.euler_steps`: it stops where the caller must
+        act). Not for systems with meshes (their pass runs from Python). Returns (steps, new
+        time [s], last step's stats, last step's scan); after an odd count the new state is in
+        ``out`` / ``loads`` and the springs in the scratch (:meth:`commit_springs` makes them
+        current), after an even one in the state's arrays."""
+        if system.meshes:
+            raise ValueError("euler_steps: mesh walls need their pass from Python each step")
+        st = system.state
+        nl = system.neighbors
+        scan = self._euler_scan
+        k, t_new = L.euler_steps(
+            k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, st.n,
+            self.threads, self.pairs(system), self.kinematics(system), out,
+            self.properties(system), self.law(system), self.terms_record(system, terms),
+            nl.history, nl.history_next, st.arrays["wall_history"], self.wall_history_next,
+            self.pair_buffer, self.loads(system), loads, self.stats, self.bounds(system),
+            self._chunk_scan, scan)
+        return int(k), float(t_new), self.stats, scan
 
     def heun_predict(self, system, dt, out, pair_prev, pair_out, wall_prev, wall_out, c):
         """Euler predictor from the committed state and loads into ``out``, and the

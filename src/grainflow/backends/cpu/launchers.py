@@ -7,6 +7,8 @@ particle passes sum the buffers in chunk order (:func:`particle_loads`), add the
 force terms (:func:`grainflow.forces.registry.add_particle_terms`) and, fused in the same
 parallel region, apply an integrator's update body and the post-step scan. One force
 evaluation is therefore two parallel regions: the pair pass and one particle pass.
+:func:`euler_steps` runs a sequence of such Euler steps in one call from Python (between the
+events that need Python: rebuilds, hooks, checks, landing on a time).
 
 Statistics layout, per chunk (``stats[c]``): :data:`STAT_CONTACTS`, :data:`STAT_MAX_OVERLAP`
 (overlap / diameter), :data:`STAT_ENERGY` [J], :data:`STAT_WALL_CONTACTS`.
@@ -16,7 +18,7 @@ import numpy as np
 from numba import prange
 
 from ...forces.registry import add_particle_terms
-from ...jit import body, cpu_step_launcher
+from ...jit import body, cpu_step_launcher, cpu_step_sequence
 from ...kernels.pair_body import pair_separation, particle_pair
 from ...kernels.records import (C_BAD, C_DISP2, C_ERR, C_OUT, C_OVERLAP, C_VMAX2, C_VSUM2,
                                 CHUNKS, FORCE, IMAGES, MASS, MODEL, PARTNERS, POS, PP,
@@ -203,6 +205,49 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, pair_b
             red[1] = 1.0
         if res[c, 2] >= 0:
             red[2] = 1.0
+
+
+@cpu_step_sequence
+def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, n, nchunks,
+                pairs, kin, kin_next, props, law, terms, hist, hist_next, wall_hist,
+                wall_hist_next, pair_buffer, loads, loads_next, stats, bounds, res, red):
+    """Up to ``k_max`` symplectic Euler steps of dt [s] from time ``t`` [s] in one call: each
+    step is :func:`pair_forces` then :func:`euler_pass`, exactly as one step from Python, and
+    the new state, loads and springs become current by swapping the two sets of arrays
+    (``kin`` / ``kin_next``, ``loads`` / ``loads_next``, ``hist`` / ``hist_next``,
+    ``wall_hist`` / ``wall_hist_next``). ``bounds`` holds the list's reference positions.
+
+    A step is taken only while nothing would make Python act before it: the previous step's
+    scan found no displacement above ``disp2_limit`` [m^2] (the list stays valid), no
+    non-finite value, no particle outside the box and no overlap / diameter above
+    ``overlap_limit``; the time is below ``t_stop`` [s] (the earliest hook due) and a full
+    step still fits before ``t_end`` [s] (the landing rule of ``Simulation.advance_to``:
+    ``t < t_end - eps_end`` and ``t_end - t > dt (1 + 1e-9)``). The caller has checked the
+    first step. Returns (steps taken, new time [s]); after an odd count the current arrays
+    are the ``*_next`` ones. ``stats`` and ``red`` hold the last step's statistics and scan."""
+    k = 0
+    full = dt * (1.0 + 1e-9)
+    while k < k_max:
+        if k > 0:
+            if red[0] > disp2_limit or red[1] > 0.0 or red[2] > 0.0:
+                break
+            worst = 0.0
+            for c in range(nchunks):
+                worst = max(worst, stats[c, STAT_MAX_OVERLAP])
+            if worst > overlap_limit:
+                break
+            if t >= t_stop or not (t < t_end - eps_end and t_end - t > full):
+                break
+        pair_forces(pairs, kin, props, law, hist, hist_next, dt, pair_buffer, stats)
+        euler_pass(n, nchunks, kin, props, law, terms, wall_hist, wall_hist_next, dt,
+                   pair_buffer, loads_next, stats, bounds, kin_next, res, red)
+        kin, kin_next = kin_next, kin
+        loads, loads_next = loads_next, loads
+        hist, hist_next = hist_next, hist
+        wall_hist, wall_hist_next = wall_hist_next, wall_hist
+        t = t + dt
+        k += 1
+    return k, t
 
 
 @cpu_step_launcher

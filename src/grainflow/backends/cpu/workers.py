@@ -62,17 +62,30 @@ class WorkerChooser:
     def active(self) -> bool:
         return len(self.candidates) > 1
 
-    def record(self, seconds: float) -> int | None:
-        """Add one step's wall time [s]; returns the worker count to use from the next step
-        when it changes, else None."""
+    def steps_to_decision(self) -> int:
+        """Steps still to be recorded before the next decision (a window or probe ends)."""
+        if not self.active:
+            return 1 << 30
+        return (self.probe if self._probing else self.window) - len(self._times)
+
+    def record(self, seconds: float, steps: int = 1) -> int | None:
+        """Add ``steps`` steps of ``seconds`` [s] each (a run of steps taken in one call
+        reports its mean); returns the worker count to use from the next step when it
+        changes, else None."""
         if not self.active or not math.isfinite(seconds):
             return None
-        self._times.append(seconds)
-        if len(self._times) < (self.probe if self._probing else self.window):
-            return None
+        before = self.current
+        while steps > 0:
+            take = min(steps, self.steps_to_decision())
+            self._times.extend([seconds] * take)
+            steps -= take
+            if self.steps_to_decision() <= 0:
+                self._decide()
+        return self.current if self.current != before else None
+
+    def _decide(self) -> None:
         median = _median(self._times)
         self._times.clear()
-        before = self.current
         if self._probing:
             self._probing = False
             self.probes += 1
@@ -97,7 +110,6 @@ class WorkerChooser:
             if self._exploit_left <= 0:
                 self._probing = True
                 self.current = [c for c in self.candidates if c != self._chosen][0]
-        return self.current if self.current != before else None
 
     def state_dict(self) -> dict:
         return {"current": self.current, "probes": self.probes, "switches": self.switches}

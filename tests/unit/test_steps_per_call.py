@@ -1,0 +1,123 @@
+"""Several Euler steps in one backend call (``Simulation.steps_per_call``): the same results as
+one call per step, bitwise, with hooks, rebuilds, landing on a time and the state checks."""
+
+import numpy as np
+import pytest
+
+import grainflow as gf
+from grainflow.geometry.fill import random_fill
+from grainflow.simulation import Simulation, SimulationError
+
+FIELDS = ("x", "v", "omega", "force", "torque", "wall_history")
+
+
+def settling_box(steps_per_call: int, n: int = 400, threads: int = 2, dt_scale: float = 1.0,
+                 ordering="cell") -> Simulation:
+    """Frictional spheres with rolling resistance falling onto a floor, periodic in x and y
+    (contacts, wall contacts, periodic images, rebuilds and reorderings within 2,000 steps)."""
+    mat = gf.Material("glass", 2500.0)
+    law = gf.LinearSpringDashpot(k_n=200.0, restitution=0.6, friction=0.4, rolling_friction=0.05)
+    dom = gf.Domain((0, 0, 0), (0.01, 0.01, 0.02), (True, True, False))
+    walls = [gf.PlaneWall((0, 0, 0), (0, 0, 1)), gf.PlaneWall((0, 0, 0.02), (0, 0, -1))]
+    sim = gf.Simulation(dom, [mat], gf.ContactModel(law), gravity=(0, 0, -9.81), walls=walls,
+                        threads=threads, ordering=ordering)
+    r = np.full(n, 0.4e-3)
+    sim.add_particles(random_fill((0, 0, 0), (0.01, 0.01, 0.005), r,
+                                  periodic=(True, True, False), seed=4), r,
+                      velocities=np.random.default_rng(5).normal(0, 0.3, (n, 3)))
+    if dt_scale != 1.0:
+        sim.fixed_dt = sim.dt * dt_scale
+    sim.steps_per_call = steps_per_call
+    return sim
+
+
+def scripted_run(sim: Simulation) -> dict:
+    """Steps, then a time to land on, with a time hook, a step hook and a count of commits."""
+    seen = {"time_hook": [], "step_hook": [], "commits": 0}
+    sim.add_hook(lambda s: seen["time_hook"].append((s.step_count, s.time)), every_time=3.1e-4)
+    sim.add_hook(lambda s: seen["step_hook"].append(s.step_count), "pre_force", every_steps=77)
+    real_commit = sim._commit
+
+    def commit(*args, **kw):
+        seen["commits"] += 1
+        real_commit(*args, **kw)
+    sim._commit = commit
+    sim.run(steps=1500)
+    sim.run(time=2.345e-3)
+    return seen
+
+
+def assert_same_run(a: Simulation, b: Simulation) -> None:
+    for name in FIELDS:
+        np.testing.assert_array_equal(a.state.arrays[name], b.state.arrays[name], err_msg=name)
+    np.testing.assert_array_equal(a.neighbors.history, b.neighbors.history)
+    np.testing.assert_array_equal(a.state.id, b.state.id)
+    assert (a.time, a.step_count, a.force_evaluations) == (b.time, b.step_count,
+                                                           b.force_evaluations)
+    assert a.neighbors.rebuilds == b.neighbors.rebuilds
+
+
+def test_steps_in_one_call_equal_one_call_per_step_bitwise():
+    one = settling_box(1)
+    many = settling_box(1024)
+    seen_one = scripted_run(one)
+    seen_many = scripted_run(many)
+    assert_same_run(one, many)
+    assert one.diagnostics()["contacts"] >= 5 and one.diagnostics()["wall_contacts"] >= 1
+    assert one.neighbors.rebuilds > 20 and one.reorderer.reorders == many.reorderer.reorders > 1
+    assert seen_one["time_hook"] == seen_many["time_hook"] and len(seen_one["time_hook"]) > 5
+    assert seen_one["step_hook"] == seen_many["step_hook"] and len(seen_one["step_hook"]) > 10
+    assert seen_one["commits"] == one.step_count
+    assert seen_many["commits"] < one.step_count / 4        # the steps did run in runs
+
+
+def test_twin_a_one_ulp_longer_step_is_seen():
+    """The comparison sees a change of one unit in the last place of dt."""
+    a = settling_box(1024)
+    b = settling_box(1024, dt_scale=1.0 + 2.3e-16)
+    assert b.dt != a.dt
+    scripted_run(a)
+    scripted_run(b)
+    with pytest.raises(AssertionError):
+        assert_same_run(a, b)
+
+
+def test_an_every_step_hook_keeps_one_call_per_step():
+    sim = settling_box(1024, ordering=None)
+    counted = []
+    sim.add_hook(lambda s: counted.append(s.step_count))
+    calls = []
+    real_commit = sim._commit
+    sim._commit = lambda *a, **k: (calls.append(1), real_commit(*a, **k))
+    sim.run(steps=200)
+    assert len(calls) == 200 and counted == list(range(1, 201))
+
+
+def test_auto_ordering_times_every_step_but_a_fixed_method_only_acts_at_rebuilds():
+    fixed = settling_box(1024, ordering="morton")
+    auto = settling_box(1024, ordering="auto")
+    assert [h.only_at_rebuilds for h in fixed.hooks] == [True]
+    assert [h.only_at_rebuilds for h in auto.hooks] == [False]
+
+
+def test_a_particle_leaving_the_box_stops_both_at_the_same_step():
+    """No floor: a sphere falls out of the non-periodic z extent; the error names the same
+    particle, time and step either way, the step of the analytic crossing."""
+    def fall(steps_per_call):
+        mat = gf.Material("glass", 2500.0)
+        dom = gf.Domain((0, 0, 0), (0.01, 0.01, 0.01), (True, True, False))
+        sim = gf.Simulation(dom, [mat], gf.ContactModel(gf.LinearSpringDashpot(k_n=200.0, restitution=0.5)),
+                            gravity=(0, 0, -9.81), threads=2)
+        sim.add_particles([[0.005, 0.005, 0.0005], [0.002, 0.002, 0.004]], 0.4e-3,
+                          velocities=[[0.0, 0.0, -0.3], [0.0, 0.0, 0.0]])
+        sim.steps_per_call = steps_per_call
+        with pytest.raises(SimulationError) as err:
+            sim.run(steps=5000)
+        return sim, str(err.value)
+    one, message_one = fall(1)
+    many, message_many = fall(1024)
+    assert message_one == message_many and "particle id 0 left the domain" in message_one
+    assert one.step_count == many.step_count
+    # z = 0.5 mm - 0.3 m/s t - g t^2 / 2 reaches 0 at t = 1.624 ms
+    t_cross = (-0.3 + np.sqrt(0.09 + 2 * 9.81 * 0.0005)) / 9.81
+    assert abs(one.step_count - t_cross / one.dt) <= 1.0
