@@ -6,9 +6,11 @@ difference is the Python side of the step (hooks, records, commit, checks) and t
     python benchmarks/step_profile.py --case builtin --threads 1 2
     python benchmarks/step_profile.py --case bed --n 10000 --threads 1 2
     python benchmarks/step_profile.py --case gas --n 10000 --threads 1 2
+    python benchmarks/step_profile.py --case silo --threads 1 2
 
 Workloads as in ``benchmarks/workloads.py`` (the bed is read from, or settled into, the cache
-of ``benchmarks/throughput.py``). The worker count is fixed (no chooser): a kernel profile.
+of ``benchmarks/throughput.py``; the silo is the quick hopper's, filled with its unsettled
+lattice: ``workloads.silo_simulation``). The worker count is fixed (no chooser): a kernel profile.
 Timings on a shared VM vary by up to 1.5x from run to run, so the kernels are timed in
 ``--rounds`` interleaved rounds of ``--repeats`` launches and the best round is kept. Run it
 on an otherwise idle machine; it prints one line per thread count.
@@ -30,6 +32,8 @@ from grainflow.backends.cpu import launchers as L  # noqa: E402
 def build(case: str, n: int, threads: int, cache_dir: Path):
     if case == "builtin":
         return wl.builtin_simulation(threads)
+    if case == "silo":
+        return wl.silo_simulation(threads)
     if case == "gas":
         return wl.gas_simulation(wl.gas_state(n, 0.3), 0.3, threads)
     p = wl.BedParams(n=n)
@@ -82,7 +86,7 @@ def profile(case: str, n: int, threads: int, repeats: int, rounds: int, steps: i
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--case", choices=("builtin", "bed", "gas"), default="builtin")
+    ap.add_argument("--case", choices=("builtin", "bed", "gas", "silo"), default="builtin")
     ap.add_argument("--n", type=int, default=10000, help="particles (bed, gas)")
     ap.add_argument("--threads", type=int, nargs="+", default=[2, 1])
     ap.add_argument("--repeats", type=int, default=None,

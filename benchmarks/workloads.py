@@ -227,6 +227,24 @@ def builtin_steps(sim) -> int:
     return int(math.ceil(load_builtin_case().time.end_time / sim.dt - 1e-9))
 
 
+# -- silo (profiles only) ---------------------------------------------------------------------
+def silo_simulation(threads: int | None):
+    """The quick hopper validation's silo (grainflow.cases.hopper: cylinder of 24 d, bottom
+    disk with an orifice of 6 d, two surfaces of revolution) filled with its unsettled lattice
+    of spheres up to 16 d (about 5,400); for kernel profiles of walls of revolution, not part
+    of the LAMMPS comparison."""
+    from grainflow.cases import hopper
+    from grainflow.geometry.regions import CylinderRegion, lattice_in_region
+    d = hopper.DIAMETER
+    sim = hopper._simulation(24.0, 25.0, 6.0, threads, hopper.contact_model())
+    region = CylinderRegion((0, 0, 0), (0, 0, 1), 12.0 * d, 25.0 * d)
+    x = lattice_in_region(region, 0.525 * d, spacing=2.0 * 0.525 * d * 1.02)
+    x = x[x[:, 2] <= 16.0 * d]
+    radii = np.random.default_rng(1).uniform(0.475, 0.525, x.shape[0]) * d
+    sim.add_particles(x, radii)
+    return sim
+
+
 # -- LAMMPS ---------------------------------------------------------------------------------
 def _law(params) -> dict:
     from grainflow.materials import LinearSpringDashpot

@@ -15,7 +15,8 @@ from numba import njit
 
 from grainflow import ContactModel, Domain, LinearSpringDashpot, Material, PlaneWall, Simulation
 from grainflow.geometry.walls import RevolvedWall, mark_joined_rims
-from grainflow.kernels.pair_body import any_wall_contact, plane_wall_contact
+from grainflow.kernels.pair_body import (any_wall_contact, plane_wall_contact,
+                                       revolved_out_of_reach)
 
 RADIUS = 1.0e-3          # [m]
 DENSITY = 2500.0         # [kg/m^3]
@@ -244,3 +245,61 @@ def test_gate_closes_orifice_then_opens_at_motion_start():
     assert gate.point[2] < -0.004
     centre = sim.state.index_of_id[1]                 # memory may have been reordered
     assert sim.state.x[centre, 2] < -RADIUS           # the centre one fell through the hole
+
+
+@njit
+def _skips(x, r, wall):
+    out = np.empty(x.shape[0], np.bool_)
+    for k in range(x.shape[0]):
+        out[k] = revolved_out_of_reach(x[k, 0], x[k, 1], x[k, 2], r, wall)
+    return out
+
+
+def _skip_walls():
+    return [RevolvedWall.cylinder((1e-3, 0, 0), (0, 0.6, 0.8), 4e-3, 0.01, rim_edges=(True, True)),
+            RevolvedWall.cone((0, 0, 0), (0, 1, 1), 1.5e-3, 6e-3, 0.01),
+            RevolvedWall.disk((0, 0, 0.01), (0, 0, 1), 6e-3, 2e-3)]
+
+
+def _around(wall, r, rng, n=4000):
+    """Sphere centres around the wall: uniform in a box, and a quarter at a distance just
+    under r from a random point of the surface (the skip test's edge cases)."""
+    x = rng.uniform(-9e-3, 1.4e-2, size=(n, 3))
+    m = n // 4
+    u = np.asarray(wall.axis, float) / np.linalg.norm(wall.axis)
+    e1, e2 = _frame(u)
+    s = rng.uniform(0.0, 1.0, m)
+    az = rng.uniform(0.0, 2 * math.pi, m)
+    er = np.cos(az)[:, None] * e1 + np.sin(az)[:, None] * e2
+    foot = (np.asarray(wall.point, float) + (wall.t0 + s * (wall.t1 - wall.t0))[:, None] * u
+            + (wall.r0 + s * (wall.r1 - wall.r0))[:, None] * er)
+    d = rng.normal(size=(m, 3))
+    x[:m] = foot + r * (1 - 1e-9) * d / np.linalg.norm(d, axis=1)[:, None]
+    return x
+
+
+def _touching(wall, x):
+    row = wall.row(0)
+    return np.array([_contact(row, x[k], (0, 0, 0), (0, 0, 0), (0, 0, 0))[0] > 0.0
+                     for k in range(x.shape[0])])
+
+
+def test_revolved_skip_never_skips_a_touching_sphere_and_skips_most_others():
+    """The particle pass skips a surface of revolution out of reach
+    (:func:`revolved_out_of_reach`); a skipped sphere must be one the contact body finds no
+    overlap with, or the skip would change the physics."""
+    rng = np.random.default_rng(11)
+    for wall in _skip_walls():
+        x = _around(wall, RADIUS, rng)
+        touching = _touching(wall, x)
+        skipped = _skips(x, RADIUS, wall.row(0))
+        assert touching.sum() > 500
+        assert not np.any(touching & skipped)
+        assert skipped[~touching].mean() > 0.5
+
+
+def test_twin_a_skip_box_without_the_radius_skips_touching_spheres():
+    """The same check catches a box that forgets the radius (reach ~0 instead of r)."""
+    wall = _skip_walls()[0]
+    x = _around(wall, RADIUS, np.random.default_rng(11))
+    assert np.any(_touching(wall, x) & _skips(x, 1e-12, wall.row(0)))

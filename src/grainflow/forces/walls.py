@@ -13,7 +13,7 @@ import numpy as np
 from ..geometry.walls import (COL_DIRECTION, COL_KIND, COL_MATERIAL, COL_POINT, COL_RIM_FLAGS,
                               COL_VELOCITY, KIND_REVOLVED, RevolvedWall, mark_joined_rims)
 from ..jit import body
-from ..kernels.pair_body import any_wall_contact, plane_gap
+from ..kernels.pair_body import any_wall_contact, plane_gap, revolved_out_of_reach
 from ..state import FieldSpec
 from ..kernels.records import MASS, MODEL, POS, PW, RADIUS, SPIN, TYPE, VEL
 
@@ -25,7 +25,9 @@ WALL_HISTORY_FIELD = FieldSpec("wall_history", np.float64, ("n_walls", 3), 0.0, 
 def analytic_wall_forces(i, kin, props, law, rows, hist_in, hist_out, dt):
     """Sum over the walls of particle i's contact loads; springs advanced into ``hist_out``.
     A plane farther than the radius is skipped after its gap (:func:`plane_gap`, the same
-    arithmetic as the contact body's, so the result is unchanged bitwise).
+    arithmetic as the contact body's), a surface of revolution when the particle is outside
+    its segment's box grown by the radius (:func:`revolved_out_of_reach`); a skipped wall
+    is one the contact body finds no overlap with, so the result is unchanged bitwise.
 
     Returns (fx, fy, fz [N], tx, ty, tz [N m], contacts, max overlap / diameter, spring
     energy [J])."""
@@ -44,10 +46,14 @@ def analytic_wall_forces(i, kin, props, law, rows, hist_in, hist_out, dt):
     p = COL_POINT
     d = COL_DIRECTION
     for w in range(rows.shape[0]):
-        if (int(rows[w, COL_KIND]) != KIND_REVOLVED
-                and plane_gap(x[i, 0], x[i, 1], x[i, 2], rows[w, p], rows[w, p + 1],
-                              rows[w, p + 2], rows[w, d], rows[w, d + 1], rows[w, d + 2]) >= r):
-            # a plane out of reach (most particles, most walls): the spring resets, and the
+        if int(rows[w, COL_KIND]) != KIND_REVOLVED:
+            out_of_reach = plane_gap(x[i, 0], x[i, 1], x[i, 2], rows[w, p], rows[w, p + 1],
+                                     rows[w, p + 2], rows[w, d], rows[w, d + 1],
+                                     rows[w, d + 2]) >= r
+        else:
+            out_of_reach = revolved_out_of_reach(x[i, 0], x[i, 1], x[i, 2], r, rows[w])
+        if out_of_reach:
+            # a wall out of reach (most particles, most walls): the spring resets, and the
             # full contact body is skipped (the walls cost 1.5-2x less on the 1e4 bed)
             hist_out[i, w, 0] = 0.0
             hist_out[i, w, 1] = 0.0

@@ -170,6 +170,42 @@ def plane_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx, hy
     return (delta, fx, fy, fz, tx, ty, tz, hx, hy, hz, energy)
 
 
+REACH_MARGIN = 1.0e-6
+"""Relative margin on the radius in the walls' skip tests: a wall is skipped only when it is
+out of reach by more than round-off can account for (the contact body decides the rest)."""
+
+
+@body
+def revolved_out_of_reach(xi, yi, zi, r, wall):
+    """True when the sphere of radius r [m] at (xi, yi, zi) cannot touch the surface of
+    revolution ``wall``: its centre lies outside the box [min t - r, max t + r] x [min rho -
+    r, max rho + r] around the meridional segment (t0, r0) -> (t1, r1), t along the axis and
+    rho from it (r grown by ``REACH_MARGIN``). Every point of the segment, rims included, lies
+    in that box, so a skipped wall is one :func:`revolved_wall_contact` finds no overlap with.
+    """
+    reach = r * (1.0 + REACH_MARGIN)
+    dx = xi - wall[COL_POINT]
+    dy = yi - wall[COL_POINT + 1]
+    dz = zi - wall[COL_POINT + 2]
+    ux = wall[COL_DIRECTION]
+    uy = wall[COL_DIRECTION + 1]
+    uz = wall[COL_DIRECTION + 2]
+    t = dx * ux + dy * uy + dz * uz
+    t0 = wall[COL_T0]
+    t1 = wall[COL_T1]
+    if t < min(t0, t1) - reach or t > max(t0, t1) + reach:
+        return True
+    ex = dx - t * ux
+    ey = dy - t * uy
+    ez = dz - t * uz
+    rho2 = ex * ex + ey * ey + ez * ez
+    far = max(wall[COL_R0], wall[COL_R1]) + reach
+    if rho2 > far * far:
+        return True
+    near = min(wall[COL_R0], wall[COL_R1]) - reach
+    return near > 0.0 and rho2 < near * near
+
+
 @body
 def revolved_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx, hy, hz, dt):
     """Contact of particle i with a surface of revolution (cylinder, cone, disk; see
