@@ -137,8 +137,8 @@ def worker(spec: dict) -> dict:
     t0 = time.perf_counter()
     sim = _build(spec)
     x_digest = wl.digest(sim.state.x)
-    reorderer = wl.apply_variant(sim, spec["variant"], spec["best_ordering"],
-                                 spec["best_every"])
+    wl.apply_variant(sim, spec["variant"], spec["best_ordering"], spec["best_every"])
+    reorderer = getattr(sim, "reorderer", None)        # the default's own reordering included
     if spec["warmup"]:
         sim.run(steps=spec["warmup"])
     setup = time.perf_counter() - t0
@@ -154,7 +154,7 @@ def worker(spec: dict) -> dict:
     return {
         "code": "grainflow", "variant": spec["variant"],
         "label": wl.variant_label(spec["variant"], spec["best_ordering"]),
-        "ordering": wl.variant_method(spec["variant"], spec["best_ordering"]) or "none",
+        "ordering": reorderer.policy.method if reorderer is not None else "none",
         "n": n, "threads": sim.threads, "steps": spec["steps"], "warmup": spec["warmup"],
         "seconds": seconds, "particle_steps_per_s": n * spec["steps"] / seconds,
         "setup_seconds": setup, "dt": sim.dt, "skin": sim.skin,
