@@ -52,7 +52,7 @@ def profile(case: str, n: int, threads: int, repeats: int, rounds: int, steps: i
     st, nl = s.state, s.neighbors
     kin, props, law, pairs = b.kinematics(s), b.properties(s), b.law(s), b.pairs(s)
     rec, bounds = b.terms_record(s, sim.terms), b.bounds(s)
-    no_walls = (rec[0], rec[1][:0].copy())
+    no_walls = (rec[0], rec[1][:0].copy(), rec[2])      # gravity, no wall rows, masks
     out, loads = b.new_kinematics(st.n), b.new_loads(st.n)
     walls_in, walls_out = st.arrays["wall_history"], b.wall_history_next
 

@@ -39,6 +39,9 @@ class System:
         self.meshes = meshes
         self.mesh_moving = [False] * len(meshes)
         self.walls_moving = False
+        self.wall_reach = np.full(0, -1, dtype=np.int64)
+        """Per particle, the bit mask of the walls it may touch until the next rebuild
+        (``forces.walls.walls_within_reach``; -1: all), kept current by the backend."""
         self.state = state
         self.neighbors = neighbors
         self.version = 0

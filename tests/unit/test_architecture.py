@@ -47,7 +47,10 @@ def test_recipe_edit_sites_exist_and_are_documented(recipe):
 def test_every_registered_term_fills_its_slot():
     from grainflow.forces import registry
     assert list(registry.TERM_SLOTS) == list(registry._EMPTY)
-    assert [registry.GRAVITY, registry.WALL_ROWS] == list(range(len(registry.TERM_SLOTS)))
+    assert list(registry.SLOTS_OF) == list(registry.TERM_SLOTS)
+    slots = [k for name in registry.TERM_SLOTS for k in registry.SLOTS_OF[name]]
+    assert slots == list(range(len(slots)))
+    assert [registry.GRAVITY, registry.WALL_ROWS, registry.WALL_REACH] == slots
 
 
 LOWER = {"physics", "kernels", "forces"}

@@ -26,5 +26,5 @@ class GravityTerm:
     def __init__(self, gravity):
         self.gravity = np.ascontiguousarray(gravity, dtype=np.float64).reshape(3)
 
-    def record(self, system) -> np.ndarray:
-        return self.gravity
+    def record(self, system) -> tuple:
+        return (self.gravity,)

@@ -19,26 +19,37 @@ from ..jit import body
 from .gravity import GravityTerm, gravity_force
 from .walls import AnalyticWallsTerm, analytic_wall_forces
 
-GRAVITY, WALL_ROWS = 0, 1
-"""Slots of the particle-terms record (a tuple): gravity [m/s^2] (3,), wall rows
-(n_walls, WALL_ROW)."""
+GRAVITY, WALL_ROWS, WALL_REACH = 0, 1, 2
+"""Slots of the particle-terms record (a flat tuple of arrays): gravity [m/s^2] (3,), wall
+rows (n_walls, WALL_ROW), per-particle wall reach masks (n,) int64 (forces.walls)."""
 
 TERM_SLOTS = {"gravity": GravityTerm, "walls": AnalyticWallsTerm}
-"""Term name -> the term class that fills its slot, in slot order."""
+"""Term name -> the term class that fills its slots, in slot order."""
 
-_EMPTY = {"gravity": lambda: np.zeros(3), "walls": lambda: np.zeros((0, WALL_ROW))}
+SLOTS_OF = {"gravity": (GRAVITY,), "walls": (WALL_ROWS, WALL_REACH)}
+"""Term name -> its slots in the record (the arrays its ``record(system)`` returns, in order)."""
+
+_EMPTY = {"gravity": lambda: (np.zeros(3),),
+          "walls": lambda: (np.zeros((0, WALL_ROW)), np.zeros(0, np.int64))}
 
 
 def particle_record(terms, system) -> tuple:
-    """The record (tuple, slots :data:`GRAVITY`, :data:`WALL_ROWS`) of the particle-stage ``terms`` (absent terms contribute
-    nothing: zero gravity, no wall rows)."""
+    """The record (flat tuple, slots :data:`GRAVITY`, :data:`WALL_ROWS`, :data:`WALL_REACH`)
+    of the particle-stage ``terms``: each term's arrays in its slots (absent terms contribute
+    nothing: zero gravity, no wall rows). Flat, because Numba's parallel loops take a tuple of
+    arrays but not a tuple of tuples."""
     by_name = {t.name: t for t in terms if t.stage == "particle"}
     unknown = set(by_name) - set(TERM_SLOTS)
     if unknown:
         raise ValueError(f"force terms {sorted(unknown)} are not registered in "
                          f"grainflow.forces.registry (known: {sorted(TERM_SLOTS)})")
-    values = [by_name[name].record(system) if name in by_name else _EMPTY[name]()
-              for name in TERM_SLOTS]
+    values = []
+    for name in TERM_SLOTS:
+        arrays = by_name[name].record(system) if name in by_name else _EMPTY[name]()
+        if len(arrays) != len(SLOTS_OF[name]):
+            raise ValueError(f"force term {name!r}: record has {len(arrays)} arrays, its "
+                             f"slots {SLOTS_OF[name]} take {len(SLOTS_OF[name])}")
+        values.extend(arrays)
     return tuple(values)
 
 
@@ -49,7 +60,8 @@ def add_particle_terms(i, kin, props, law, terms, wall_in, wall_out, dt, fx, fy,
     [N m]) (the summed pair buffers): walls, then gravity. Returns the totals and the wall
     statistics (contacts, max overlap / diameter, spring energy [J])."""
     (wfx, wfy, wfz, wtx, wty, wtz, contacts, ratio,
-     energy) = analytic_wall_forces(i, kin, props, law, terms[WALL_ROWS], wall_in, wall_out, dt)
+     energy) = analytic_wall_forces(i, kin, props, law, terms[WALL_ROWS], terms[WALL_REACH],
+                                    wall_in, wall_out, dt)
     fx += wfx
     fy += wfy
     fz += wfz

@@ -3,28 +3,39 @@
 Each particle loops over the wall rows (:data:`grainflow.geometry.walls.WALL_ROW`) and the
 contact body of the row's kind (:func:`grainflow.kernels.pair_body.any_wall_contact`) gives the
 force, torque and new tangential spring against that wall. The springs are the per-particle
-field ``wall_history`` (one slot of 3 [m] per wall), registered by this term.
+field ``wall_history`` (one slot of 3 [m] per wall), registered by this term. A particle looks
+only at the walls in its reach mask (:func:`walls_within_reach`, computed by the backend when
+the neighbour list is built, ``system.wall_reach``): in a walled bed most particles are far
+from every wall between two rebuilds.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import prange
 
 from ..geometry.walls import (COL_DIRECTION, COL_KIND, COL_MATERIAL, COL_POINT, COL_RIM_FLAGS,
                               COL_VELOCITY, KIND_REVOLVED, RevolvedWall, mark_joined_rims)
-from ..jit import body
-from ..kernels.pair_body import any_wall_contact, plane_gap, revolved_out_of_reach
+from ..jit import body, cpu_launcher
+from ..kernels.pair_body import REACH_MARGIN, any_wall_contact, plane_gap, revolved_out_of_reach
 from ..state import FieldSpec
 from ..kernels.records import MASS, MODEL, POS, PW, RADIUS, SPIN, TYPE, VEL
+
+MASKED_WALLS = 63
+"""Walls a reach mask can name (bits 0..62); walls beyond are evaluated for every particle."""
 
 WALL_HISTORY_FIELD = FieldSpec("wall_history", np.float64, ("n_walls", 3), 0.0, unit="m",
                                doc="tangential spring displacement against each wall")
 
 
 @body
-def analytic_wall_forces(i, kin, props, law, rows, hist_in, hist_out, dt):
+def analytic_wall_forces(i, kin, props, law, rows, reach, hist_in, hist_out, dt):
     """Sum over the walls of particle i's contact loads; springs advanced into ``hist_out``.
-    A plane farther than the radius is skipped after its gap (:func:`plane_gap`, the same
+
+    ``rows``: the walls (n_walls, WALL_ROW); only those set in particle i's reach mask
+    ``reach[i]`` (:func:`walls_within_reach`) are looked at; the others cannot be touched before the next
+    rebuild and their springs are zero in both spring buffers, which they stay. Of those, a
+    plane farther than the radius is skipped after its gap (:func:`plane_gap`, the same
     arithmetic as the contact body's), a surface of revolution when the particle is outside
     its segment's box grown by the radius (:func:`revolved_out_of_reach`); a skipped wall
     is one the contact body finds no overlap with, so the result is unchanged bitwise.
@@ -37,15 +48,22 @@ def analytic_wall_forces(i, kin, props, law, rows, hist_in, hist_out, dt):
     tx = 0.0
     ty = 0.0
     tz = 0.0
-    ti = props[TYPE][i]
     contacts = 0
     max_ratio = 0.0
     energy = 0.0
+    if rows.shape[0] == 0:
+        return fx, fy, fz, tx, ty, tz, contacts, max_ratio, energy
+    mask = reach[i]
+    if mask == 0:
+        return fx, fy, fz, tx, ty, tz, contacts, max_ratio, energy
+    ti = props[TYPE][i]
     x = kin[POS]
     r = props[RADIUS][i]
     p = COL_POINT
     d = COL_DIRECTION
     for w in range(rows.shape[0]):
+        if w < MASKED_WALLS and (mask >> w) & 1 == 0:
+            continue
         if int(rows[w, COL_KIND]) != KIND_REVOLVED:
             out_of_reach = plane_gap(x[i, 0], x[i, 1], x[i, 2], rows[w, p], rows[w, p + 1],
                                      rows[w, p + 2], rows[w, d], rows[w, d + 1],
@@ -53,8 +71,8 @@ def analytic_wall_forces(i, kin, props, law, rows, hist_in, hist_out, dt):
         else:
             out_of_reach = revolved_out_of_reach(x[i, 0], x[i, 1], x[i, 2], r, rows[w])
         if out_of_reach:
-            # a wall out of reach (most particles, most walls): the spring resets, and the
-            # full contact body is skipped (the walls cost 1.5-2x less on the 1e4 bed)
+            # a wall out of reach now: the spring resets, and the full contact body is
+            # skipped (the walls cost 1.5-2x less on the 1e4 bed)
             hist_out[i, w, 0] = 0.0
             hist_out[i, w, 1] = 0.0
             hist_out[i, w, 2] = 0.0
@@ -82,6 +100,44 @@ def analytic_wall_forces(i, kin, props, law, rows, hist_in, hist_out, dt):
     return fx, fy, fz, tx, ty, tz, contacts, max_ratio, energy
 
 
+@cpu_launcher
+def walls_within_reach(n, x_ref, radius, rows, travel, hist_a, hist_b, all_walls, out):
+    """Per particle, the bit mask of the walls it may touch before the next neighbour
+    rebuild, into ``out`` (n,) int64: bit w is set when wall w's spring is non-zero in either
+    buffer ``hist_a``, ``hist_b`` (n, n_walls, 3), or when the wall is within r + ``travel``
+    [m] of the particle's position at the build ``x_ref`` (travel = skin / 2, the most a
+    particle moves before the rebuild; r and travel grown by ``REACH_MARGIN``): plane gap
+    (:func:`plane_gap`) below that, or inside the box of :func:`revolved_out_of_reach` grown
+    by it. A gap and t, rho change by at most the displacement, so an unset wall has a gap
+    above r at every force evaluation until the rebuild. ``all_walls`` (moving walls, or
+    more than ``MASKED_WALLS``): every bit set (-1)."""
+    nw = rows.shape[0]
+    p = COL_POINT
+    d = COL_DIRECTION
+    for i in prange(n):
+        if all_walls or nw > MASKED_WALLS:
+            out[i] = -1
+            continue
+        reach = (radius[i] + travel) * (1.0 + REACH_MARGIN)
+        mask = 0
+        for w in range(nw):
+            near = False
+            for a in range(3):
+                if hist_a[i, w, a] != 0.0 or hist_b[i, w, a] != 0.0:
+                    near = True
+            if not near:
+                if int(rows[w, COL_KIND]) != KIND_REVOLVED:
+                    near = plane_gap(x_ref[i, 0], x_ref[i, 1], x_ref[i, 2], rows[w, p],
+                                     rows[w, p + 1], rows[w, p + 2], rows[w, d],
+                                     rows[w, d + 1], rows[w, d + 2]) < reach
+                else:
+                    near = not revolved_out_of_reach(x_ref[i, 0], x_ref[i, 1], x_ref[i, 2],
+                                                     reach, rows[w])
+            if near:
+                mask |= np.int64(1) << np.int64(w)
+        out[i] = mask
+
+
 class AnalyticWallsTerm:
     """Contacts with the system's analytic walls (``system.wall_rows``). Registers
     ``wall_history``; particle stage (inside the fused particle pass)."""
@@ -90,8 +146,10 @@ class AnalyticWallsTerm:
     stage = "particle"
     fields = (WALL_HISTORY_FIELD,)
 
-    def record(self, system) -> np.ndarray:
-        return system.wall_rows
+    def record(self, system) -> tuple:
+        """(wall rows, per-particle reach masks: ``system.wall_reach``, kept current by the
+        backend)."""
+        return (system.wall_rows, system.wall_reach)
 
 
 def sync_wall_motion(system, time: float) -> None:

@@ -379,6 +379,9 @@ class NeighborList:
         self.ids_at_build = np.zeros(0, dtype=np.int64)
         self.chunk_bounds = np.zeros(2, dtype=np.int64)
         self.valid = False
+        self.layout_version = 0
+        """Bumped whenever the list's rows, reference positions or validity change (build,
+        removal, permutation, invalidation, load): data derived from a build is keyed on it."""
 
     @property
     def n_pairs(self) -> int:
@@ -387,6 +390,7 @@ class NeighborList:
     def invalidate(self) -> None:
         """Force a rebuild at the next check (after a permutation, insertion or removal)."""
         self.valid = False
+        self.layout_version += 1
 
     def needs_rebuild(self, x: np.ndarray, nchunks: int) -> bool:
         """True when the list is invalid or a particle moved more than skin/2 since the build."""
@@ -404,6 +408,7 @@ class NeighborList:
         self.start, self.count = start, count
         self.partners, self.images, self.history = partners, images, history
         self.history_next = _spring_slots(old, history.shape[0])
+        self.layout_version += 1
 
     def build(self, x: np.ndarray, radius: np.ndarray, ids: np.ndarray, box_lo: np.ndarray,
               box_len: np.ndarray, periodic: np.ndarray, nchunks: int,
@@ -610,6 +615,7 @@ class NeighborList:
         self.rebuilds = int(d["rebuilds"])
         self.overflows = int(d["overflows"])
         self.valid = bool(d["valid"])
+        self.layout_version += 1
 
     def nbytes(self) -> int:
         """Bytes held between steps: packed arrays and spring buffers (their full

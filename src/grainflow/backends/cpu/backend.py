@@ -15,6 +15,7 @@ import numpy as np
 
 from ... import runtime
 from ...forces.registry import particle_record
+from ...forces.walls import walls_within_reach
 from ...kernels.mesh_body import MESH_SLOTS
 from ...neighbors.verlet import NeighborList, balanced_bounds
 from ...kernels.records import POS, SPIN, VEL
@@ -60,6 +61,7 @@ class CpuBackend:
         self.mesh_history_next = np.zeros((0, 0, 4))
         self._terms_key = None
         self._terms_record = None
+        self._reach_key = None
         self._mesh_stats = np.zeros((self.threads, MESH_N_STATS))
         self._mesh_part = np.zeros((self.threads, MESH_N_STATS))
         self._chunk_scan = np.zeros((self.threads, 6))
@@ -102,6 +104,8 @@ class CpuBackend:
         nw = len(system.walls)
         self.pair_buffer = np.zeros((self.threads, n, 6))
         self.wall_history_next = np.zeros((n, nw, 3))
+        system.wall_reach = np.full(n, -1, dtype=np.int64)
+        self._reach_key = None
         self.mesh_history_next = np.full((n, MESH_SLOTS * len(system.meshes), 4), -1.0)
 
     def new_kinematics(self, n: int) -> tuple:
@@ -144,12 +148,36 @@ class CpuBackend:
         return (d.lo_array, d.hi_array, d.periodic_array, system.neighbors.x_ref)
 
     def terms_record(self, system, terms) -> tuple:
-        """The particle-stage terms' record (cached: its arrays are updated in place)."""
-        key = (id(terms), len(terms), id(system.wall_rows), id(system.gravity))
+        """The particle-stage terms' record (cached: its arrays are updated in place), with
+        the walls' reach masks brought up to date (:meth:`update_wall_reach`)."""
+        self.update_wall_reach(system)
+        key = (id(terms), len(terms), id(system.wall_rows), id(system.gravity),
+               id(system.wall_reach))
         if key != self._terms_key:
             self._terms_record = particle_record(terms, system)
             self._terms_key = key
         return self._terms_record
+
+    def update_wall_reach(self, system) -> None:
+        """Recompute ``system.wall_reach`` (:func:`~grainflow.forces.walls.walls_within_reach`)
+        when the neighbour list's layout, the particle count, the walls' rows or their motion
+        changed since it was computed: from the positions at the build, the skin and both
+        wall-spring buffers (every wall while a wall moves or the list is invalid)."""
+        st = system.state
+        nl = system.neighbors
+        rows = system.wall_rows
+        if rows.shape[0] == 0:
+            return
+        key = (nl.layout_version, st.n, bool(system.walls_moving), rows.tobytes())
+        if key == self._reach_key and system.wall_reach.shape[0] == st.n:
+            return
+        if system.wall_reach.shape[0] != st.n:
+            system.wall_reach = np.full(st.n, -1, dtype=np.int64)
+        exact = nl.valid and nl.x_ref.shape[0] == st.n
+        walls_within_reach(st.n, nl.x_ref if exact else st.x, st.radius, rows, 0.5 * nl.skin,
+                           st.arrays["wall_history"], self.wall_history_next,
+                           bool(system.walls_moving) or not exact, system.wall_reach)
+        self._reach_key = key
 
     # -- neighbour list ------------------------------------------------------------------------
     def needs_rebuild(self, system) -> bool:
