@@ -31,7 +31,10 @@ collision time of all particle-particle and particle-wall pairs divided by ``tco
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -61,6 +64,26 @@ STEPS_PER_CALL = 1024
 MAX_SECONDS_PER_CALL = 0.05
 """Wall time [s] one call of several steps should not exceed (estimated from the last step
 times), so that Ctrl-C, deadlines and the worker chooser act promptly."""
+
+
+@contextlib.contextmanager
+def _interrupts_held():
+    """Hold SIGINT (Ctrl-C) back for the block: a signal that arrives is recorded and raised
+    again, under the handler that was installed, when the block ends (main thread only, where
+    Python runs signal handlers). Around a run of steps in one call and its commit: the
+    compiled loop swaps the state's arrays in place, so a KeyboardInterrupt between it and
+    the commit would leave positions and time out of step. Single steps are not held."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if caught:
+            signal.raise_signal(signal.SIGINT)
 
 
 class SimulationError(RuntimeError):
@@ -450,12 +473,16 @@ class Simulation:
             self._commit(self._advance(dt=dt), land_on=None, started=started)
             return 1
         skin = self.neighbors.skin
-        result = self.integrator.advance_steps(
-            self.system, self.backend, self.terms, k_max, self.time,
-            t_stop=min(h.stop_time() for h in self.hooks) if self.hooks else math.inf,
-            t_end=t_end, eps_end=eps_end, disp2_limit=(0.5 * skin) ** 2,
-            overlap_limit=MAX_OVERLAP_RATIO, dt=dt)
-        self._commit(result, land_on=None, started=started)
+        with _interrupts_held():
+            # the loop swaps the state's arrays in place: a Ctrl-C must not land between it
+            # and the commit (it is delivered right after, on a committed state)
+            result = self.integrator.advance_steps(
+                self.system, self.backend, self.terms, k_max, self.time,
+                t_stop=min(h.stop_time() for h in self.hooks) if self.hooks else math.inf,
+                t_end=t_end, eps_end=eps_end, disp2_limit=(0.5 * skin) ** 2,
+                overlap_limit=MAX_OVERLAP_RATIO, dt=dt)
+            self._commit(result, land_on=None, started=started, run_hooks=False)
+        self._run_hooks("post_step")
         return result.steps
 
     def _steps_in_one_call(self, max_steps: int) -> int:
@@ -488,7 +515,8 @@ class Simulation:
             k = min(k, max(1, int(MAX_SECONDS_PER_CALL / self._seconds_per_step)))
         return k
 
-    def _commit(self, result, land_on: float | None, started: float | None = None) -> None:
+    def _commit(self, result, land_on: float | None, started: float | None = None,
+                run_hooks: bool = True) -> None:
         """Stages 5-7: make the step current, check it, run the post-step hooks. A result
         of several steps (``result.steps``, from ``advance_steps``) has swapped the state's
         arrays with the scheme's that many times: after an even count the state already
@@ -525,7 +553,8 @@ class Simulation:
             seconds = (time.perf_counter() - started) / k
             self._seconds_per_step = seconds
             self.backend.record_steps(seconds, k)
-        self._run_hooks("post_step")
+        if run_hooks:
+            self._run_hooks("post_step")
 
     def advance_to(self, t_end: float, should_stop: Callable[[], bool] | None = None) -> bool:
         """Advance until ``time`` == ``t_end`` [s] exactly: the scheme's own steps, the last

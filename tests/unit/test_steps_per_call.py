@@ -121,3 +121,30 @@ def test_a_particle_leaving_the_box_stops_both_at_the_same_step():
     # z = 0.5 mm - 0.3 m/s t - g t^2 / 2 reaches 0 at t = 1.624 ms
     t_cross = (-0.3 + np.sqrt(0.09 + 2 * 9.81 * 0.0005)) / 9.81
     assert abs(one.step_count - t_cross / one.dt) <= 1.0
+
+
+def test_ctrl_c_during_a_run_of_steps_leaves_a_consistent_state():
+    """SIGINT arriving while the compiled loop runs is delivered after the commit: the state
+    is the one of exactly ``step_count`` steps (bitwise), time included."""
+    import os
+    import signal
+    import threading
+
+    def quiet_box(steps_per_call):      # no gravity, slow: no rebuild, every step in runs
+        sim = settling_box(steps_per_call, ordering=None)
+        sim.system.gravity[:] = 0.0
+        sim.state.v[:] *= 1e-4
+        sim.fixed_dt = 2.6e-6
+        return sim
+    sim = quiet_box(1024)
+    sim.run(steps=2)
+    timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    with pytest.raises(KeyboardInterrupt):
+        sim.run(steps=10 ** 7)
+    timer.join()
+    done = sim.step_count
+    assert 2 < done < 10 ** 7 and sim.neighbors.rebuilds == 1
+    ref = quiet_box(1)
+    ref.run(steps=done)
+    assert_same_run(ref, sim)
