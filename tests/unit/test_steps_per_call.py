@@ -138,13 +138,19 @@ def test_ctrl_c_during_a_run_of_steps_leaves_a_consistent_state():
         return sim
     sim = quiet_box(1024)
     sim.run(steps=2)
+    # Python's own Ctrl-C handler, also where the test process started with SIGINT ignored
+    # (a background job of a non-interactive shell)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
-    timer.start()
-    with pytest.raises(KeyboardInterrupt):
-        sim.run(steps=10 ** 7)
-    timer.join()
+    try:
+        timer.start()
+        with pytest.raises(KeyboardInterrupt):
+            sim.run(steps=300000)
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGINT, previous)
     done = sim.step_count
-    assert 2 < done < 10 ** 7 and sim.neighbors.rebuilds == 1
+    assert 2 < done < 300000 and sim.neighbors.rebuilds == 1
     ref = quiet_box(1)
     ref.run(steps=done)
     assert_same_run(ref, sim)
