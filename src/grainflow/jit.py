@@ -100,8 +100,9 @@ def contact_body(fn):
     function, not inlined, and without reference counting (it allocates nothing).
 
     Inlined, its code is copied into each fused particle pass (three of them) and compiled
-    again there: measured in a fresh cache, the first Euler step plus the first adaptive steps
-    compiled in 94 s with every body inlined and in 39 s with the wall dispatch called; the
+    again there: measured in a fresh cache (``benchmarks/compile_time.py``; docs/benchmarks.md),
+    the first Euler step plus the first adaptive steps compiled in 94 s with every body
+    inlined and in 39 s with the wall dispatch called; the
     particle and pair passes ran equally fast (``benchmarks/step_profile.py``, built-in case
     and bed, within the machine's noise) and the built-in case's state after 3,000 steps was
     bitwise the same. The pair body stays inlined: called per contact, it ran 10-35 % slower

@@ -468,7 +468,8 @@ class Simulation:
         results of as many :meth:`step` calls, bitwise."""
         started = time.perf_counter()
         self._prepare_step()
-        k_max = self._steps_in_one_call(max_steps)
+        t_stop = min((h.stop_time() for h in self.hooks), default=math.inf)
+        k_max = self._steps_in_one_call(max_steps, t_stop)
         if k_max <= 1:
             self._commit(self._advance(dt=dt), land_on=None, started=started)
             return 1
@@ -478,20 +479,20 @@ class Simulation:
             # and the commit (it is delivered right after, on a committed state)
             result = self.integrator.advance_steps(
                 self.system, self.backend, self.terms, k_max, self.time,
-                t_stop=min(h.stop_time() for h in self.hooks) if self.hooks else math.inf,
-                t_end=t_end, eps_end=eps_end, disp2_limit=(0.5 * skin) ** 2,
+                t_stop=t_stop, t_end=t_end, eps_end=eps_end, disp2_limit=(0.5 * skin) ** 2,
                 overlap_limit=MAX_OVERLAP_RATIO, dt=dt)
             self._commit(result, land_on=None, started=started, run_hooks=False)
         self._run_hooks("post_step")
         return result.steps
 
-    def _steps_in_one_call(self, max_steps: int) -> int:
+    def _steps_in_one_call(self, max_steps: int, t_stop: float) -> int:
         """How many of the coming steps may run in one backend call (1: take one step the
         usual way). They may when the scheme offers ``advance_steps`` (fixed-step Euler),
         :attr:`steps_per_call` allows it, the list is valid, no wall or mesh can move, and every
         hook has a trigger known in advance (steps, time) or acts only at rebuilds; the count
         stops at the next step-count trigger, the worker chooser's next decision and about
-        ``MAX_SECONDS_PER_CALL`` of wall time (so Ctrl-C and deadlines stay prompt)."""
+        ``MAX_SECONDS_PER_CALL`` of wall time (so Ctrl-C and deadlines stay prompt);
+        none when a hook is due now (``t_stop`` [s]: the earliest :meth:`Hook.stop_time`)."""
         if max_steps <= 1 or self.steps_per_call <= 1:
             return 1
         if not hasattr(self.integrator, "advance_steps") or self.system.meshes:
@@ -508,7 +509,7 @@ class Simulation:
                 k = min(k, h.every_steps - self.step_count % h.every_steps)
             elif h.every_time is None and not h.only_at_rebuilds:
                 return 1
-        if self.hooks and self.time >= min(h.stop_time() for h in self.hooks):
+        if self.time >= t_stop:
             return 1
         k = min(k, self.backend.steps_to_decision())
         if self._seconds_per_step > 0:

@@ -14,10 +14,10 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from ..geometry.walls import (COL_DIRECTION, COL_KIND, COL_MATERIAL, COL_POINT, COL_RIM_FLAGS,
-                              COL_VELOCITY, KIND_REVOLVED, RevolvedWall, mark_joined_rims)
+from ..geometry.walls import (COL_MATERIAL, COL_POINT, COL_RIM_FLAGS, COL_VELOCITY,
+                              RevolvedWall, mark_joined_rims)
 from ..jit import body, cpu_launcher
-from ..kernels.pair_body import REACH_MARGIN, any_wall_contact, plane_gap, revolved_out_of_reach
+from ..kernels.pair_body import REACH_MARGIN, any_wall_contact, wall_out_of_reach
 from ..state import FieldSpec
 from ..kernels.records import MASS, MODEL, POS, PW, RADIUS, SPIN, TYPE, VEL
 
@@ -35,10 +35,9 @@ def analytic_wall_forces(i, kin, props, law, rows, reach, hist_in, hist_out, dt)
     ``rows``: the walls (n_walls, WALL_ROW); only those set in particle i's reach mask
     ``reach[i]`` (:func:`walls_within_reach`) are looked at; the others cannot be touched before the next
     rebuild and their springs are zero in both spring buffers, which they stay. Of those, a
-    plane farther than the radius is skipped after its gap (:func:`plane_gap`, the same
-    arithmetic as the contact body's), a surface of revolution when the particle is outside
-    its segment's box grown by the radius (:func:`revolved_out_of_reach`); a skipped wall
-    is one the contact body finds no overlap with, so the result is unchanged bitwise.
+    wall out of reach now is skipped (:func:`wall_out_of_reach`: a plane's gap by the
+    contact body's own arithmetic, a surface of revolution by a box test); a skipped wall is
+    one the contact body finds no overlap with, so the result is unchanged bitwise.
 
     Returns (fx, fy, fz [N], tx, ty, tz [N m], contacts, max overlap / diameter, spring
     energy [J])."""
@@ -59,18 +58,10 @@ def analytic_wall_forces(i, kin, props, law, rows, reach, hist_in, hist_out, dt)
     ti = props[TYPE][i]
     x = kin[POS]
     r = props[RADIUS][i]
-    p = COL_POINT
-    d = COL_DIRECTION
     for w in range(rows.shape[0]):
         if w < MASKED_WALLS and (mask >> w) & 1 == 0:
             continue
-        if int(rows[w, COL_KIND]) != KIND_REVOLVED:
-            out_of_reach = plane_gap(x[i, 0], x[i, 1], x[i, 2], rows[w, p], rows[w, p + 1],
-                                     rows[w, p + 2], rows[w, d], rows[w, d + 1],
-                                     rows[w, d + 2]) >= r
-        else:
-            out_of_reach = revolved_out_of_reach(x[i, 0], x[i, 1], x[i, 2], r, rows[w])
-        if out_of_reach:
+        if wall_out_of_reach(x[i, 0], x[i, 1], x[i, 2], r, rows[w]):
             # a wall out of reach now: the spring resets, and the full contact body is
             # skipped (the walls cost 1.5-2x less on the 1e4 bed)
             hist_out[i, w, 0] = 0.0
@@ -106,14 +97,11 @@ def walls_within_reach(n, x_ref, radius, rows, travel, hist_a, hist_b, all_walls
     rebuild, into ``out`` (n,) int64: bit w is set when wall w's spring is non-zero in either
     buffer ``hist_a``, ``hist_b`` (n, n_walls, 3), or when the wall is within r + ``travel``
     [m] of the particle's position at the build ``x_ref`` (travel = skin / 2, the most a
-    particle moves before the rebuild; r and travel grown by ``REACH_MARGIN``): plane gap
-    (:func:`plane_gap`) below that, or inside the box of :func:`revolved_out_of_reach` grown
-    by it. A gap and t, rho change by at most the displacement, so an unset wall has a gap
+    particle moves before the rebuild; r and travel grown by ``REACH_MARGIN``): not
+    :func:`wall_out_of_reach` with that reach. A gap and t, rho change by at most the displacement, so an unset wall has a gap
     above r at every force evaluation until the rebuild. ``all_walls`` (moving walls, or
     more than ``MASKED_WALLS``): every bit set (-1)."""
     nw = rows.shape[0]
-    p = COL_POINT
-    d = COL_DIRECTION
     for i in prange(n):
         if all_walls or nw > MASKED_WALLS:
             out[i] = -1
@@ -126,13 +114,8 @@ def walls_within_reach(n, x_ref, radius, rows, travel, hist_a, hist_b, all_walls
                 if hist_a[i, w, a] != 0.0 or hist_b[i, w, a] != 0.0:
                     near = True
             if not near:
-                if int(rows[w, COL_KIND]) != KIND_REVOLVED:
-                    near = plane_gap(x_ref[i, 0], x_ref[i, 1], x_ref[i, 2], rows[w, p],
-                                     rows[w, p + 1], rows[w, p + 2], rows[w, d],
-                                     rows[w, d + 1], rows[w, d + 2]) < reach
-                else:
-                    near = not revolved_out_of_reach(x_ref[i, 0], x_ref[i, 1], x_ref[i, 2],
-                                                     reach, rows[w])
+                near = not wall_out_of_reach(x_ref[i, 0], x_ref[i, 1], x_ref[i, 2], reach,
+                                             rows[w])
             if near:
                 mask |= np.int64(1) << np.int64(w)
         out[i] = mask

@@ -207,6 +207,19 @@ def revolved_out_of_reach(xi, yi, zi, r, wall):
 
 
 @body
+def wall_out_of_reach(xi, yi, zi, r, wall):
+    """True when a sphere of radius r [m] at (xi, yi, zi) cannot touch ``wall``, for either
+    kind: a plane when its gap (:func:`plane_gap`) is at least r, a surface of revolution by
+    :func:`revolved_out_of_reach`. The particle pass skips such walls; the reach masks call
+    it with r grown by the travel before the next rebuild."""
+    if int(wall[COL_KIND]) == KIND_REVOLVED:
+        return revolved_out_of_reach(xi, yi, zi, r, wall)
+    return plane_gap(xi, yi, zi, wall[COL_POINT], wall[COL_POINT + 1], wall[COL_POINT + 2],
+                     wall[COL_DIRECTION], wall[COL_DIRECTION + 1],
+                     wall[COL_DIRECTION + 2]) >= r
+
+
+@body
 def revolved_wall_contact(i, x, v, omega, radius, mass, params, model, wall, hx, hy, hz, dt):
     """Contact of particle i with a surface of revolution (cylinder, cone, disk; see
     :mod:`grainflow.geometry.walls`).
