@@ -55,9 +55,9 @@ def main() -> None:
     walls_in, walls_out = st.arrays["wall_history"], b.wall_history_next
     calls = {
         "pair_forces": (pairs, kin, props, law, nl.history, nl.history_next, sim.dt,
-                        b.pair_buffer, b.stats),
+                        b.accumulator, b.stats),
         "euler_pass": (st.n, b.threads, kin, props, law, rec, walls_in, walls_out, sim.dt,
-                       b.pair_buffer, loads, b.stats, bounds, out, b._chunk_scan,
+                       b.accumulator, loads, b.stats, bounds, out, b._chunk_scan,
                        b._euler_scan),
     }
     repeats = max(5, int(2e5 / st.n))
@@ -65,6 +65,10 @@ def main() -> None:
         fns = variants(getattr(L, name))
         results = {}
         for label, fn in fns.items():
+            b.pair_buffer[...] = 0.0        # fresh pair loads for each variant (a particle
+            b.buffer_blocks[...] = 0         # pass consumes them)
+            if name == "euler_pass":
+                L.pair_forces(*calls["pair_forces"])
             fn(*call)
             results[label] = [a.copy() for a in loads] + [b.pair_buffer.copy()]
         same = all(np.array_equal(x, y) for x, y in zip(*results.values()))

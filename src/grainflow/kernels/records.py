@@ -18,6 +18,13 @@ tests/unit/test_backend.py.)
   the CPU backend, packed by owner (owner i's pairs are the slots START[i] .. START[i+1]-1),
   cut into chunks balanced by pair count;
 - loads (FORCE [N], TORQUE [N m]): where a particle pass writes the total loads;
+- pair-load accumulator (ACC_BUFFER, ACC_BLOCKS, ACC_SHIFT): the per-chunk contact loads a
+  pair pass adds into ``buffer[c]`` ((chunks, n, 6): force [N], torque [N m] per particle)
+  and, per chunk, a bit mask ``blocks[c]`` (int64) of the blocks of rows it added into (bit
+  k: rows ``k << shift`` .. ``((k + 1) << shift) - 1``, with ``shift[0]`` from
+  :func:`block_shift`); every row of a block whose bit is clear is zero. The particle pass
+  that consumes the loads reads and clears the rows of the set blocks, so a pair pass needs
+  no zeroing sweep (see ``launchers.pair_forces``);
 - bounds (LO [m], HI [m], PERIODIC, XREF [m]): what the post-step scan checks against;
 - the Heun corrector's reduced scan (C_*): what every backend's corrector returns.
 """
@@ -27,6 +34,8 @@ RADIUS, MASS, INERTIA, TYPE = 0, 1, 2, 3
 MODEL, PP, PW = 0, 1, 2
 CHUNKS, PARTNERS, IMAGES, START, SHIFTS = 0, 1, 2, 3, 4
 FORCE, TORQUE = 0, 1
+ACC_BUFFER, ACC_BLOCKS, ACC_SHIFT = 0, 1, 2
+ACC_MAX_BLOCKS = 63
 LO, HI, PERIODIC, XREF = 0, 1, 2, 3
 C_ERR, C_VMAX2, C_VSUM2, C_DISP2, C_BAD, C_OUT, C_OVERLAP = range(7)
 """Columns of the Heun corrector's reduced scan (what ``heun_correct`` returns): largest error
@@ -36,6 +45,15 @@ flag, outside-the-box flag, largest overlap / diameter."""
 
 def kinematics(x, v, omega) -> tuple:
     return (x, v, omega)
+
+
+def block_shift(n: int) -> int:
+    """The smallest shift that cuts n rows into at most :data:`ACC_MAX_BLOCKS` blocks of
+    ``1 << shift`` rows (the pair-load accumulator's block masks: bits 0 .. 62 of an int64)."""
+    shift = 0
+    while max(n - 1, 0) >> shift >= ACC_MAX_BLOCKS:
+        shift += 1
+    return shift
 
 
 def loads(force, torque) -> tuple:

@@ -18,7 +18,7 @@ from ...forces.registry import particle_record
 from ...forces.walls import walls_within_reach
 from ...kernels.mesh_body import MESH_SLOTS
 from ...neighbors.verlet import NeighborList, balanced_bounds
-from ...kernels.records import POS, SPIN, VEL
+from ...kernels.records import POS, SPIN, VEL, block_shift
 from . import launchers as L
 from .workers import WorkerChooser
 from .mesh_launchers import (MESH_N_STATS, MESH_STAT_CONTACTS, MESH_STAT_ENERGY,
@@ -35,7 +35,9 @@ class CpuBackend:
     fastest (``adapt_workers=True``, the default) or by ``threads`` workers. Results do not
     depend on the worker count, only on ``threads``.
 
-    Scratch: ``pair_buffer`` (threads, n, 6), ``wall_history_next`` (n, n_walls, 3),
+    Scratch: the pair-load accumulator ``accumulator`` (``pair_buffer`` (threads, n, 6), its
+    per-chunk block masks ``buffer_blocks`` (threads,) and block shift; zero between force
+    evaluations: the particle passes clear what they read), ``wall_history_next`` (n, n_walls, 3),
     ``mesh_history_next`` (n, slots, 4), ``stats`` (threads, N_STATS), and the per-chunk and
     reduced scans of the fused passes (the per-step launchers allocate nothing:
     :func:`grainflow.jit.cpu_step_launcher`). Resized by :meth:`resize` when the particle
@@ -56,7 +58,7 @@ class CpuBackend:
         self.workers = self.chooser.current if self.chooser else self.threads
         numba.set_num_threads(self.workers)
         self.stats = np.zeros((self.threads, L.N_STATS))
-        self.pair_buffer = np.zeros((self.threads, 0, 6))
+        self._set_pair_buffer(0)
         self.wall_history_next = np.zeros((0, 0, 3))
         self.mesh_history_next = np.zeros((0, 0, 4))
         self._terms_key = None
@@ -102,11 +104,27 @@ class CpuBackend:
         st = system.state
         n = st.n
         nw = len(system.walls)
-        self.pair_buffer = np.zeros((self.threads, n, 6))
+        self._set_pair_buffer(n)
         self.wall_history_next = np.zeros((n, nw, 3))
         system.wall_reach = np.full(n, -1, dtype=np.int64)
         self._reach_key = None
         self.mesh_history_next = np.full((n, MESH_SLOTS * len(system.meshes), 4), -1.0)
+
+    def _set_pair_buffer(self, n: int) -> None:
+        self.pair_buffer = np.zeros((self.threads, n, 6))
+        self.buffer_blocks = np.zeros(self.threads, dtype=np.int64)
+        self.accumulator = (self.pair_buffer, self.buffer_blocks,
+                            np.array([block_shift(n)], dtype=np.int64))
+        self._loads_pending = False
+
+    def _clear_pending_loads(self) -> None:
+        """Zero the accumulator if a pair pass's loads were never consumed (an evaluation
+        interrupted between its pair pass and its particle pass, e.g. by Ctrl-C or a mesh
+        overflow): the next pair pass adds into zeros, as it requires."""
+        if self._loads_pending:
+            self.pair_buffer[...] = 0.0
+            self.buffer_blocks[...] = 0
+            self._loads_pending = False
 
     def new_kinematics(self, n: int) -> tuple:
         """Uninitialised trial-state arrays for n particles: a kinematics record (x [m],
@@ -207,11 +225,18 @@ class CpuBackend:
 
     # -- force evaluations ---------------------------------------------------------------------
     def _pair_stage(self, system, terms_list, dt, kin, pair_in, pair_out) -> np.ndarray:
+        """The pair pass (and the mesh pass) into the accumulator; the particle pass that
+        follows consumes it (:meth:`_particle_stage_done`)."""
+        self._clear_pending_loads()
+        self._loads_pending = True
         L.pair_forces(self.pairs(system), kin, self.properties(system), self.law(system),
-                      pair_in, pair_out, dt, self.pair_buffer, self.stats)
+                      pair_in, pair_out, dt, self.accumulator, self.stats)
         if system.meshes:
             self._mesh_pass(system, dt, kin)
         return self.stats
+
+    def _particle_stage_done(self) -> None:
+        self._loads_pending = False
 
     def forces(self, system, terms, dt, kin=None, loads=None, pair_in=None, pair_out=None,
                wall_in=None, wall_out=None) -> np.ndarray:
@@ -231,7 +256,8 @@ class CpuBackend:
         stats = self._pair_stage(system, terms, dt, kin, pair_in, pair_out)
         L.particle_forces(st.n, self.threads, kin, self.properties(system), self.law(system),
                           self.terms_record(system, terms), wall_in, wall_out, dt,
-                          self.pair_buffer, loads, stats)
+                          self.accumulator, loads, stats)
+        self._particle_stage_done()
         self._merge_mesh_stats(system, stats)
         return stats
 
@@ -245,8 +271,9 @@ class CpuBackend:
         scan = self._euler_scan
         L.euler_pass(st.n, self.threads, kin, self.properties(system), self.law(system),
                      self.terms_record(system, terms), st.arrays["wall_history"],
-                     self.wall_history_next, dt, self.pair_buffer, loads, stats,
+                     self.wall_history_next, dt, self.accumulator, loads, stats,
                      self.bounds(system), out, self._chunk_scan, scan)
+        self._particle_stage_done()
         self._merge_mesh_stats(system, stats)
         return stats, scan
 
@@ -263,12 +290,13 @@ class CpuBackend:
         st = system.state
         nl = system.neighbors
         scan = self._euler_scan
+        self._clear_pending_loads()
         k, t_new = L.euler_steps(
             k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, st.n,
             self.threads, self.pairs(system), self.kinematics(system), out,
             self.properties(system), self.law(system), self.terms_record(system, terms),
             nl.history, nl.history_next, st.arrays["wall_history"], self.wall_history_next,
-            self.pair_buffer, self.loads(system), loads, self.stats, self.bounds(system),
+            self.accumulator, self.loads(system), loads, self.stats, self.bounds(system),
             self._chunk_scan, scan)
         return int(k), float(t_new), self.stats, scan
 
@@ -293,8 +321,9 @@ class CpuBackend:
         red = self._heun_scan
         L.heun_correct(st.n, self.threads, trial, self.properties(system), self.law(system),
                        self.terms_record(system, terms), wall_in, self.wall_history_next, s,
-                       self.pair_buffer, trial_loads, stats, self.kinematics(system),
+                       self.accumulator, trial_loads, stats, self.kinematics(system),
                        self.loads(system), dt, out, self.bounds(system), self._chunk_scan, red)
+        self._particle_stage_done()
         self._merge_mesh_stats(system, stats)
         return stats, red
 
@@ -311,11 +340,13 @@ class CpuBackend:
     # -- meshes ----------------------------------------------------------------------------------
     def _mesh_pass(self, system, dt, kin) -> None:
         """Mesh-wall contacts added into the first pair buffer (so the particle pass sums
-        them), springs from the committed ``mesh_history`` into the scratch copy."""
+        them; its block mask then covers every particle), springs from the committed
+        ``mesh_history`` into the scratch copy."""
         st = system.state
         self._mesh_stats[:] = 0.0
         if st.n == 0:
             return
+        self.buffer_blocks[0] = -1                     # every block
         cell = float(st.radius.max())
         hist_in = st.arrays["mesh_history"]
         part = self._mesh_part

@@ -2,8 +2,10 @@
 
 Parallel layout. The half neighbour list is cut into ``nchunks`` ranges of owner indices with
 similar pair counts (``PairList.chunk_bounds``); chunk c accumulates its contact loads into its
-own buffer ``pair_buffer[c]`` (race-free, deterministic for a given thread count), and the
-particle passes sum the buffers in chunk order (:func:`particle_loads`), add the particle-stage
+own buffer ``acc[ACC_BUFFER][c]`` (race-free, deterministic for a given thread count) and
+marks the blocks of rows it wrote (``acc[ACC_BLOCKS][c]``), and the particle passes sum the
+buffers in chunk order, reading and clearing only the rows of each chunk's marked blocks
+(:func:`particle_loads`: no separate zeroing sweep over the buffers), add the particle-stage
 force terms (:func:`grainflow.forces.registry.add_particle_terms`) and, fused in the same
 parallel region, apply an integrator's update body and the post-step scan. One force
 evaluation is therefore two parallel regions: the pair pass and one particle pass.
@@ -20,9 +22,9 @@ from numba import prange
 from ...forces.registry import add_particle_terms
 from ...jit import body, cpu_step_launcher, cpu_step_sequence
 from ...kernels.pair_body import pair_separation, particle_pair
-from ...kernels.records import (C_BAD, C_DISP2, C_ERR, C_OUT, C_OVERLAP, C_VMAX2, C_VSUM2,
-                                CHUNKS, FORCE, IMAGES, MASS, MODEL, PARTNERS, POS, PP,
-                               RADIUS, SHIFTS, SPIN, START, TORQUE, TYPE, VEL)
+from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, C_BAD, C_DISP2, C_ERR, C_OUT,
+                                C_OVERLAP, C_VMAX2, C_VSUM2, CHUNKS, FORCE, IMAGES, MASS, MODEL, PARTNERS,
+                                POS, PP, RADIUS, SHIFTS, SPIN, START, TORQUE, TYPE, VEL)
 from ...kernels.update_body import (euler_particle, heun_correct_particle,
                                     heun_predict_particle, scan_particle)
 
@@ -34,11 +36,19 @@ N_STATS = 4
 
 
 @cpu_step_launcher
-def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, pair_buffer, stats):
-    """Contact loads of all listed pairs into ``pair_buffer[c, i, 0:6]`` (force, torque).
+def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, acc, stats):
+    """Contact loads of all listed pairs added into the accumulator ``acc``: chunk c's into
+    ``acc[ACC_BUFFER][c, i, 0:6]`` (force, torque), the blocks of rows it adds into marked
+    in ``acc[ACC_BLOCKS][c]`` (:mod:`grainflow.kernels.records`).
 
-    Writes the new springs to ``hist_out`` (one per pair slot, (m, 3)) (``hist_in`` is not modified) and per-chunk
-    statistics (contacts, max overlap / diameter, elastic energy [J]) to ``stats[c]``.
+    The buffers must hold zeros on entry (the particle pass that consumes them clears what it
+    reads; the backend clears them after an interrupted evaluation): a chunk touches only the
+    rows of its owners' contacts, which after a spatial reordering lie in a few blocks (a
+    periodic wrap adds those of the opposite face), while zeroing every chunk's whole buffer
+    each pass was work that does not shrink with more threads.
+    Writes the new springs to ``hist_out`` (one per pair slot, (m, 3)) (``hist_in`` is not
+    modified) and per-chunk statistics (contacts, max overlap / diameter, elastic energy [J])
+    to ``stats[c]``.
     """
     chunk_bounds = pairs[CHUNKS]
     partners = pairs[PARTNERS]
@@ -50,9 +60,11 @@ def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, pair_buffer, stat
     ptype = props[TYPE]
     table = law[PP]
     nchunks = chunk_bounds.shape[0] - 1
+    masks = acc[ACC_BLOCKS]
+    shift = acc[ACC_SHIFT][0]
     for c in prange(nchunks):
-        buf = pair_buffer[c]
-        buf[:, :] = 0.0
+        buf = acc[ACC_BUFFER][c]
+        mask = 0
         contacts = 0
         max_ratio = 0.0
         energy = 0.0
@@ -89,11 +101,13 @@ def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, pair_buffer, stat
                     buf[j, 3] += tjx
                     buf[j, 4] += tjy
                     buf[j, 5] += tjz
+                    mask |= (1 << (i >> shift)) | (1 << (j >> shift))
                     contacts += 1
                     ratio = delta / (2.0 * min(radius[i], radius[j]))
                     if ratio > max_ratio:
                         max_ratio = ratio
                     energy += e
+        masks[c] = mask
         stats[c, STAT_CONTACTS] = contacts
         stats[c, STAT_MAX_OVERLAP] = max_ratio
         stats[c, STAT_ENERGY] = energy
@@ -101,23 +115,38 @@ def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, pair_buffer, stat
 
 
 @body
-def particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt, pair_buffer, loads):
+def particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt, acc, loads):
     """Total force [N] and torque [N m] on particle i into ``loads``: the per-chunk pair
-    buffers summed in chunk order, then the particle-stage force terms. Returns the terms'
-    (contacts, max overlap / diameter, spring energy [J])."""
+    buffers of the accumulator ``acc`` summed in chunk order (only those whose block mask
+    holds i's block; the rows read are cleared), then the particle-stage force terms.
+    Returns the terms' (contacts, max overlap / diameter, spring energy [J]).
+
+    Skipping a buffer whose block is clear skips adding +0.0, which changes no sum: the sum
+    starts at +0.0 and so is never -0.0."""
     fx = 0.0
     fy = 0.0
     fz = 0.0
     tx = 0.0
     ty = 0.0
     tz = 0.0
-    for b in range(pair_buffer.shape[0]):
-        fx += pair_buffer[b, i, 0]
-        fy += pair_buffer[b, i, 1]
-        fz += pair_buffer[b, i, 2]
-        tx += pair_buffer[b, i, 3]
-        ty += pair_buffer[b, i, 4]
-        tz += pair_buffer[b, i, 5]
+    buffers = acc[ACC_BUFFER]
+    masks = acc[ACC_BLOCKS]
+    bit = 1 << (i >> acc[ACC_SHIFT][0])
+    for b in range(buffers.shape[0]):
+        if masks[b] & bit:
+            row = buffers[b, i]
+            fx += row[0]
+            fy += row[1]
+            fz += row[2]
+            tx += row[3]
+            ty += row[4]
+            tz += row[5]
+            row[0] = 0.0
+            row[1] = 0.0
+            row[2] = 0.0
+            row[3] = 0.0
+            row[4] = 0.0
+            row[5] = 0.0
     (fx, fy, fz, tx, ty, tz, nw, ratio,
      e) = add_particle_terms(i, kin, props, law, terms, wall_in, wall_out, dt, fx, fy, fz, tx,
                              ty, tz)
@@ -139,7 +168,7 @@ def _merge_term_stats(stats, c, wall_contacts, max_ratio, energy):
 
 
 @cpu_step_launcher
-def particle_forces(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, pair_buffer,
+def particle_forces(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc,
                     loads, stats):
     """The particle pass alone (:func:`particle_loads` into ``loads``): a force evaluation
     without an update, for callers that need the loads at a given state."""
@@ -150,7 +179,7 @@ def particle_forces(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, p
         energy = 0.0
         for i in range(c * step, min(n, (c + 1) * step)):
             nw, ratio, e = particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt,
-                                          pair_buffer, loads)
+                                          acc, loads)
             wall_contacts += nw
             if ratio > max_ratio:
                 max_ratio = ratio
@@ -159,7 +188,7 @@ def particle_forces(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, p
 
 
 @cpu_step_launcher
-def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, pair_buffer, loads,
+def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc, loads,
                stats, bounds, out, res, red):
     """The particle pass (:func:`particle_loads` into ``loads``) fused with the symplectic
     Euler update (:func:`~grainflow.kernels.update_body.euler_particle`, from ``kin`` into
@@ -179,7 +208,7 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, pair_b
         first_out = -1
         for i in range(c * step, min(n, (c + 1) * step)):
             nw, ratio, e = particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt,
-                                          pair_buffer, loads)
+                                          acc, loads)
             wall_contacts += nw
             if ratio > max_ratio:
                 max_ratio = ratio
@@ -210,7 +239,7 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, pair_b
 @cpu_step_sequence
 def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, n, nchunks,
                 pairs, kin, kin_next, props, law, terms, hist, hist_next, wall_hist,
-                wall_hist_next, pair_buffer, loads, loads_next, stats, bounds, res, red):
+                wall_hist_next, acc, loads, loads_next, stats, bounds, res, red):
     """Up to ``k_max`` symplectic Euler steps of dt [s] from time ``t`` [s] in one call: each
     step is :func:`pair_forces` then :func:`euler_pass`, exactly as one step from Python, and
     the new state, loads and springs become current by swapping the two sets of arrays
@@ -238,9 +267,9 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
                 break
             if t >= t_stop or not (t < t_end - eps_end and t_end - t > full):
                 break
-        pair_forces(pairs, kin, props, law, hist, hist_next, dt, pair_buffer, stats)
+        pair_forces(pairs, kin, props, law, hist, hist_next, dt, acc, stats)
         euler_pass(n, nchunks, kin, props, law, terms, wall_hist, wall_hist_next, dt,
-                   pair_buffer, loads_next, stats, bounds, kin_next, res, red)
+                   acc, loads_next, stats, bounds, kin_next, res, red)
         kin, kin_next = kin_next, kin
         loads, loads_next = loads_next, loads
         hist, hist_next = hist_next, hist
@@ -292,7 +321,7 @@ def heun_predict(n, nchunks, kin, loads, props, dt, out, x_ref, start, hist, his
 
 
 @cpu_step_launcher
-def heun_correct(n, nchunks, trial, props, law, terms, wall_in, wall_out, s, pair_buffer,
+def heun_correct(n, nchunks, trial, props, law, terms, wall_in, wall_out, s, acc,
                  trial_loads, stats, kin, loads, dt, out, bounds, res, red):
     """The particle pass of the corrector's force evaluation at the predicted state ``trial``
     (:func:`particle_loads` with spring step ``s`` into ``trial_loads``) fused with the
@@ -317,7 +346,7 @@ def heun_correct(n, nchunks, trial, props, law, terms, wall_in, wall_out, s, pai
         first_out = -1
         for i in range(c * step, min(n, (c + 1) * step)):
             nw, ratio, e = particle_loads(i, trial, props, law, terms, wall_in, wall_out, s,
-                                          pair_buffer, trial_loads)
+                                          acc, trial_loads)
             wall_contacts += nw
             if ratio > max_ratio:
                 max_ratio = ratio
