@@ -65,6 +65,12 @@ MAX_SECONDS_PER_CALL = 0.05
 """Wall time [s] one call of several steps should not exceed (estimated from the last step
 times), so that Ctrl-C, deadlines and the worker chooser act promptly."""
 
+WATCH_MARGIN = 1e-9
+"""Margin of the watch planes' test in the compiled scan, relative to the largest coordinate
+of the domain and the planes: the kernel's dot product and the hook's NumPy one may round
+differently, so a centre within the margin of a plane also ends a run of steps (one call
+more, never a step the hook misses)."""
+
 
 @contextlib.contextmanager
 def _interrupts_held():
@@ -97,7 +103,12 @@ class Hook:
     ``only_at_rebuilds``: an every-step hook that does nothing unless the neighbour list is
     rebuilt in (or, before the force pass, due for) that step, such as a reordering policy;
     it does not stop :meth:`Simulation.run` from taking the steps between rebuilds in one
-    backend call."""
+    backend call. ``watch_planes`` ((k, 6): unit normal, point [m] per row): an every-step
+    post-step hook that does nothing unless some particle centre is past one of these planes
+    ((x - point) . normal > 0) after the step, such as a plane outlet; a run of steps in one
+    backend call stops after any step that brings a centre to such a plane (within a
+    round-off margin, :data:`WATCH_MARGIN`), so the hook acts after exactly the steps it would
+    act after one step at a time."""
 
     fn: Callable[["Simulation"], None]
     stage: str = "post_step"
@@ -105,6 +116,7 @@ class Hook:
     every_time: float | None = None
     next_time: float = field(default=0.0)
     only_at_rebuilds: bool = False
+    watch_planes: np.ndarray | None = None
 
     def stop_time(self) -> float:
         """Earliest time [s] at which :meth:`due` would be true again (inf for step hooks)."""
@@ -204,6 +216,7 @@ class Simulation:
         self._last_stats: np.ndarray | None = None
         self._list_still_valid = False
         self._seconds_per_step = 0.0
+        self._watch_key = None
         self.steps_per_call = STEPS_PER_CALL
         """The most steps :meth:`run` and :meth:`advance_to` take in one backend call where
         nothing needs Python between them (same results; 1: one call per step)."""
@@ -373,19 +386,28 @@ class Simulation:
         return self._dt_cache
 
     def add_hook(self, fn, stage: str = "post_step", every_steps: int | None = None,
-                 every_time: float | None = None, only_at_rebuilds: bool = False) -> Hook:
+                 every_time: float | None = None, only_at_rebuilds: bool = False,
+                 watch_planes=None) -> Hook:
         """Run ``fn(sim)`` at ``stage`` ("pre_force" | "post_step") every ``every_steps`` steps
         or every ``every_time`` [s] of simulated time (neither: every step;
-        ``only_at_rebuilds``: see :class:`Hook`)."""
+        ``only_at_rebuilds``, ``watch_planes``: see :class:`Hook`)."""
         if stage not in ("pre_force", "post_step"):
             raise ValueError(f"hook stage must be 'pre_force' or 'post_step', got {stage!r}")
+        if watch_planes is not None:
+            watch_planes = np.array(watch_planes, dtype=np.float64).reshape(-1, 6)
+            norms = np.linalg.norm(watch_planes[:, :3], axis=1)
+            if stage != "post_step" or every_steps is not None or every_time is not None:
+                raise ValueError("watch_planes: only for a post-step hook run every step")
+            if not (np.all(np.isfinite(watch_planes)) and np.all(np.abs(norms - 1.0) < 1e-9)):
+                raise ValueError(f"watch_planes: expected rows (unit normal, point) of finite "
+                                 f"numbers, got {watch_planes.tolist()}")
         next_time = self.time
         if every_time is not None and self.time > 0:
             # keep the t = k * every_time grid of an uninterrupted run (restarts)
             tol = 1e-12 * max(1.0, abs(self.time))
             next_time = every_time * (math.floor((self.time + tol) / every_time) + 1)
         hook = Hook(fn, stage, every_steps, every_time, next_time=next_time,
-                    only_at_rebuilds=bool(only_at_rebuilds))
+                    only_at_rebuilds=bool(only_at_rebuilds), watch_planes=watch_planes)
         self.hooks.append(hook)
         return hook
 
@@ -474,6 +496,7 @@ class Simulation:
             self._commit(self._advance(dt=dt), land_on=None, started=started)
             return 1
         skin = self.neighbors.skin
+        self._update_watch_planes()
         with _interrupts_held():
             # the loop swaps the state's arrays in place: a Ctrl-C must not land between it
             # and the commit (it is delivered right after, on a committed state)
@@ -484,6 +507,22 @@ class Simulation:
             self._commit(result, land_on=None, started=started, run_hooks=False)
         self._run_hooks("post_step")
         return result.steps
+
+    def _update_watch_planes(self) -> None:
+        """The hooks' watch planes as the post-step scan reads them (``system.watch_planes``:
+        normal, point, margin; the margin is :data:`WATCH_MARGIN` times the domain's size)."""
+        planes = [h.watch_planes for h in self.hooks if h.watch_planes is not None]
+        key = tuple(id(p) for p in planes)
+        if key == self._watch_key:
+            return
+        rows = np.zeros((sum(p.shape[0] for p in planes), 7))
+        if planes:
+            rows[:, :6] = np.concatenate(planes)
+            size = float(np.max(np.abs(np.concatenate(
+                [self.domain.lo_array, self.domain.hi_array, rows[:, 3:6].ravel()]))))
+            rows[:, 6] = WATCH_MARGIN * size
+        self.system.watch_planes = rows
+        self._watch_key = key
 
     def _steps_in_one_call(self, max_steps: int, t_stop: float) -> int:
         """How many of the coming steps may run in one backend call (1: take one step the
@@ -507,7 +546,8 @@ class Simulation:
         for h in self.hooks:
             if h.every_steps is not None:
                 k = min(k, h.every_steps - self.step_count % h.every_steps)
-            elif h.every_time is None and not h.only_at_rebuilds:
+            elif (h.every_time is None and not h.only_at_rebuilds
+                  and h.watch_planes is None):
                 return 1
         if self.time >= t_stop:
             return 1

@@ -23,7 +23,8 @@ class System:
     tables), ``gravity`` [m/s^2], ``walls`` (analytic walls, in kernel-row order),
     ``wall_rows`` (n_walls, WALL_ROW), ``meshes`` (mesh walls), ``mesh_moving`` (per mesh:
     moving this step), ``walls_moving`` (any wall or mesh moving this step), ``state``,
-    ``neighbors``, ``version``; ``t_collision`` [s] (shortest
+    ``neighbors``, ``version``; ``watch_planes`` ((k, 7): the hooks' watch planes as the
+    post-step scan reads them, :class:`~grainflow.simulation.Hook`); ``t_collision`` [s] (shortest
     collision time of the pairs present) and ``dt_default`` [s] (the default fixed step), kept
     current by the Simulation."""
 
@@ -40,6 +41,7 @@ class System:
         self.mesh_moving = [False] * len(meshes)
         self.walls_moving = False
         self.wall_reach = np.full(0, -1, dtype=np.int64)
+        self.watch_planes = np.zeros((0, 7))
         """Per particle, the bit mask of the walls it may touch until the next rebuild
         (``forces.walls.walls_within_reach``; -1: all), kept current by the backend."""
         self.state = state

@@ -6,6 +6,7 @@ import pytest
 
 import grainflow as gf
 from grainflow.geometry.fill import random_fill
+from grainflow.geometry.outlets import Outlet
 from grainflow.simulation import Simulation, SimulationError
 
 FIELDS = ("x", "v", "omega", "force", "torque", "wall_history")
@@ -154,3 +155,63 @@ def test_ctrl_c_during_a_run_of_steps_leaves_a_consistent_state():
     ref = quiet_box(1)
     ref.run(steps=done)
     assert_same_run(ref, sim)
+
+
+def draining_box(steps_per_call: int, watch_shift: float | None = None) -> tuple:
+    """Spheres falling past a plane outlet at z = 6 mm (removed one by one as they cross),
+    periodic in x and y. ``watch_shift`` [m]: register the outlet with its watch plane moved
+    that far down (a wrong plane, for the twin)."""
+    mat = gf.Material("glass", 2500.0)
+    law = gf.LinearSpringDashpot(k_n=200.0, restitution=0.6, friction=0.4)
+    dom = gf.Domain((0, 0, 0), (0.01, 0.01, 0.02), (True, True, False))
+    sim = gf.Simulation(dom, [mat], gf.ContactModel(law), gravity=(0, 0, -9.81),
+                        walls=[gf.PlaneWall((0, 0, 0), (0, 0, 1))], threads=2, ordering="cell")
+    n = 300
+    r = np.full(n, 0.4e-3)
+    x = random_fill((0, 0, 0.008), (0.01, 0.01, 0.016), r, periodic=(True, True, False), seed=2)
+    v = np.random.default_rng(6).normal(0, 0.3, (n, 3)) + (0.0, 0.0, -0.6)
+    sim.add_particles(x, r, velocities=v)
+    outlet = Outlet("floor", point=(0, 0, 0.006), normal=(0, 0, -1))
+    if watch_shift is None:
+        outlet.attach(sim)
+    else:
+        plane = outlet.watch_planes.copy()
+        plane[0, 5] -= watch_shift
+        sim.add_hook(outlet.apply, "post_step", watch_planes=plane)
+    sim.steps_per_call = steps_per_call
+    calls = []
+    real_commit = sim._commit
+
+    def commit(result, *args, **kw):
+        calls.append(result.steps)
+        real_commit(result, *args, **kw)
+    sim._commit = commit
+    sim.run(steps=2500)
+    return sim, outlet, calls
+
+
+def test_a_plane_outlet_removes_after_the_same_steps_in_runs_of_steps():
+    one, outlet_one, calls_one = draining_box(1)
+    many, outlet_many, calls_many = draining_box(1024)
+    assert 20 < outlet_one.removed_count < 300          # removals spread over the run
+    assert outlet_many.times == outlet_one.times and outlet_many.counts == outlet_one.counts
+    assert_same_run(one, many)
+    # rebuilds every ~12 steps (0.6 m/s) and crossings end runs too: 2,500 steps in ~550 calls
+    assert max(calls_many) >= 8 and len(calls_many) < len(calls_one) / 3
+
+
+def test_twin_a_watch_plane_below_the_outlet_misses_removals():
+    one, outlet_one, _ = draining_box(1)
+    late, outlet_late, _ = draining_box(1024, watch_shift=1e-3)
+    # the removal events (what the test above compares) come later; the remaining state may
+    # not show it, a sphere in free flight below the outlet touches nothing
+    assert outlet_late.times[0] > outlet_one.times[0]
+    assert outlet_late.times != outlet_one.times
+
+
+def test_watch_planes_are_checked():
+    sim = settling_box(1)
+    with pytest.raises(ValueError, match="watch_planes"):
+        sim.add_hook(lambda s: None, "post_step", watch_planes=[[0, 0, 2.0, 0, 0, 0]])
+    with pytest.raises(ValueError, match="watch_planes"):
+        sim.add_hook(lambda s: None, "pre_force", watch_planes=[[0, 0, 1.0, 0, 0, 0]])

@@ -155,7 +155,9 @@ def discharge(bed: dict, silo_d: float, orifice_d: float, t_end: float,
         dm = abs(s.added_mass - float(s.state.mass.sum()) - s.removed_mass) / s.added_mass
         worst["count"] = max(worst["count"], dn)
         worst["mass"] = max(worst["mass"], dm)
-    sim.add_hook(balance, "post_step")
+    # the counts change only when the outlet removes, i.e. after a step that brings a centre
+    # past its plane: watching that plane checks the balance after every step that can move it
+    sim.add_hook(balance, "post_step", watch_planes=outlet.watch_planes)
     integrator = apply_scheme(sim, scheme)
     if tolerance is not None:
         if integrator is None:

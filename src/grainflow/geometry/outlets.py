@@ -2,7 +2,9 @@
 count and mass against time (a monitor column and a CSV), for discharge rates.
 
 An outlet runs as a ``post_step`` hook every step; removal does not force a neighbour-list
-rebuild (:meth:`Simulation.remove_particles`), so it is cheap at any rate. The mass balance
+rebuild (:meth:`Simulation.remove_particles`), so it is cheap at any rate. A plane outlet
+declares its plane as the hook's watch plane (:class:`~grainflow.simulation.Hook`): the
+steps between two crossings still run in one backend call. The mass balance
 ``particles added = particles in the domain + particles removed`` holds at every step
 (:attr:`Simulation.added_count`, :attr:`Simulation.removed_count`).
 """
@@ -47,8 +49,16 @@ class Outlet:
         self.counts: list[int] = []
         self.masses: list[float] = []
 
+    @property
+    def watch_planes(self) -> np.ndarray | None:
+        """(1, 6) unit normal and point [m] of a plane outlet (it removes nothing while no
+        centre is past it); None for a region."""
+        if self.point is None:
+            return None
+        return np.concatenate([self.normal, self.point])[None, :]
+
     def attach(self, sim) -> "Outlet":
-        sim.add_hook(self.apply, "post_step")
+        sim.add_hook(self.apply, "post_step", watch_planes=self.watch_planes)
         sim.components[f"outlet:{self.name}"] = self
         if self.csv_path is not None:
             self.start_csv(self.csv_path, append=os.path.exists(self.csv_path))

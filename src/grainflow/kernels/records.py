@@ -25,7 +25,10 @@ tests/unit/test_backend.py.)
   :func:`block_shift`); every row of a block whose bit is clear is zero. The particle pass
   that consumes the loads reads and clears the rows of the set blocks, so a pair pass needs
   no zeroing sweep (see ``launchers.pair_forces``);
-- bounds (LO [m], HI [m], PERIODIC, XREF [m]): what the post-step scan checks against;
+- bounds (LO [m], HI [m], PERIODIC, XREF [m], PLANES): what the post-step scan checks against;
+  PLANES (k, 7) are the watch planes of the hooks (:class:`grainflow.simulation.Hook`): unit
+  normal, a point [m] and a margin [m] each, a centre with (x - point) . normal > -margin
+  is flagged;
 - the Heun corrector's reduced scan (C_*): what every backend's corrector returns.
 """
 
@@ -36,7 +39,7 @@ CHUNKS, PARTNERS, IMAGES, START, SHIFTS = 0, 1, 2, 3, 4
 FORCE, TORQUE = 0, 1
 ACC_BUFFER, ACC_BLOCKS, ACC_SHIFT = 0, 1, 2
 ACC_MAX_BLOCKS = 63
-LO, HI, PERIODIC, XREF = 0, 1, 2, 3
+LO, HI, PERIODIC, XREF, PLANES = 0, 1, 2, 3, 4
 C_ERR, C_VMAX2, C_VSUM2, C_DISP2, C_BAD, C_OUT, C_OVERLAP = range(7)
 """Columns of the Heun corrector's reduced scan (what ``heun_correct`` returns): largest error
 [m/s], largest and summed |v'|^2 [m^2/s^2], largest squared displacement [m^2], non-finite

@@ -10,7 +10,8 @@ import math
 import numpy as np
 
 from ..jit import body
-from .records import FORCE, HI, INERTIA, LO, MASS, PERIODIC, POS, RADIUS, SPIN, TORQUE, VEL, XREF
+from .records import (FORCE, HI, INERTIA, LO, MASS, PERIODIC, PLANES, POS, RADIUS, SPIN, TORQUE,
+                      VEL, XREF)
 
 
 @body
@@ -33,7 +34,8 @@ def euler_particle(i, kin, loads, props, dt, out):
 def scan_particle(i, x, v, bounds):
     """Post-step checks of particle i: (squared displacement since the neighbour build [m^2],
     inf if x or v is not finite; True if x or v is not finite; True if outside a non-periodic
-    extent of the box ``bounds``)."""
+    extent of the box ``bounds``; True if past or within the margin of a watch plane,
+    (x - point) . normal > -margin)."""
     d2 = 0.0
     outside = False
     for a in range(3):
@@ -45,7 +47,14 @@ def scan_particle(i, x, v, bounds):
                and v[i, 2] - v[i, 2] == 0.0)
     if bad:
         d2 = np.inf
-    return d2, bad, outside
+    crossed = False
+    planes = bounds[PLANES]
+    for k in range(planes.shape[0]):
+        s = ((x[i, 0] - planes[k, 3]) * planes[k, 0] + (x[i, 1] - planes[k, 4]) * planes[k, 1]
+             + (x[i, 2] - planes[k, 5]) * planes[k, 2])
+        if s > -planes[k, 6]:
+            crossed = True
+    return d2, bad, outside, crossed
 
 
 @body

@@ -67,7 +67,7 @@ class CpuBackend:
         self._mesh_stats = np.zeros((self.threads, MESH_N_STATS))
         self._mesh_part = np.zeros((self.threads, MESH_N_STATS))
         self._chunk_scan = np.zeros((self.threads, 6))
-        self._euler_scan = np.zeros(3)
+        self._euler_scan = np.zeros(4)
         self._heun_scan = np.zeros(7)
         self._chunk_disp = np.zeros(self.threads)
         self._state_scan = np.zeros((self.threads, 2), dtype=np.int64)
@@ -163,7 +163,8 @@ class CpuBackend:
     @staticmethod
     def bounds(system) -> tuple:
         d = system.domain
-        return (d.lo_array, d.hi_array, d.periodic_array, system.neighbors.x_ref)
+        return (d.lo_array, d.hi_array, d.periodic_array, system.neighbors.x_ref,
+                system.watch_planes)
 
     def terms_record(self, system, terms) -> tuple:
         """The particle-stage terms' record (cached: its arrays are updated in place), with

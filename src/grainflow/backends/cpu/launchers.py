@@ -194,10 +194,11 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc, l
     Euler update (:func:`~grainflow.kernels.update_body.euler_particle`, from ``kin`` into
     ``out``) and the post-step scan, in one parallel region.
 
-    Writes into ``red`` (length 3), reduced over the chunks (per-chunk scratch ``res``,
-    (nchunks, 3)): the largest squared displacement of the new positions since the neighbour
+    Writes into ``red`` (length 4), reduced over the chunks (per-chunk scratch ``res``,
+    (nchunks, 4)): the largest squared displacement of the new positions since the neighbour
     build [m^2] (inf if non-finite), 1 if a position or velocity is non-finite, 1 if a particle
-    is outside a non-periodic extent of the domain (else 0)."""
+    is outside a non-periodic extent of the domain, 1 if a particle is at a watch plane of the
+    bounds record (else 0)."""
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
         wall_contacts = 0
@@ -206,6 +207,7 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc, l
         worst = 0.0
         first_bad = -1
         first_out = -1
+        crossings = 0
         for i in range(c * step, min(n, (c + 1) * step)):
             nw, ratio, e = particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt,
                                           acc, loads)
@@ -214,26 +216,32 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc, l
                 max_ratio = ratio
             energy += e
             euler_particle(i, kin, loads, props, dt, out)
-            d2, bad, outside = scan_particle(i, out[POS], out[VEL], bounds)
+            d2, bad, outside, crossed = scan_particle(i, out[POS], out[VEL], bounds)
             if bad and first_bad < 0:
                 first_bad = i
             if outside and first_out < 0:
                 first_out = i
+            if crossed:
+                crossings += 1
             if d2 > worst:
                 worst = d2
         _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
         res[c, 0] = worst
         res[c, 1] = first_bad
         res[c, 2] = first_out
+        res[c, 3] = crossings
     red[0] = 0.0
     red[1] = 0.0
     red[2] = 0.0
+    red[3] = 0.0
     for c in range(nchunks):
         red[0] = max(red[0], res[c, 0])
         if res[c, 1] >= 0:
             red[1] = 1.0
         if res[c, 2] >= 0:
             red[2] = 1.0
+        if res[c, 3] > 0:
+            red[3] = 1.0
 
 
 @cpu_step_sequence
@@ -250,6 +258,8 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
     scan found no displacement above ``disp2_limit`` [m^2] (the list stays valid), no
     non-finite value, no particle outside the box and no overlap / diameter above
     ``overlap_limit``; the time is below ``t_stop`` [s] (the earliest hook due) and a full
+    no particle at a watch plane of ``bounds`` (a hook acts there); the time is below
+    ``t_stop`` [s] (the earliest hook due) and a full
     step still fits before ``t_end`` [s] (the landing rule of ``Simulation.advance_to``:
     ``t < t_end - eps_end`` and ``t_end - t > dt (1 + 1e-9)``). The caller has checked the
     first step. Returns (steps taken, new time [s]); after an odd count the current arrays
@@ -258,7 +268,7 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
     full = dt * (1.0 + 1e-9)
     while k < k_max:
         if k > 0:
-            if red[0] > disp2_limit or red[1] > 0.0 or red[2] > 0.0:
+            if red[0] > disp2_limit or red[1] > 0.0 or red[2] > 0.0 or red[3] > 0.0:
                 break
             worst = 0.0
             for c in range(nchunks):
@@ -352,7 +362,7 @@ def heun_correct(n, nchunks, trial, props, law, terms, wall_in, wall_out, s, acc
                 max_ratio = ratio
             energy += e
             err, v2 = heun_correct_particle(i, kin, loads, trial_loads, props, dt, trial, out)
-            d2, bad, outside = scan_particle(i, out[POS], out[VEL], bounds)
+            d2, bad, outside, crossed = scan_particle(i, out[POS], out[VEL], bounds)
             if outside and first_out < 0:
                 first_out = i
             if bad or not (err < np.inf and v2 < np.inf):
