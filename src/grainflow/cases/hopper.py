@@ -31,6 +31,11 @@ checked by fitting W^(2/5) linearly against D0: slope (C rho_b sqrt(g))^(2/5), i
 from __future__ import annotations
 
 import math
+import os
+import pickle
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -189,19 +194,57 @@ def beverloo(rho_b: float, orifice: float, diameter: float, c: float = BEVERLOO_
     return c * rho_b * math.sqrt(g) * max(orifice - k * diameter, 0.0) ** 2.5
 
 
-def measure(quick: bool = True, scheme: str = "euler", threads: int | None = None) -> dict:
+def measure(quick: bool = True, scheme: str = "euler", threads: int | None = None,
+            processes: int | None = None) -> dict:
     """Settle one bed and discharge it through each orifice of the mode. Quick mode runs on one
     thread unless told otherwise, so that its realization (the chunk count fixes the order of
     the force sums, and the flow through D0 = 6 d amplifies any difference) is the same on
     every machine: the D0/d = 6 rate of single realizations spans -7.8 % to -19.1 % against
-    Beverloo (docs/validation.md, "Realizations of the quick silo")."""
+    Beverloo (docs/validation.md, "Realizations of the quick silo").
+
+    The discharges are independent runs from the same bed: ``processes`` of them run at once
+    in separate processes, with the same results as one after the other (each run's
+    arithmetic depends only on its own chunk count). Default: all of them when they run on
+    one thread each on a machine of several cores (single-threaded runs share cores without
+    spinning workers; measured on the 2-core VM, quick mode with its settling: 242 s one after
+    the other, 180 s two at a time, 134 s all three at once), else as many as the cores hold
+    at ``threads`` each."""
     mode = QUICK if quick else FULL
     if threads is None and quick:
         threads = 1
     bed = settle(mode["silo_d"], mode["fill_d"], threads)
-    runs = [discharge(bed, mode["silo_d"], d0, mode["t_end"], threads, scheme)
+    jobs = [(bed, mode["silo_d"], d0, mode["t_end"], threads, scheme)
             for d0 in mode["orifices_d"]]
+    if processes is None:
+        cores = os.cpu_count() or 1
+        if threads == 1 and cores > 1:
+            processes = len(jobs)
+        else:
+            processes = max(1, min(len(jobs), cores // (threads or cores)))
+    if processes <= 1:
+        runs = [discharge(*job) for job in jobs]
+    else:
+        with ThreadPoolExecutor(max_workers=int(processes)) as pool:
+            runs = list(pool.map(_discharge_in_subprocess, jobs))
     return {"bed": bed, "runs": runs, "mode": mode, "scheme": scheme}
+
+
+_CHILD = ("import pickle, sys; from grainflow.cases.hopper import discharge; "
+          "job = pickle.load(sys.stdin.buffer); "
+          "sys.stdout.buffer.write(pickle.dumps(discharge(*job)))")
+
+
+def _discharge_in_subprocess(job: tuple) -> dict:
+    """:func:`discharge` of ``job`` in a fresh interpreter (arguments and result pickled
+    through its pipes; a fresh interpreter rather than multiprocessing, which would fork a
+    process holding OpenMP threads or re-run the caller's main script)."""
+    done = subprocess.run([sys.executable, "-c", _CHILD], input=pickle.dumps(job),
+                          capture_output=True)
+    if done.returncode != 0:
+        tail = done.stderr.decode(errors="replace")[-2000:]
+        raise RuntimeError(f"hopper discharge D0 = {job[2]} d failed in its process "
+                           f"(exit {done.returncode}):\n{tail}")
+    return pickle.loads(done.stdout)
 
 
 def evaluate(data: dict, perturb: float = 0.0) -> CaseResult:
