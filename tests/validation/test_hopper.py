@@ -1,6 +1,6 @@
 """Silo discharge against Beverloo (issue 6): three orifices D0/d = 6, 8, 10 under one settled
-bed of about 7,500 spheres (quick mode, about 3 minutes on two cores; full mode: D0/d = 6, 9,
-12, 15 in a 40 d silo). Measured once, evaluated against the true and a perturbed answer.
+bed of about 7,500 spheres (quick mode, about 2.5 minutes on two cores, the three discharges
+running at once; full mode: D0/d = 6, 9, 12, 15 in a 40 d silo). Measured once, evaluated against the true and a perturbed answer.
 
 Tolerances (justified in grainflow.cases.hopper): the rate within 15 % of Beverloo at C = 0.58,
 k = 1.4 with the measured bulk density; the two halves of the fit window within 10 % of each
