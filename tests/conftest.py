@@ -28,3 +28,18 @@ def pytest_generate_tests(metafunc):
     if "backend_name" in metafunc.fixturenames:
         from grainflow.backends import BACKENDS
         metafunc.parametrize("backend_name", list(BACKENDS))
+
+
+BACKGROUND = {"tests/validation/test_hcs.py": ("hcs", "hcs")}
+"""Test file -> (name, grainflow.cases module) of the measurement started in the background
+when the file is selected (tests/background.py): the cooling gas's single long run then
+overlaps the unit tests."""
+
+
+def pytest_collection_finish(session):
+    import background
+    selected = {item.nodeid.split("::")[0] for item in session.items}
+    quick = not session.config.getoption("--full")
+    for path, (name, module) in BACKGROUND.items():
+        if path in selected:
+            background.start(name, module, quick)

@@ -17,7 +17,11 @@ from grainflow.cases import hcs
 
 @pytest.fixture(scope="module")
 def runs(full_mode):
-    return hcs.measure(quick=not full_mode)
+    """The measurement started in the background at collection (tests/conftest.py,
+    tests/background.py: the same call in another process), else measured here."""
+    import background
+    measured = background.result("hcs")
+    return measured if measured is not None else hcs.measure(quick=not full_mode)
 
 
 def test_cooling_follows_haff_within_three_percent(runs):
