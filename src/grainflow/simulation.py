@@ -77,7 +77,7 @@ def _interrupts_held():
     """Hold SIGINT (Ctrl-C) back for the block: a signal that arrives is recorded and raised
     again, under the handler that was installed, when the block ends (main thread only, where
     Python runs signal handlers). Around a run of steps in one call and its commit: the
-    compiled loop swaps the state's arrays in place, so a KeyboardInterrupt between it and
+    compiled loop writes the state's arrays in place, so a KeyboardInterrupt between it and
     the commit would leave positions and time out of step. Single steps are not held."""
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -498,7 +498,7 @@ class Simulation:
         skin = self.neighbors.skin
         self._update_watch_planes()
         with _interrupts_held():
-            # the loop swaps the state's arrays in place: a Ctrl-C must not land between it
+            # the loop writes the state's arrays in place: a Ctrl-C must not land between it
             # and the commit (it is delivered right after, on a committed state)
             result = self.integrator.advance_steps(
                 self.system, self.backend, self.terms, k_max, self.time,
@@ -559,13 +559,13 @@ class Simulation:
     def _commit(self, result, land_on: float | None, started: float | None = None,
                 run_hooks: bool = True) -> None:
         """Stages 5-7: make the step current, check it, run the post-step hooks. A result
-        of several steps (``result.steps``, from ``advance_steps``) has swapped the state's
-        arrays with the scheme's that many times: after an even count the state already
-        holds them."""
+        of several steps (``result.steps``, from ``advance_steps``) was written in place
+        (``result.in_place``): the state already holds it."""
         st = self.state
         arr = st.arrays
         k = result.steps
-        if k % 2 == 1:
+        swap = not result.in_place
+        if swap:
             released_kin = (arr["x"], arr["v"], arr["omega"])
             arr["x"], arr["v"], arr["omega"] = result.kinematics
             released_loads = None
@@ -582,7 +582,7 @@ class Simulation:
         self.step_count += k
         self.force_evaluations += result.force_evaluations
         self.system.touch()
-        if k % 2 == 1:
+        if swap:
             self.integrator.committed(self.system, result, released_kin, released_loads)
         self._last_stats = result.stats.copy()
         self._last_dt = result.dt

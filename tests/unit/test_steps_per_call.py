@@ -215,3 +215,26 @@ def test_watch_planes_are_checked():
         sim.add_hook(lambda s: None, "post_step", watch_planes=[[0, 0, 2.0, 0, 0, 0]])
     with pytest.raises(ValueError, match="watch_planes"):
         sim.add_hook(lambda s: None, "pre_force", watch_planes=[[0, 0, 1.0, 0, 0, 0]])
+
+
+def test_runs_in_place_then_single_steps_and_a_switch_to_heun_agree_bitwise():
+    """Runs of steps write the state in place and leave the scratch springs stale: what
+    follows them (single steps under an every-step hook, then the adaptive scheme) is the
+    same as after one call per step. Twin: one ulp of one velocity is seen."""
+    from grainflow.integrators.adaptive import AdaptiveIntegrator
+
+    def scripted(steps_per_call, nudge=False):
+        sim = settling_box(steps_per_call)
+        if nudge:
+            sim.state.v[7, 2] = np.nextafter(sim.state.v[7, 2], np.inf)
+        sim.run(steps=400)
+        hook = sim.add_hook(lambda s: None)          # every step, no trigger: single steps
+        sim.run(steps=50)
+        sim.hooks.remove(hook)
+        sim.integrator = AdaptiveIntegrator()
+        sim.run(steps=60)
+        return sim
+    one, many = scripted(1), scripted(1024)
+    assert_same_run(one, many)
+    with pytest.raises(AssertionError):
+        assert_same_run(one, scripted(1024, nudge=True))

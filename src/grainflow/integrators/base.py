@@ -21,7 +21,7 @@ installed); ``state_dict()`` / ``load_state_dict(d, system)`` (checkpoints, arra
 ``advance_steps(system, backend, terms, k_max, t, t_stop, t_end, eps_end, disp2_limit,
 overlap_limit, dt=None) -> StepResult``: up to ``k_max`` steps in one backend call, stopping
 where the Simulation must act (see ``CpuBackend.euler_steps``), with the results of as many
-``advance`` calls and commits.
+``advance`` calls and commits, written in place (``StepResult.in_place``).
 """
 
 from __future__ import annotations
@@ -43,7 +43,8 @@ class StepResult:
     fixed-step schemes); ``tries`` and ``force_evaluations`` spent on it; ``spring_step`` [s]
     the spring increment of the accepted evaluation. A result of ``steps`` > 1 (from a
     scheme's ``advance_steps``) is that many steps of ``dt`` ending at ``end_time`` [s]; its
-    statistics and scan are the last step's."""
+    statistics and scan are the last step's. ``in_place``: the new state, loads and springs
+    were written over the committed ones (nothing to swap at the commit)."""
 
     dt: float
     kinematics: object
@@ -58,6 +59,7 @@ class StepResult:
     extra: dict = field(default_factory=dict)
     steps: int = 1
     end_time: float = math.nan
+    in_place: bool = False
 
 
 def landing_step(remaining: float, trial: float) -> float | None:

@@ -58,15 +58,15 @@ class EulerIntegrator:
                       dt: float | None = None) -> StepResult:
         """Up to ``k_max`` steps from time ``t`` [s] in one backend call
         (``backend.euler_steps``: it stops before ``t_stop``, the landing on ``t_end`` and
-        after a step that the Simulation must check or rebuild after). After an odd count
-        the new state is in this scheme's trial arrays, after an even one in the state's."""
+        after a step that the Simulation must check or rebuild after). The steps are taken
+        in place: the new state is already in the state's arrays (``in_place``)."""
         step = float(dt) if dt is not None else self.next_dt(system)
-        kin, loads = self._buffers(backend, system.state.n)
         k, t_new, stats, scan = backend.euler_steps(
             system, terms, step, k_max, t, t_stop, t_end, eps_end, disp2_limit,
-            overlap_limit, kin, loads)
-        return StepResult(step, kin, loads, stats, float(scan[0]), bool(scan[1] > 0),
-                          bool(scan[2] > 0), force_evaluations=k, steps=k, end_time=t_new)
+            overlap_limit)
+        return StepResult(step, backend.kinematics(system), backend.loads(system), stats,
+                          float(scan[0]), bool(scan[1] > 0), bool(scan[2] > 0),
+                          force_evaluations=k, steps=k, end_time=t_new, in_place=True)
 
     def committed(self, system, result: StepResult, released_kin, released_loads) -> None:
         """The state's previous arrays become the next step's trial buffers."""

@@ -252,18 +252,20 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
     step is :func:`pair_forces` then :func:`euler_pass`, exactly as one step from Python, and
     the new state, loads and springs become current by swapping the two sets of arrays
     (``kin`` / ``kin_next``, ``loads`` / ``loads_next``, ``hist`` / ``hist_next``,
-    ``wall_hist`` / ``wall_hist_next``). ``bounds`` holds the list's reference positions.
+    ``wall_hist`` / ``wall_hist_next``). The same arrays may be given as both sets: the steps
+    are then taken in place (what the backend does; exact, since each particle's update and
+    each spring slot read only their own old values). ``bounds`` holds the list's reference
+    positions.
 
     A step is taken only while nothing would make Python act before it: the previous step's
     scan found no displacement above ``disp2_limit`` [m^2] (the list stays valid), no
-    non-finite value, no particle outside the box and no overlap / diameter above
-    ``overlap_limit``; the time is below ``t_stop`` [s] (the earliest hook due) and a full
-    no particle at a watch plane of ``bounds`` (a hook acts there); the time is below
-    ``t_stop`` [s] (the earliest hook due) and a full
-    step still fits before ``t_end`` [s] (the landing rule of ``Simulation.advance_to``:
-    ``t < t_end - eps_end`` and ``t_end - t > dt (1 + 1e-9)``). The caller has checked the
-    first step. Returns (steps taken, new time [s]); after an odd count the current arrays
-    are the ``*_next`` ones. ``stats`` and ``red`` hold the last step's statistics and scan."""
+    non-finite value, no particle outside the box, no particle at a watch plane of
+    ``bounds`` (a hook acts there) and no overlap / diameter above ``overlap_limit``; the
+    time is below ``t_stop`` [s] (the earliest hook due) and a full step still fits before
+    ``t_end`` [s] (the landing rule of ``Simulation.advance_to``: ``t < t_end - eps_end`` and
+    ``t_end - t > dt (1 + 1e-9)``). The caller has checked the first step. Returns (steps
+    taken, new time [s]); after an odd count the current arrays are the ``*_next`` ones.
+    ``stats`` and ``red`` hold the last step's statistics and scan."""
     k = 0
     full = dt * (1.0 + 1e-9)
     while k < k_max:
