@@ -1,2 +1,3 @@
-"""The gas phase of CFD-DEM (issue 13): the uniform fluid grid and the particle-grid transfer
-(deposition and interpolation). The gas solver and the fluid force term come next."""
+"""The gas phase of CFD-DEM (issue 13): the uniform fluid grid, the particle-grid transfer
+(deposition and interpolation) and its diffusion filter. The gas solver and the fluid force
+term come next."""

@@ -8,8 +8,9 @@ i = floor(s) and i + 1 get 1 - (s - i) and s - i. On a periodic axis the indices
 wall a weight that falls in the ghost cell beyond it folds back into the cell it mirrors (the
 cell next to the wall, as MFiX folds its deposition weights), so nothing is lost at walls and
 a particle between the wall and the first centre interpolates that cell's value. Positions
-outside the box are clamped to it. (The diffusion filter of issue 13, ``filter_width``, acts
-on the deposited fields after this; not written yet.)
+outside the box are clamped to it. The optional diffusion filter (``filter_width``,
+:mod:`grainflow.fluid.filter`) acts on the deposited fields after this and on the fields
+before interpolation; being symmetric, it keeps the two adjoint.
 """
 
 import math
