@@ -49,18 +49,24 @@ def cell_weights(x, p, lo, h, cells, periodic):
     return ix0, ix1, iy0, iy1, iz0, iz1, wx0, wx1, wy0, wy1, wz0, wz1
 
 
+@body
+def corner(c, around):
+    """Cell (ix, iy, iz) and weight of corner c = a + 2 b + 4 c' (a, b, c' in {0, 1}) of the
+    8 cells ``around`` a particle (:func:`cell_weights`)."""
+    ix, wx = (around[1], around[7]) if c & 1 else (around[0], around[6])
+    iy, wy = (around[3], around[9]) if c & 2 else (around[2], around[8])
+    iz, wz = (around[5], around[11]) if c & 4 else (around[4], around[10])
+    return ix, iy, iz, wx * wy * wz
+
+
 @cpu_serial
 def deposit(x, values, lo, h, cells, periodic, out):
     """Add each particle's ``values`` (n, k) into the cells around it, trilinearly, into
     ``out`` (nx, ny, nz, k) (not zeroed first)."""
     for p in range(x.shape[0]):
-        (ix0, ix1, iy0, iy1, iz0, iz1, wx0, wx1, wy0, wy1, wz0,
-         wz1) = cell_weights(x, p, lo, h, cells, periodic)
+        around = cell_weights(x, p, lo, h, cells, periodic)
         for c in range(8):
-            ix, wx = (ix1, wx1) if c & 1 else (ix0, wx0)
-            iy, wy = (iy1, wy1) if c & 2 else (iy0, wy0)
-            iz, wz = (iz1, wz1) if c & 4 else (iz0, wz0)
-            w = wx * wy * wz
+            ix, iy, iz, w = corner(c, around)
             for k in range(values.shape[1]):
                 out[ix, iy, iz, k] += w * values[p, k]
 
@@ -70,14 +76,10 @@ def interpolate(x, field, lo, h, cells, periodic, out):
     """Each particle's trilinear interpolation of ``field`` (nx, ny, nz, k) into ``out``
     (n, k), with the weights of :func:`deposit`."""
     for p in range(x.shape[0]):
-        (ix0, ix1, iy0, iy1, iz0, iz1, wx0, wx1, wy0, wy1, wz0,
-         wz1) = cell_weights(x, p, lo, h, cells, periodic)
+        around = cell_weights(x, p, lo, h, cells, periodic)
         for k in range(field.shape[3]):
             out[p, k] = 0.0
         for c in range(8):
-            ix, wx = (ix1, wx1) if c & 1 else (ix0, wx0)
-            iy, wy = (iy1, wy1) if c & 2 else (iy0, wy0)
-            iz, wz = (iz1, wz1) if c & 4 else (iz0, wz0)
-            w = wx * wy * wz
+            ix, iy, iz, w = corner(c, around)
             for k in range(field.shape[3]):
                 out[p, k] += w * field[ix, iy, iz, k]
