@@ -14,6 +14,7 @@ session ends are killed.
 from __future__ import annotations
 
 import atexit
+import os
 import pickle
 import subprocess
 import sys
@@ -30,7 +31,10 @@ def start(name: str, module: str, quick: bool) -> None:
             + ")))")
     out = tempfile.TemporaryFile()
     err = tempfile.TemporaryFile()
-    proc = subprocess.Popen([sys.executable, "-c", code], stdout=out, stderr=err)
+    # its OpenMP workers sleep instead of spinning while they wait: they share the cores with
+    # the unit tests (spinning workers of two processes on two cores collapse both, issue 12)
+    env = {**os.environ, "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY", "PASSIVE")}
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=out, stderr=err, env=env)
     _RUNS[name] = (proc, out, err)
 
 
