@@ -62,6 +62,8 @@ def test_bvk_is_about_twenty_percent_above_ergun_at_low_reynolds_number():
     slip = 0.01 * MU / (eps * RHO * D)
     ratio = (bed_pressure_gradient(drag.DRAG_BVK, eps, slip)
              / ergun_pressure_gradient(eps, eps * slip))
+    # can fail: ratio is computed by drag.bvk (10 phi / eps^2 term, its eps^2 term, the Re
+    # term); a lost factor eps or a wrong coefficient moves it out of 1.1-1.3 (twin below)
     assert 1.1 < ratio < 1.3
     # twin: BVK's F read as the total force (drag = F / eps, the confusion VALIDATION.md
     # section 7 warns of) gives 3 x Ergun and fails
