@@ -286,12 +286,11 @@ class CpuBackend:
         time [s], last step's stats, last step's scan).
 
         In place: the new state, loads and springs are written over the committed ones (the
-        loop gets the same arrays as both of its array sets), which is exact because a
-        particle's update reads only its own old values and a spring slot only its own old
-        spring, after the pair pass has read every position. One set instead of two is less
-        memory traffic per step (1.12x on the 1e4 gas at 2 threads, 1.00-1.03x elsewhere;
-        docs/benchmarks.md). The scratch copies (``history_next``, ``wall_history_next``) are
-        left as they were: the next single step overwrites every slot it reads."""
+        compiled loop takes one array set), which is exact because a particle's update reads
+        only its own old values and a spring slot only its own old spring, after the pair pass
+        has read every position; one set instead of two measured 1.00-1.18x
+        (docs/benchmarks.md). The scratch copies (``history_next``, ``wall_history_next``)
+        are left as they were: the next single step overwrites every slot it reads."""
         if system.meshes:
             raise ValueError("euler_steps: mesh walls need their pass from Python each step")
         st = system.state
@@ -302,10 +301,9 @@ class CpuBackend:
         self._clear_pending_loads()
         k, t_new = L.euler_steps(
             k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, st.n,
-            self.threads, self.pairs(system), kin, kin, self.properties(system),
-            self.law(system), self.terms_record(system, terms), nl.history, nl.history,
-            st.arrays["wall_history"], st.arrays["wall_history"], self.accumulator, loads,
-            loads, self.stats, self.bounds(system), self._chunk_scan, scan)
+            self.threads, self.pairs(system), kin, self.properties(system), self.law(system),
+            self.terms_record(system, terms), nl.history, st.arrays["wall_history"],
+            self.accumulator, loads, self.stats, self.bounds(system), self._chunk_scan, scan)
         return int(k), float(t_new), self.stats, scan
 
     def heun_predict(self, system, dt, out, pair_prev, pair_out, wall_prev, wall_out, c):

@@ -246,16 +246,14 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc, l
 
 @cpu_step_sequence
 def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, n, nchunks,
-                pairs, kin, kin_next, props, law, terms, hist, hist_next, wall_hist,
-                wall_hist_next, acc, loads, loads_next, stats, bounds, res, red):
-    """Up to ``k_max`` symplectic Euler steps of dt [s] from time ``t`` [s] in one call: each
-    step is :func:`pair_forces` then :func:`euler_pass`, exactly as one step from Python, and
-    the new state, loads and springs become current by swapping the two sets of arrays
-    (``kin`` / ``kin_next``, ``loads`` / ``loads_next``, ``hist`` / ``hist_next``,
-    ``wall_hist`` / ``wall_hist_next``). The same arrays may be given as both sets: the steps
-    are then taken in place (what the backend does; exact, since each particle's update and
-    each spring slot read only their own old values). ``bounds`` holds the list's reference
-    positions.
+                pairs, kin, props, law, terms, hist, wall_hist, acc, loads, stats, bounds, res,
+                red):
+    """Up to ``k_max`` symplectic Euler steps of dt [s] from time ``t`` [s] in one call, in
+    place: each step is :func:`pair_forces` then :func:`euler_pass`, exactly as one step from
+    Python, with the new state, loads and springs written over the current ones (``kin``,
+    ``loads``, ``hist``, ``wall_hist``; exact, since each particle's update and each spring
+    slot read only their own old values, after the pair pass has read every position).
+    ``bounds`` holds the list's reference positions.
 
     A step is taken only while nothing would make Python act before it: the previous step's
     scan found no displacement above ``disp2_limit`` [m^2] (the list stays valid), no
@@ -264,8 +262,7 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
     time is below ``t_stop`` [s] (the earliest hook due) and a full step still fits before
     ``t_end`` [s] (the landing rule of ``Simulation.advance_to``: ``t < t_end - eps_end`` and
     ``t_end - t > dt (1 + 1e-9)``). The caller has checked the first step. Returns (steps
-    taken, new time [s]); after an odd count the current arrays are the ``*_next`` ones.
-    ``stats`` and ``red`` hold the last step's statistics and scan."""
+    taken, new time [s]); ``stats`` and ``red`` hold the last step's statistics and scan."""
     k = 0
     full = dt * (1.0 + 1e-9)
     while k < k_max:
@@ -279,13 +276,9 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
                 break
             if t >= t_stop or not (t < t_end - eps_end and t_end - t > full):
                 break
-        pair_forces(pairs, kin, props, law, hist, hist_next, dt, acc, stats)
-        euler_pass(n, nchunks, kin, props, law, terms, wall_hist, wall_hist_next, dt,
-                   acc, loads_next, stats, bounds, kin_next, res, red)
-        kin, kin_next = kin_next, kin
-        loads, loads_next = loads_next, loads
-        hist, hist_next = hist_next, hist
-        wall_hist, wall_hist_next = wall_hist_next, wall_hist
+        pair_forces(pairs, kin, props, law, hist, hist, dt, acc, stats)
+        euler_pass(n, nchunks, kin, props, law, terms, wall_hist, wall_hist, dt, acc, loads,
+                   stats, bounds, kin, res, red)
         t = t + dt
         k += 1
     return k, t
