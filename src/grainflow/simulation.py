@@ -163,7 +163,8 @@ class Simulation:
                  gravity=(0.0, 0.0, 0.0), walls: list[PlaneWall] = (), skin: float | None = None,
                  dt: float | None = None, tcoll_ratio: float = 50.0, threads: int | None = None,
                  impact_speed: float | None = None, seed: int = 0, integrator=None,
-                 backend: str = "cpu", adapt_workers: bool = True, ordering="cell"):
+                 backend: str = "cpu", adapt_workers: bool = True, ordering="cell",
+                 fluid=None):
         if not materials:
             raise ValueError("materials: at least one particle material is needed")
         names = [m.name for m in materials]
@@ -187,14 +188,20 @@ class Simulation:
                               for w in analytic]).reshape(len(analytic), WALL_ROW)
         self.system = System(domain, list(materials), contacts, gravity, analytic, meshes,
                              wall_rows, None, self.backend.neighbor_list(skin or 1.0))
-        self.terms = terms_for(self.system)
-        """The force terms (gravity, analytic walls, meshes), evaluated by the backend."""
+        self.terms = terms_for(self.system, fluid=fluid is not None)
+        """The force terms (gravity, analytic walls, meshes, the fluid force), evaluated by
+        the backend."""
         schema = core_schema()
         for term in self.terms:
             for spec in term.fields:
                 schema.register(spec)
         self.system.state = ParticleState(
             schema, 0, dims={"n_walls": len(analytic), "n_mesh_slots": MESH_SLOTS * len(meshes)})
+        self.fluid = fluid
+        """The gas of a CFD-DEM run (:class:`~grainflow.fluid.coupling.FluidCoupling`) or
+        None: :meth:`advance_to` then takes fluid steps, each sub-stepping the particles."""
+        if fluid is not None:
+            fluid.attach(self, next(t for t in self.terms if t.name == "fluid"))
         self.components: dict = {}
         """Named run-time components with state (sources, outlets, moving meshes): objects
         with ``state_dict()`` -> JSON-able dict and ``load_state_dict(d)``, checkpointed."""
@@ -599,10 +606,26 @@ class Simulation:
 
     def advance_to(self, t_end: float, should_stop: Callable[[], bool] | None = None) -> bool:
         """Advance until ``time`` == ``t_end`` [s] exactly: the scheme's own steps, the last
-        one (or two, for an adaptive scheme) cut to land on ``t_end``. ``should_stop()``, if
-        given, is asked after every step (or run of steps taken in one call: see
-        :meth:`_full_steps`); True ends the call early. Returns whether ``t_end`` was
-        reached."""
+        one (or two, for an adaptive scheme) cut to land on ``t_end``; with a :attr:`fluid`,
+        fluid steps, each sub-stepping the particles (:meth:`advance_particles_to`).
+        ``should_stop()``, if given, is asked after every step (or run of steps taken in one
+        call: see :meth:`_full_steps`; with a fluid, after every fluid step); True ends the
+        call early. Returns whether ``t_end`` was reached."""
+        if not math.isfinite(t_end):
+            raise ValueError(f"advance_to: t_end must be finite, got {t_end}")
+        if self.fluid is None:
+            return self.advance_particles_to(t_end, should_stop)
+        eps = 1e-12 * max(1.0, abs(t_end))
+        while self.time < t_end - eps:
+            self.fluid.step(self, t_end)
+            if should_stop is not None and should_stop():
+                return self.time >= t_end - eps
+        return True
+
+    def advance_particles_to(self, t_end: float,
+                             should_stop: Callable[[], bool] | None = None) -> bool:
+        """The particles alone to ``t_end`` [s] (:meth:`advance_to` without a fluid; with
+        one, its sub-stepping through a fluid step, the fluid force frozen)."""
         if not math.isfinite(t_end):
             raise ValueError(f"advance_to: t_end must be finite, got {t_end}")
         eps = 1e-12 * max(1.0, abs(t_end))
@@ -626,6 +649,9 @@ class Simulation:
         if (time is None) == (steps is None):
             raise ValueError("run: give exactly one of time=... [s] or steps=...")
         if steps is not None:
+            if self.fluid is not None:
+                raise ValueError("run: with a fluid, give time=... [s] (a fluid step spans "
+                                 "many particle steps)")
             done = 0
             while done < int(steps):
                 done += self._full_steps(int(steps) - done, dt=dt)
@@ -738,6 +764,8 @@ class Simulation:
         for obj in self.components.values():
             if hasattr(obj, "diagnostics"):
                 out.update(obj.diagnostics())
+        if self.fluid is not None:
+            out.update(self.fluid.diagnostics())
         out.update(self.integrator.diagnostics())
         return out
 
@@ -785,6 +813,8 @@ class Simulation:
         }
         if self._last_stats is not None:
             d["last_stats"] = self._last_stats
+        if self.fluid is not None:
+            d["fluid"] = self.fluid.state_dict()
         return d
 
     def check_state_dict(self, d: dict) -> str | None:
@@ -838,6 +868,12 @@ class Simulation:
             if name not in comps:
                 return (f"it has no state for '{name}' (it holds {sorted(comps) or 'none'}): "
                         f"it was written by a case without it")
+        if self.fluid is not None:
+            if "fluid" not in d:
+                return "missing group '/fluid': it was written by a case without a fluid"
+            why = self.fluid.check_state_dict(d["fluid"])
+            if why is not None:
+                return why
         integ = d.get("integrator")
         if integ is not None and integ.get("scheme") == self.integrator.name \
                 and hasattr(self.integrator, "check_state_dict"):
@@ -899,6 +935,8 @@ class Simulation:
             self.removed_count, self.removed_mass = 0, 0.0
         for name, obj in self.components.items():
             obj.load_state_dict(d["components"][name])
+        if self.fluid is not None:
+            self.fluid.load_state_dict(d["fluid"])
         self.force_evaluations = int(run["force_evaluations"])
         self._last_dt = run.get("last_dt")
         fixed = run.get("fixed_dt")

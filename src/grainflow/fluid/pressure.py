@@ -85,6 +85,15 @@ def assemble(sigma, h, periodic, faces):
     return matrix, boundary, pinned
 
 
+def _pin_first(matrix):
+    """``matrix`` with the first unknown pinned (row and column 0 of the identity): the
+    singular operator of a box without a fixed-value face made definite."""
+    matrix = matrix.tocsr(copy=True)
+    keep = sp.diags(np.r_[0.0, np.ones(matrix.shape[0] - 1)])
+    pin = sp.csr_matrix(([1.0], ([0], [0])), shape=matrix.shape)
+    return (keep @ matrix @ keep + pin).tocsr()
+
+
 class PressureSolver:
     """Solves div(sigma grad phi) = b (module docstring) with ``kind`` in :data:`SOLVERS`,
     relative tolerance ``rtol`` (iterative solvers), AMG hierarchy rebuilt every
@@ -102,20 +111,19 @@ class PressureSolver:
         self._hierarchy = None
         self._since_build = 0
         self._iterations_at_build = 0
+        self._current = None          # (sigma, shape) of the latest solve
+        self._built_from = None       # the same, of the solve the hierarchy was built for
 
     def solve(self, sigma, b, h, periodic, faces) -> np.ndarray:
         """phi (nx, ny, nz) for face coefficients ``sigma`` and right-hand side ``b``
         (nx, ny, nz); see :func:`assemble` for ``h``, ``periodic``, ``faces``."""
         b = np.asarray(b, dtype=np.float64)
         matrix, boundary, pinned = assemble(sigma, h, periodic, faces)
+        self._current = ([np.array(s, dtype=np.float64) for s in sigma], b.shape)
         rhs = -b.ravel(order="F") + boundary
         if pinned:
             rhs = rhs - rhs.mean()
-            matrix = matrix.tolil()
-            matrix[0, :] = 0.0
-            matrix[:, 0] = 0.0
-            matrix[0, 0] = 1.0
-            matrix = matrix.tocsr()
+            matrix = _pin_first(matrix)
             rhs[0] = 0.0
         phi = self._solve(matrix, rhs)
         return phi.reshape(b.shape, order="F")
@@ -152,6 +160,36 @@ class PressureSolver:
         import pyamg
         ml = pyamg.ruge_stuben_solver(matrix.tocsr())
         self._hierarchy = (ml.aspreconditioner(cycle="V"), matrix.shape)
+        self._built_from = self._current
         self._since_build = 0
         self._iterations_at_build = 0
         self.rebuilds += 1
+
+    def state_dict(self) -> dict:
+        """What the next solves depend on: the counters and, for ``"amg"``, the operator's
+        inputs the hierarchy in use was built from (so a restart rebuilds the same
+        hierarchy and its solves are bitwise those of the uninterrupted run)."""
+        d = {"counters": np.array([self.iterations, self.rebuilds, self._since_build,
+                                   self._iterations_at_build,
+                                   0 if self._hierarchy is None else 1], dtype=np.int64)}
+        if self._hierarchy is not None:
+            sigma = self._built_from[0]
+            d.update({"sigma_x": sigma[0], "sigma_y": sigma[1], "sigma_z": sigma[2]})
+        return d
+
+    def load_state_dict(self, d: dict, h, periodic, faces) -> None:
+        (self.iterations, self.rebuilds, since, at_build,
+         has) = (int(v) for v in np.asarray(d["counters"]))
+        self._hierarchy = None
+        if has and self.kind == "amg":
+            sigma = [np.asarray(d[k], dtype=np.float64) for k in ("sigma_x", "sigma_y",
+                                                                   "sigma_z")]
+            shape = (sigma[1].shape[0], sigma[0].shape[1], sigma[0].shape[2])
+            self._current = (sigma, shape)
+            matrix, _, pinned = assemble(sigma, h, periodic, faces)
+            if pinned:
+                matrix = _pin_first(matrix)
+            rebuilds = self.rebuilds
+            self._build(matrix)
+            self.rebuilds = rebuilds
+        self._since_build, self._iterations_at_build = since, at_build

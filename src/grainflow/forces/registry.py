@@ -16,27 +16,33 @@ import numpy as np
 
 from ..geometry.walls import WALL_ROW
 from ..jit import body
+from .fluid import FluidForceTerm, fluid_force
 from .gravity import GravityTerm, gravity_force
 from .walls import AnalyticWallsTerm, analytic_wall_forces
 
 GRAVITY, WALL_ROWS, WALL_REACH = 0, 1, 2
+FLUID_COEFFICIENT, FLUID_FORCE, FLUID_IMPULSE, FLUID_COLLECT = 3, 4, 5, 6
 """Slots of the particle-terms record (a flat tuple of arrays): gravity [m/s^2] (3,), wall
-rows (n_walls, WALL_ROW), per-particle wall reach masks (n,) int64 (forces.walls)."""
+rows (n_walls, WALL_ROW), per-particle wall reach masks (n,) int64 (forces.walls); the
+fluid force's B (n,) [kg/s], C (n, 3) [N], impulse (n, 3) [N s] and collect flag (1,)
+(forces.fluid; empty arrays without a fluid)."""
 
-TERM_SLOTS = {"gravity": GravityTerm, "walls": AnalyticWallsTerm}
+TERM_SLOTS = {"gravity": GravityTerm, "walls": AnalyticWallsTerm, "fluid": FluidForceTerm}
 """Term name -> the term class that fills its slots, in slot order."""
 
-SLOTS_OF = {"gravity": (GRAVITY,), "walls": (WALL_ROWS, WALL_REACH)}
+SLOTS_OF = {"gravity": (GRAVITY,), "walls": (WALL_ROWS, WALL_REACH),
+            "fluid": (FLUID_COEFFICIENT, FLUID_FORCE, FLUID_IMPULSE, FLUID_COLLECT)}
 """Term name -> its slots in the record (the arrays its ``record(system)`` returns, in order)."""
 
 _EMPTY = {"gravity": lambda: (np.zeros(3),),
-          "walls": lambda: (np.zeros((0, WALL_ROW)), np.zeros(0, np.int64))}
+          "walls": lambda: (np.zeros((0, WALL_ROW)), np.zeros(0, np.int64)),
+          "fluid": lambda: (np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(1))}
 
 
 def particle_record(terms, system) -> tuple:
-    """The record (flat tuple, slots :data:`GRAVITY`, :data:`WALL_ROWS`, :data:`WALL_REACH`)
-    of the particle-stage ``terms``: each term's arrays in its slots (absent terms contribute
-    nothing: zero gravity, no wall rows). Flat, because Numba's parallel loops take a tuple of
+    """The record (flat tuple, slots :data:`GRAVITY` .. :data:`FLUID_COLLECT`) of the
+    particle-stage ``terms``: each term's arrays in its slots (absent terms contribute
+    nothing: zero gravity, no wall rows, no fluid force). Flat, because Numba's parallel loops take a tuple of
     arrays but not a tuple of tuples."""
     by_name = {t.name: t for t in terms if t.stage == "particle"}
     unknown = set(by_name) - set(TERM_SLOTS)
@@ -57,7 +63,8 @@ def particle_record(terms, system) -> tuple:
 def add_particle_terms(i, kin, props, law, terms, wall_in, wall_out, dt, fx, fy, fz, tx, ty,
                        tz):
     """Add every particle-stage term's loads on particle i to (fx, fy, fz [N], tx, ty, tz
-    [N m]) (the summed pair buffers): walls, then gravity. Returns the totals and the wall
+    [N m]) (the summed pair buffers): walls, then gravity, then the fluid force (if the
+    record has one). Returns the totals and the wall
     statistics (contacts, max overlap / diameter, spring energy [J])."""
     (wfx, wfy, wfz, wtx, wty, wtz, contacts, ratio,
      energy) = analytic_wall_forces(i, kin, props, law, terms[WALL_ROWS], terms[WALL_REACH],
@@ -69,4 +76,13 @@ def add_particle_terms(i, kin, props, law, terms, wall_in, wall_out, dt, fx, fy,
     ty += wty
     tz += wtz
     gx, gy, gz = gravity_force(i, props, terms[GRAVITY])
-    return fx + gx, fy + gy, fz + gz, tx, ty, tz, contacts, ratio, energy
+    fx += gx
+    fy += gy
+    fz += gz
+    if terms[FLUID_COEFFICIENT].shape[0] != 0:
+        ux, uy, uz = fluid_force(i, kin, terms[FLUID_COEFFICIENT], terms[FLUID_FORCE],
+                                 terms[FLUID_IMPULSE], terms[FLUID_COLLECT], dt)
+        fx += ux
+        fy += uy
+        fz += uz
+    return fx, fy, fz, tx, ty, tz, contacts, ratio, energy

@@ -171,7 +171,8 @@ class CpuBackend:
         the walls' reach masks brought up to date (:meth:`update_wall_reach`)."""
         self.update_wall_reach(system)
         key = (id(terms), len(terms), id(system.wall_rows), id(system.gravity),
-               id(system.wall_reach))
+               id(system.wall_reach),
+               tuple(t.record_key(system) for t in terms if hasattr(t, "record_key")))
         if key != self._terms_key:
             self._terms_record = particle_record(terms, system)
             self._terms_key = key

@@ -1,0 +1,303 @@
+"""Two-way CFD-DEM coupling (issue 13; MFiX-DEM and MFIX-Exa's "model A", Garg et al. 2012).
+
+Each fluid step of dt_f [s], in MFIX-Exa's order:
+
+1. deposit, at the particles' positions at t^n, their volume (eps = 1 - eps_s, clipped at
+   ``eps_min``), the drag coefficient S_p = sum B_i w / V_c and source S_c = sum B_i v_i w /
+   V_c, and the previous step's momentum gap, with B_i = (beta/phi)(eps(x_i), Re_i) V_i from
+   the drag law at the interpolated gas fraction and slip (:mod:`grainflow.physics.drag`);
+2. advance the gas (:class:`~grainflow.fluid.gas.GasSolver`) by dt_f (its CFL step, cut to
+   land on the target time);
+3. freeze B_i and C_i = B_i u(x_i) - V_i grad p(x_i) with the new gas velocity and pressure
+   gradient (the particle force term :mod:`grainflow.forces.fluid`: F = C_i - B_i v);
+4. sub-step the particles to t^(n+1) with :meth:`Simulation.advance_particles_to`, every
+   evaluation seeing the fluid force at its own velocity; each particle's impulse is summed
+   over the sub-steps, and its gap to what the gas's implicit drag assumed,
+   J_i - dt_f (C_i - B_i v_i^n), is returned to the gas in the next step's momentum
+   equation, so the total momentum is conserved to round-off (clipping aside).
+
+Deposition and interpolation share their trilinear weights (:mod:`grainflow.fluid.transfer`)
+and the optional diffusion filter acts on every deposited field and on the gas velocity and
+pressure gradient before interpolation (:mod:`grainflow.fluid.filter`), so the force the gas
+feels and the forces the particles feel are exact opposites. The gas fraction at a particle
+is interpolated from the already filtered eps.
+
+This module launches its own serial kernels (the transfer and the drag coefficients): a
+departure from "only the backend launches kernels" noted in ARCHITECTURE.md.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..jit import cpu_serial
+from ..physics.drag import DRAG_LAWS, drag_coefficient
+from .boundaries import Boundaries
+from .filter import diffusion_filter
+from .gas import GasSolver
+from .grid import FluidGrid
+from .pressure import PressureSolver
+from .transfer import deposit, interpolate
+
+MAX_CLIPPED_FRACTION = 0.01
+"""Fraction of cells whose gas fraction may be clipped at ``eps_min`` before the run stops."""
+
+
+@cpu_serial
+def drag_coefficients(law, eps_p, u_p, v, radius, rho, mu, out):
+    """B_i = (beta/phi)_i V_i [kg/s] into ``out`` (n,): the law at each particle's gas
+    fraction ``eps_p`` (n,) and slip |u_p - v| [m/s] (u_p, v (n, 3))."""
+    for i in range(v.shape[0]):
+        dx = u_p[i, 0] - v[i, 0]
+        dy = u_p[i, 1] - v[i, 1]
+        dz = u_p[i, 2] - v[i, 2]
+        slip = math.sqrt(dx * dx + dy * dy + dz * dz)
+        d = 2.0 * radius[i]
+        volume = math.pi * d * d * d / 6.0
+        out[i] = drag_coefficient(law, eps_p[i], rho, mu, d, slip) * volume
+
+
+class FluidCoupling:
+    """The gas of a CFD-DEM run and its coupling to the particles (module docstring).
+
+    Parameters (case-file table ``[fluid]``, docs/case-files.md): ``cells`` (3 integers),
+    ``density`` [kg/m^3], ``viscosity`` [Pa s], ``drag`` (a name of
+    :data:`~grainflow.physics.drag.DRAG_LAWS`), ``boundaries`` (list of face tables,
+    :mod:`grainflow.fluid.boundaries`), ``filter_width`` [m] (0: trilinear only),
+    ``pressure_solver`` ("amg", "direct", "cg"), ``solver_rtol``, ``cfl``, ``dt_max`` [s],
+    ``eps_min``, ``eps_rate_in_constraint``, ``initial_velocity`` (3,) [m/s],
+    ``ignore_internal_walls`` (allow particle walls the gas does not see)."""
+
+    def __init__(self, cells, density: float = 1.2, viscosity: float = 1.8e-5,
+                 drag: str = "gidaspow", boundaries=(), filter_width: float = 0.0,
+                 pressure_solver: str = "amg", solver_rtol: float = 1e-8, cfl: float = 0.5,
+                 dt_max: float = 1e-3, eps_min: float = 0.2,
+                 eps_rate_in_constraint: bool = True, initial_velocity=(0.0, 0.0, 0.0),
+                 ignore_internal_walls: bool = False):
+        if drag not in DRAG_LAWS:
+            raise ValueError(f"fluid.drag: {drag!r}, expected one of {', '.join(DRAG_LAWS)}")
+        if not (0.0 < eps_min < 1.0):
+            raise ValueError(f"fluid.eps_min: expected 0 < eps_min < 1, got {eps_min!r}")
+        if not (math.isfinite(filter_width) and filter_width >= 0):
+            raise ValueError(f"fluid.filter_width: expected a length >= 0 m, got "
+                             f"{filter_width!r}")
+        self.cells = cells
+        self.density, self.viscosity = density, viscosity
+        self.drag, self.law = drag, DRAG_LAWS[drag]
+        self.boundary_tables = list(boundaries)
+        self.filter_width = float(filter_width)
+        self.eps_min = float(eps_min)
+        self.ignore_internal_walls = bool(ignore_internal_walls)
+        self._solver_args = (pressure_solver, solver_rtol)
+        self._gas_args = dict(cfl=cfl, dt_max=dt_max, eps_rate=eps_rate_in_constraint,
+                              initial_velocity=initial_velocity)
+        PressureSolver(pressure_solver, solver_rtol)           # validates the two keys
+        self.gas: GasSolver | None = None
+        self.grid: FluidGrid | None = None
+        self.term = None
+        self.steps = 0
+        self.clipped_cells = 0
+        self.s_p = self.s_c = None
+        """The last step's deposited drag coefficient S_p [kg/(m^3 s)] and source S_c [N/m^3]."""
+        self.last = {"iterations": 0, "continuity_residual": 0.0, "outflow": 0.0}
+
+    # -- set-up ---------------------------------------------------------------------------------
+    def attach(self, sim, term) -> None:
+        """Build the grid and gas over ``sim``'s domain (its gravity) and check the case
+        (module docstring of :mod:`grainflow.fluid.boundaries`; walls the gas cannot see)."""
+        self.grid = FluidGrid.over(sim.domain, self.cells)
+        bc = Boundaries(self.boundary_tables, self.grid.periodic)
+        self.gas = GasSolver(self.grid, bc, self.density, self.viscosity, sim.gravity,
+                             PressureSolver(*self._solver_args), **self._gas_args)
+        self.term = term
+        h = self.grid.h
+        extent = self.grid.hi - self.grid.lo
+        if self.filter_width > 0.5 * float(np.min(extent)):
+            raise ValueError(f"fluid.filter_width: {self.filter_width:g} m is wider than half "
+                             f"the smallest extent of the domain ({0.5 * np.min(extent):g} m)")
+        walls_on_faces = set()
+        for k, w in enumerate(sim.walls):
+            face = self._face_of(w)
+            if face is None and not self.ignore_internal_walls:
+                raise ValueError(
+                    f"walls[{k}] ({w.name or type(w).__name__}): the gas sees only the "
+                    f"domain's faces, not a particle wall inside it; set "
+                    f"fluid.ignore_internal_walls = true to run with it anyway")
+            walls_on_faces.add(face)
+        if sim.meshes and not self.ignore_internal_walls:
+            raise ValueError("walls: the gas does not see mesh walls; set "
+                             "fluid.ignore_internal_walls = true to run with them anyway")
+        for (axis, side), c in bc.faces.items():
+            if c.kind == "inflow" and (axis, side) not in walls_on_faces:
+                raise ValueError(
+                    f"fluid.boundaries: the inflow face {c.face!r} needs a particle wall on "
+                    f"it (a plane wall at the domain's {c.face} face), or the particles "
+                    f"fall out through the distributor")
+        del h
+
+    def _face_of(self, wall):
+        """(axis, side) of the domain face a plane wall lies on, else None."""
+        normal = getattr(wall, "normal", None)
+        if normal is None or type(wall).__name__ != "PlaneWall":
+            return None
+        n = np.asarray(normal, dtype=np.float64)
+        axis = int(np.argmax(np.abs(n)))
+        if abs(abs(n[axis]) - 1.0) > 1e-12:
+            return None
+        side = 0 if n[axis] > 0 else 1
+        face = self.grid.lo[axis] if side == 0 else self.grid.hi[axis]
+        size = max(1.0, float(np.max(np.abs(np.r_[self.grid.lo, self.grid.hi]))))
+        if abs(float(wall.point[axis]) - face) > 1e-9 * size:
+            return None
+        return axis, side
+
+    # -- transfer -------------------------------------------------------------------------------
+    def _args(self):
+        g = self.grid
+        return g.lo, g.h, g.cells, g.periodic
+
+    def _deposit(self, x, values) -> np.ndarray:
+        """Filtered deposition of ``values`` (n, k) per cell volume (nx, ny, nz, k)."""
+        out = np.zeros(tuple(int(c) for c in self.grid.cells) + (values.shape[1],))
+        if x.shape[0]:
+            deposit(x, np.ascontiguousarray(values), *self._args(), out)
+        out /= self.grid.cell_volume
+        return diffusion_filter(out, self.grid.h, self.grid.periodic, self.filter_width)
+
+    def _interpolate(self, x, field, filtered: bool = True) -> np.ndarray:
+        field = field if field.ndim == 4 else field[..., None]
+        if filtered:
+            field = diffusion_filter(field, self.grid.h, self.grid.periodic,
+                                     self.filter_width)
+        out = np.zeros((x.shape[0], field.shape[3]))
+        if x.shape[0]:
+            interpolate(x, np.ascontiguousarray(field), *self._args(), out)
+        return out
+
+    def gas_fraction(self, x, radius) -> tuple[np.ndarray, int]:
+        """eps (nx, ny, nz) of particles at ``x`` with ``radius`` (clipped at eps_min) and
+        the number of cells clipped."""
+        volume = (4.0 / 3.0) * math.pi * radius ** 3
+        eps = 1.0 - self._deposit(x, volume[:, None])[..., 0]
+        low = eps < self.eps_min
+        return np.where(low, self.eps_min, eps), int(low.sum())
+
+    # -- one fluid step -------------------------------------------------------------------------
+    def step(self, sim, t_end: float) -> float:
+        """One fluid step from ``sim.time`` toward ``t_end`` [s] (module docstring), the
+        particles sub-stepped to its end; returns the step's dt_f [s]."""
+        from ..simulation import SimulationError
+        from ..integrators.euler import EulerIntegrator
+        if not isinstance(sim.integrator, EulerIntegrator):
+            raise ValueError(f"scheme: the fluid coupling needs the Euler scheme (its impulse "
+                             f"sum counts every evaluation as an accepted step), not "
+                             f"{sim.integrator.name!r}")
+        st = sim.state
+        t = sim.time
+        x, v, radius = st.x, st.v, st.radius
+        self._check_resolution(radius)
+        eps, clipped = self.gas_fraction(x, radius)
+        self.clipped_cells = clipped
+        if clipped > MAX_CLIPPED_FRACTION * eps.size:
+            raise SimulationError(
+                f"{clipped} of {eps.size} fluid cells have a gas fraction below fluid.eps_min "
+                f"= {self.eps_min:g} at t = {t:.6g} s (more than "
+                f"{100 * MAX_CLIPPED_FRACTION:g} %): the particles are packed denser than "
+                f"the grid resolves; use coarser fluid.cells or a fluid.filter_width")
+        eps_p = self._interpolate(x, eps, filtered=False)[:, 0]
+        u_p = self._interpolate(x, self.gas.u)
+        b = np.zeros(st.n)
+        if st.n:
+            drag_coefficients(self.law, eps_p, u_p, np.ascontiguousarray(v), radius,
+                              float(self.density), float(self.viscosity), b)
+        sources = self._deposit(x, np.column_stack([b, b[:, None] * v, -st.fluid_impulse]))
+        s_p, s_c, gap = sources[..., 0], sources[..., 1:4], sources[..., 4:7]
+        self.s_p, self.s_c = s_p, s_c
+        remaining = t_end - t
+        dt_f = self.gas.stable_dt()
+        if dt_f * (1.0 + 1e-9) >= remaining:
+            dt_f = remaining
+        self.last = self.gas.advance(dt_f, t, eps, s_p, s_c, gap)
+        volume = (4.0 / 3.0) * math.pi * radius ** 3
+        u_p = self._interpolate(x, self.gas.u)
+        grad_p = self._interpolate(x, self.gas.grad_p)
+        c = b[:, None] * u_p - volume[:, None] * grad_p
+        if st.n:
+            stiff = sim.dt * b / st.mass
+            worst = int(np.argmax(stiff))
+            if stiff[worst] > 1.0:
+                raise SimulationError(
+                    f"particle id {int(st.id[worst])}: its drag relaxes its velocity in "
+                    f"{st.mass[worst] / b[worst]:.3g} s, less than the particle time step "
+                    f"{sim.dt:.3g} s (dt B/m = {stiff[worst]:.3g} > 1) at t = {t:.6g} s: "
+                    f"reduce dt (or tcoll_ratio's step) or use larger particles")
+        st.fluid_coefficient[:] = b
+        st.fluid_force[:] = c
+        st.fluid_impulse[:] = -dt_f * (c - b[:, None] * v)
+        self.term.collect[0] = 1.0
+        try:
+            sim.advance_particles_to(t + dt_f if dt_f != remaining else t_end)
+        finally:
+            self.term.collect[0] = 0.0
+        self.steps += 1
+        return dt_f
+
+    def _check_resolution(self, radius) -> None:
+        if radius.shape[0] == 0:
+            return
+        d = 2.0 * float(radius.max())
+        h = float(np.min(self.grid.h))
+        if h < 1.5 * d and self.filter_width < 2.0 * d:
+            raise ValueError(
+                f"fluid.cells: cells of {h:.3g} m are smaller than 1.5 particle diameters "
+                f"({1.5 * d:.3g} m) and fluid.filter_width = {self.filter_width:g} m is below "
+                f"2 diameters ({2 * d:.3g} m): the deposited gas fraction would be noise; use "
+                f"fewer cells or a filter_width of at least {2 * d:.3g} m")
+
+    # -- budgets and monitors -------------------------------------------------------------------
+    def momentum_gap(self, sim) -> np.ndarray:
+        """The particles' pending momentum gap [kg m/s] (3,): owed to the gas next step."""
+        return sim.state.fluid_impulse.sum(axis=0)
+
+    def bed_pressure_drop(self) -> float:
+        """Mean pressure of the cells next to the inflow face minus the outlet's pressure
+        [Pa] (nan without an inflow and an outlet); includes the gas's own weight."""
+        bc = self.gas.bc
+        inflow = [c for c in bc.faces.values() if c.kind == "inflow"]
+        outlet = [c for c in bc.faces.values() if c.kind == "outlet"]
+        if not inflow or not outlet:
+            return math.nan
+        c = inflow[0]
+        m = self.gas.p.shape[c.axis]
+        cells = np.take(self.gas.p, [0 if c.side == 0 else m - 1], axis=c.axis)
+        return float(cells.mean()) - outlet[0].pressure
+
+    def diagnostics(self) -> dict:
+        return {"fluid_steps": self.steps,
+                "fluid_dt": math.nan if self.gas.dt is None else self.gas.dt,
+                "poisson_iterations": self.last["iterations"],
+                "continuity_residual": self.last["continuity_residual"],
+                "gas_outflow": self.last["outflow"],
+                "bed_pressure_drop": self.bed_pressure_drop(),
+                "clipped_cells": self.clipped_cells}
+
+    def state_dict(self) -> dict:
+        d = self.gas.state_dict()
+        d["coupling"] = np.array([self.steps, self.clipped_cells], dtype=np.int64)
+        for key, value in self.gas.solver.state_dict().items():
+            d[f"solver_{key}"] = value
+        return d
+
+    def check_state_dict(self, d: dict) -> str | None:
+        if "coupling" not in d or "solver_counters" not in d:
+            return "missing datasets '/fluid/coupling' or '/fluid/solver_counters'"
+        return self.gas.check_state_dict(d)
+
+    def load_state_dict(self, d: dict) -> None:
+        self.gas.load_state_dict(d)
+        self.steps, self.clipped_cells = (int(v) for v in np.asarray(d["coupling"]))
+        solver = {k[len("solver_"):]: v for k, v in d.items() if k.startswith("solver_")}
+        self.gas.solver.load_state_dict(solver, self.grid.h, self.grid.periodic,
+                                        self.gas.bc.pressure_faces())

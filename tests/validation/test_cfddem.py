@@ -1,0 +1,252 @@
+"""CFD-DEM coupling (issue 13): terminal velocity with a bitwise restart (test 2), a fixed bed
+against Ergun (test 3), and momentum conservation of the two-way coupling (test 6). Each
+with a twin that perturbs the answer and must fail."""
+
+import copy
+import functools
+import math
+import os
+import tempfile
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+import grainflow as gf
+from grainflow.fluid.coupling import FluidCoupling, drag_coefficients
+from grainflow.io.checkpoint import restore_checkpoint, write_checkpoint
+from grainflow.physics.drag import DRAG_LAWS, cd_re_sphere
+
+RHO_G, MU_G = 1.2, 1.8e-5
+
+# -- test 2: terminal velocity (MFIX-Exa's DEM06 set-up) ---------------------------------------
+D_P, RHO_P, U_IN = 100e-6, 2000.0, 0.4
+PUBLISHED_SLIP = 0.4574         # MFIX-Exa DEM06's terminal slip velocity [m/s]
+
+
+def terminal_simulation() -> gf.Simulation:
+    """0.01 x 0.1 x 0.01 m, 5 x 50 x 5 cells, periodic in x and z, gas entering at the bottom
+    at 0.4 m/s, one 100 um sphere of 2000 kg/m^3 released at rest at mid-height."""
+    mat = gf.Material("p", RHO_P)
+    law = gf.LinearSpringDashpot(k_n=100.0, restitution=0.9, friction=0.3)
+    dom = gf.Domain((0, 0, 0), (0.01, 0.1, 0.01), (True, False, True))
+    walls = [gf.PlaneWall((0, 0, 0), (0, 1, 0)), gf.PlaneWall((0, 0.1, 0), (0, -1, 0))]
+    fluid = FluidCoupling(cells=[5, 50, 5], density=RHO_G, viscosity=MU_G,
+                          drag="schiller-naumann", initial_velocity=(0, U_IN, 0),
+                          boundaries=[{"face": "y-", "type": "inflow", "velocity": [0, U_IN, 0]},
+                                      {"face": "y+", "type": "outlet", "pressure": 0.0}])
+    sim = gf.Simulation(dom, [mat], gf.ContactModel(law), gravity=(0, -9.81, 0), walls=walls,
+                        threads=1, fluid=fluid, ordering=None, dt=1e-4, skin=1e-3)
+    sim.add_particles(np.array([[0.005, 0.05, 0.005]]), np.array([0.5 * D_P]))
+    return sim
+
+
+def slip_of(sim) -> float:
+    u = sim.fluid._interpolate(sim.state.x, sim.fluid.gas.u)[0, 1]
+    return float(u - sim.state.v[0, 1])
+
+
+@functools.lru_cache(maxsize=1)
+def terminal_run():
+    """Slip at 0.01 s intervals to 0.35 s, the state at 0.35 s, and the same from a restart
+    written at 0.15 s (into a new Simulation, driven to the same landing times)."""
+    sim = terminal_simulation()
+    times, slips = [0.0], [slip_of(sim)]
+    state_015 = None
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "c.h5")
+        for k in range(1, 36):
+            sim.advance_to(0.01 * k)
+            times.append(sim.time)
+            slips.append(slip_of(sim))
+            if k == 15:
+                write_checkpoint(path, sim)
+        again = terminal_simulation()
+        restore_checkpoint(path, again)
+        for k in range(16, 36):                 # the same landings as the first run
+            again.advance_to(0.01 * k)
+        state_015 = again
+    return np.array(times), np.array(slips), sim, state_015
+
+
+def ode_slip(times, drag_scale: float = 1.0):
+    """The slip of the two-body ODE m dv/dt = -(m - rho_g V) g + B(s) s, s = U - v, with the
+    Schiller-Naumann B of the particle (gas at U, eps = 1)."""
+    volume = math.pi * D_P ** 3 / 6
+    m = RHO_P * volume
+
+    def b_of(s):
+        re = RHO_G * D_P * abs(s) / MU_G
+        return drag_scale * 0.75 * cd_re_sphere(re) * MU_G / D_P ** 2 * volume
+
+    def rhs(t, y):
+        s = U_IN - y[0]
+        return [-(m - RHO_G * volume) * 9.81 / m + b_of(s) * s / m]
+    sol = solve_ivp(rhs, (0, times[-1]), [0.0], t_eval=times, rtol=1e-10, atol=1e-12)
+    terminal = brentq(lambda s: b_of(s) * s - (m - RHO_G * volume) * 9.81, 1e-6, 5.0)
+    return U_IN - sol.y[0], terminal
+
+
+def test_terminal_slip_matches_the_ode_and_the_published_value():
+    times, slips, sim, _ = terminal_run()
+    ode, terminal = ode_slip(times)
+    # terminal slip: 1 % of MFIX-Exa's 0.4574 m/s and of the ODE's steady state
+    assert abs(slips[-1] - PUBLISHED_SLIP) < 0.01 * PUBLISHED_SLIP
+    assert abs(slips[-1] - terminal) < 0.01 * terminal
+    # slip(t) within 2 % of the ODE where it has grown past 10 % of its final value (before,
+    # the gas's own start from rest near the particle dominates a relative error)
+    grown = ode > 0.1 * terminal
+    assert np.max(np.abs(slips[grown] - ode[grown]) / ode[grown]) < 0.02
+
+
+def test_twin_terminal_slip_with_drag_three_percent_off_fails():
+    times, slips, _, _ = terminal_run()
+    _, terminal = ode_slip(times, drag_scale=1.03)
+    assert abs(slips[-1] - terminal) > 0.01 * terminal
+
+
+def test_restart_of_a_coupled_run_is_bitwise():
+    _, _, sim, restarted = terminal_run()
+    for name in ("x", "v", "omega", "fluid_coefficient", "fluid_force", "fluid_impulse"):
+        np.testing.assert_array_equal(sim.state.arrays[name], restarted.state.arrays[name],
+                                      err_msg=name)
+    for key in ("u", "p", "eps", "flux_x", "flux_y", "flux_z"):
+        np.testing.assert_array_equal(sim.fluid.state_dict()[key],
+                                      restarted.fluid.state_dict()[key], err_msg=key)
+    assert sim.time == restarted.time and sim.step_count == restarted.step_count
+
+
+def test_twin_restart_with_a_perturbed_gas_is_not_bitwise():
+    sim = terminal_simulation()
+    sim.advance_to(0.02)
+    other = terminal_simulation()
+    other.load_state_dict(copy.deepcopy(sim.state_dict()))
+    other.fluid.gas.u[2, 25, 2, 1] *= 1.0 + 1e-12
+    sim.advance_to(0.04)
+    other.advance_to(0.04)
+    assert not np.array_equal(sim.state.v, other.state.v)
+
+
+# -- test 3: fixed bed against Ergun -----------------------------------------------------------
+def ergun_gradient(eps, d, u_superficial):
+    """-dp/dy [Pa/m] of Ergun (1952): 150 mu phi^2 U / (eps^3 d^2) + 1.75 rho phi U^2 /
+    (eps^3 d)."""
+    phi = 1.0 - eps
+    return (150.0 * MU_G * phi ** 2 * u_superficial / (eps ** 3 * d ** 2)
+            + 1.75 * RHO_G * phi * u_superficial ** 2 / (eps ** 3 * d))
+
+
+def fixed_bed_gradient(eps_target, reynolds, drag="gidaspow"):
+    """-dp/dy [Pa/m] inside a frozen lattice bed (8 spheres per cell at the quarter points, so
+    the trilinear deposition is uniform), gas through it at the superficial velocity of
+    particle Reynolds number ``reynolds`` = rho U d / mu; and the eps the grid holds."""
+    h = 2e-3
+    d = h * (6.0 * (1.0 - eps_target) / (8.0 * math.pi)) ** (1.0 / 3.0)
+    u_sup = reynolds * MU_G / (RHO_G * d)
+    ny = 24
+    dom = gf.Domain((0, 0, 0), (2 * h, ny * h, 2 * h), (True, False, True))
+    fluid = FluidCoupling(cells=[2, ny, 2], density=RHO_G, viscosity=MU_G, drag=drag,
+                          pressure_solver="direct", dt_max=1e-3,
+                          boundaries=[{"face": "y-", "type": "inflow",
+                                       "velocity": [0, u_sup, 0]},
+                                      {"face": "y+", "type": "outlet", "pressure": 0.0}])
+    sim = gf.Simulation(dom, [gf.Material("p", 2500.0)], gf.ContactModel(
+        gf.LinearSpringDashpot(k_n=1e3, restitution=0.9, friction=0.3)),
+        walls=[gf.PlaneWall((0, 0, 0), (0, 1, 0))], threads=1, fluid=fluid, ordering=None)
+    q = np.array([0.25, 0.75]) * h
+    xs = [(i * h + a, j * h + b, k * h + c) for i in range(2) for k in range(2)
+          for j in range(6, 18) for a in q for b in q for c in q]
+    x = np.array(xs)
+    radius = np.full(len(x), 0.5 * d)
+    eps, clipped = fluid.gas_fraction(x, radius)
+    assert clipped == 0
+    v = np.zeros_like(x)
+    b = np.zeros(len(x))
+    eps_p = fluid._interpolate(x, eps, filtered=False)[:, 0]
+    gas = fluid.gas
+    t = 0.0
+    for _ in range(60):
+        u_p = fluid._interpolate(x, gas.u)
+        drag_coefficients(DRAG_LAWS[drag], eps_p, u_p, v, radius, RHO_G, MU_G, b)
+        sources = fluid._deposit(x, np.column_stack([b, b[:, None] * v]))
+        dt = gas.stable_dt()
+        gas.advance(dt, t, eps, sources[..., 0], sources[..., 1:4])
+        t += dt
+    p = gas.p[0, :, 0]
+    inside = slice(9, 15)                  # cells well inside the bed (rows 6-17 hold it)
+    gradient = -(p[inside.stop - 1] - p[inside.start]) / ((inside.stop - 1 - inside.start) * h)
+    return gradient, float(eps[0, 12, 0]), d, u_sup
+
+
+@pytest.mark.parametrize("eps_target, reynolds", [(0.4, 1.0), (0.5, 10.0), (0.6, 100.0)])
+def test_fixed_bed_pressure_gradient_is_ergun(eps_target, reynolds):
+    gradient, eps, d, u_sup = fixed_bed_gradient(eps_target, reynolds)
+    assert abs(eps - eps_target) < 1e-12
+    reference = ergun_gradient(eps, d, u_sup)
+    # 1 %: the issue's tolerance (Gidaspow is Ergun below eps = 0.8 but for its atan
+    # blend, which weighs Wen-Yu by 0.6 % at eps = 0.6)
+    assert abs(gradient - reference) < 0.01 * reference
+
+
+def test_twin_fixed_bed_with_wen_yu_is_not_ergun():
+    gradient, eps, d, u_sup = fixed_bed_gradient(0.5, 10.0, drag="wen-yu")
+    reference = ergun_gradient(eps, d, u_sup)
+    assert abs(gradient - reference) > 0.01 * reference
+
+
+# -- test 6: momentum --------------------------------------------------------------------------
+def periodic_suspension(seed=3):
+    """A periodic box without gravity: 300 spheres (phi about 0.03) with random velocities
+    about a mean drift of 0.3 m/s along x, in a gas at rest; contacts, drag and pressure all
+    exchange momentum."""
+    mat = gf.Material("p", 1500.0)
+    law = gf.LinearSpringDashpot(k_n=50.0, restitution=0.8, friction=0.3)
+    dom = gf.Domain((0, 0, 0), (0.012, 0.012, 0.012), (True, True, True))
+    fluid = FluidCoupling(cells=[4, 4, 4], density=RHO_G, viscosity=MU_G, drag="gidaspow",
+                          pressure_solver="direct", dt_max=2e-4)
+    sim = gf.Simulation(dom, [mat], gf.ContactModel(law), threads=1, fluid=fluid,
+                        ordering=None)
+    from grainflow.geometry.fill import random_fill
+    r = np.full(300, 0.4e-3)
+    x = random_fill((0, 0, 0), (0.012, 0.012, 0.012), r, periodic=(True, True, True), seed=seed)
+    rng = np.random.default_rng(seed)
+    sim.add_particles(x, r, velocities=rng.normal(0, 0.2, (300, 3)) + [0.3, 0.0, 0.0])
+    return sim
+
+
+def total_momentum(sim) -> np.ndarray:
+    """Gas + particles - the pending gap (owed to the gas) [kg m/s]."""
+    st = sim.state
+    return sim.fluid.gas.momentum() + (st.mass[:, None] * st.v).sum(axis=0) - \
+        sim.fluid.momentum_gap(sim)
+
+
+def test_momentum_is_conserved_by_the_two_way_coupling():
+    sim = periodic_suspension()
+    scale = float(np.sum(sim.state.mass * np.linalg.norm(sim.state.v, axis=1)))
+    start = total_momentum(sim)
+    drift = []
+    for _ in range(200):
+        x_n, v_n = sim.state.x.copy(), sim.state.v.copy()
+        sim.fluid.step(sim, math.inf)
+        fl = sim.fluid
+        # the force the gas felt equals minus the particles' frozen force at v^n, to 1e-12
+        gas_force = fl.grid.cell_volume * (fl.s_c - fl.s_p[..., None] * fl.gas.u).sum(
+            axis=(0, 1, 2))
+        u_p = fl._interpolate(x_n, fl.gas.u)
+        particle_drag = (sim.state.fluid_coefficient[:, None] * (u_p - v_n)).sum(axis=0)
+        assert np.all(np.abs(gas_force + particle_drag) <= 1e-12 * np.abs(particle_drag).max())
+        drift.append(np.abs(total_momentum(sim) - start).max())
+    assert max(drift) <= 1e-10 * scale
+    assert np.abs(sim.fluid.gas.momentum()).max() > 1e-3 * scale   # the gas was set moving
+
+
+def test_twin_momentum_without_the_gap_correction_drifts():
+    sim = periodic_suspension()
+    scale = float(np.sum(sim.state.mass * np.linalg.norm(sim.state.v, axis=1)))
+    start = total_momentum(sim)
+    for _ in range(50):
+        sim.fluid.step(sim, math.inf)
+        sim.state.fluid_impulse[:] = 0.0          # drop the gap: the gas never gets it back
+    assert np.abs(total_momentum(sim) - start).max() > 1e-8 * scale
