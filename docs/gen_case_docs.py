@@ -44,6 +44,16 @@ SECTIONS = [
     ("[time]", cs.TimeSpec, None),
     ("[ordering]", cs.OrderingSpec, None),
     ("[output]", cs.OutputSpec, None),
+    ("[fluid]", cs.FluidSpec, "The gas of a CFD-DEM run (docs/cfddem.md), e.g.\n\n"
+     "```toml\n[fluid]\ndensity = 1.2\nviscosity = 1.8e-5\ncells = [16, 44, 4]\n"
+     "drag = \"gidaspow\"\nboundaries = [\n"
+     "  { face = \"y-\", type = \"inflow\", velocity = [0, 0.6, 0], ramp = [[0.0, 0.3], "
+     "[1.0, 0.6]] },\n  { face = \"y+\", type = \"outlet\", pressure = 0.0 } ]\n```\n\n"
+     "An inflow face needs a particle wall on it (e.g. `[box_walls]`); a case with [fluid] "
+     "needs `time.scheme = \"euler\"`."),
+    ("boundaries (of [fluid])", cs.FluidBoundarySpec,
+     "Inline tables in the list `fluid.boundaries`; unlisted faces of non-periodic axes are "
+     "no-slip walls, periodic axes have no faces."),
 ]
 
 INTRO = """\

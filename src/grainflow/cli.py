@@ -138,6 +138,7 @@ class _Runner:
                 comp.start_csv(str(path), append=self.restarted)
                 self.files.append(path)
         self.vtk = None
+        self.fluid_vtk = None
         if o.vtk_every is not None:
             from .io.vtk_output import VtkWriter
             self.vtk = VtkWriter(self.out / "vtk", sim, fields=o.vtk_fields,
@@ -147,6 +148,14 @@ class _Runner:
             self.last_written["vtk"] = sim.time
             self._every("vtk", self.vtk.write, o.vtk_every)
             self.files.append(Path(self.vtk.pvd_path))
+        if o.fluid_vtk_every is not None:
+            from .io.fluid_vtk import FluidVtkWriter
+            self.fluid_vtk = FluidVtkWriter(self.out / "vtk", sim, append=self.restarted)
+            if not self.restarted or not self.fluid_vtk.entries:
+                self.fluid_vtk.write(sim)
+            self.last_written["fluid_vtk"] = sim.time
+            self._every("fluid_vtk", self.fluid_vtk.write, o.fluid_vtk_every)
+            self.files.append(Path(self.fluid_vtk.pvd_path))
         if o.checkpoint_every is not None:
             self._every("checkpoint", self.write_checkpoint, o.checkpoint_every)
 
@@ -164,6 +173,9 @@ class _Runner:
             self.monitors.write(self.sim)
         if completed and self.vtk is not None and self.last_written.get("vtk") != t:
             self.vtk.write(self.sim)
+        if (completed and self.fluid_vtk is not None
+                and self.last_written.get("fluid_vtk") != t):
+            self.fluid_vtk.write(self.sim)
         for close in self.closers:
             close()
         self.closers = []

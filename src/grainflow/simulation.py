@@ -224,6 +224,7 @@ class Simulation:
         self._list_still_valid = False
         self._seconds_per_step = 0.0
         self._watch_key = None
+        self._in_fluid_step = False
         self.steps_per_call = STEPS_PER_CALL
         """The most steps :meth:`run` and :meth:`advance_to` take in one backend call where
         nothing needs Python between them (same results; 1: one call per step)."""
@@ -418,10 +419,23 @@ class Simulation:
         self.hooks.append(hook)
         return hook
 
-    def _run_hooks(self, stage: str) -> None:
+    def _run_hooks(self, stage: str, timed: bool | None = None) -> None:
+        """Run the due hooks of ``stage``; ``timed`` True / False: only those with / without
+        a time trigger. Inside a fluid step the timed ones wait for its end
+        (:meth:`advance_to`)."""
+        if self._in_fluid_step:
+            timed = False
         for h in self.hooks:
+            if timed is not None and (h.every_time is not None) != timed:
+                continue
             if h.stage == stage and h.due(self):
                 h.fn(self)
+
+    def _hook_stop_time(self) -> float:
+        """Earliest time a hook the particle steps must stop for is due [s]."""
+        return min((h.stop_time() for h in self.hooks
+                    if not (self._in_fluid_step and h.every_time is not None)),
+                   default=math.inf)
 
     @property
     def rebuild_due(self) -> bool:
@@ -497,7 +511,7 @@ class Simulation:
         results of as many :meth:`step` calls, bitwise."""
         started = time.perf_counter()
         self._prepare_step()
-        t_stop = min((h.stop_time() for h in self.hooks), default=math.inf)
+        t_stop = self._hook_stop_time()
         k_max = self._steps_in_one_call(max_steps, t_stop)
         if k_max <= 1:
             self._commit(self._advance(dt=dt), land_on=None, started=started)
@@ -617,7 +631,16 @@ class Simulation:
             return self.advance_particles_to(t_end, should_stop)
         eps = 1e-12 * max(1.0, abs(t_end))
         while self.time < t_end - eps:
-            self.fluid.step(self, t_end)
+            self._run_hooks("pre_force", timed=True)
+            with _interrupts_held():
+                # a fluid step is not split by Ctrl-C: the gas and the particles stay at one
+                # time for checkpoints
+                self._in_fluid_step = True
+                try:
+                    self.fluid.step(self, t_end)
+                finally:
+                    self._in_fluid_step = False
+            self._run_hooks("post_step", timed=True)
             if should_stop is not None and should_stop():
                 return self.time >= t_end - eps
         return True
@@ -625,7 +648,10 @@ class Simulation:
     def advance_particles_to(self, t_end: float,
                              should_stop: Callable[[], bool] | None = None) -> bool:
         """The particles alone to ``t_end`` [s] (:meth:`advance_to` without a fluid; with
-        one, its sub-stepping through a fluid step, the fluid force frozen)."""
+        one, its sub-stepping through a fluid step, the fluid force frozen; hooks on a time
+        trigger then run at the first fluid-step boundary at or after their time, so output
+        and checkpoints see the gas and the particles at one time, and the fluid steps, which
+        output does not cut, do not depend on the output settings)."""
         if not math.isfinite(t_end):
             raise ValueError(f"advance_to: t_end must be finite, got {t_end}")
         eps = 1e-12 * max(1.0, abs(t_end))

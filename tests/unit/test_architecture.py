@@ -50,7 +50,9 @@ def test_every_registered_term_fills_its_slot():
     assert list(registry.SLOTS_OF) == list(registry.TERM_SLOTS)
     slots = [k for name in registry.TERM_SLOTS for k in registry.SLOTS_OF[name]]
     assert slots == list(range(len(slots)))
-    assert [registry.GRAVITY, registry.WALL_ROWS, registry.WALL_REACH] == slots
+    assert [registry.GRAVITY, registry.WALL_ROWS, registry.WALL_REACH,
+            registry.FLUID_COEFFICIENT, registry.FLUID_FORCE, registry.FLUID_IMPULSE,
+            registry.FLUID_COLLECT] == slots
 
 
 LOWER = {"physics", "kernels", "forces"}

@@ -9,7 +9,7 @@ import pytest
 from numba import njit, prange
 
 import grainflow as gf
-from grainflow.forces import AnalyticWallsTerm, GravityTerm, MeshWallsTerm
+from grainflow.forces import AnalyticWallsTerm, FluidForceTerm, GravityTerm, MeshWallsTerm
 from grainflow.forces.registry import TERM_SLOTS, particle_record
 from grainflow.integrators.adaptive import AdaptiveIntegrator
 from grainflow.integrators.euler import EulerIntegrator
@@ -51,9 +51,42 @@ def test_plain_tuple_records_write_through_in_prange():
 
 # -- force terms ----------------------------------------------------------------------------------
 def test_every_particle_stage_term_is_registered():
-    assert set(TERM_SLOTS) == {"gravity", "walls"}
+    assert set(TERM_SLOTS) == {"gravity", "walls", "fluid"}
     assert TERM_SLOTS["gravity"] is GravityTerm and TERM_SLOTS["walls"] is AnalyticWallsTerm
+    assert TERM_SLOTS["fluid"] is FluidForceTerm
     assert MeshWallsTerm.stage == "pair"
+
+
+def test_fluid_term_gives_c_minus_b_v_and_collects_its_impulse(backend_name):
+    """F = C - B v (forces.fluid) at the evaluated velocity, on top of gravity; with the
+    collect flag set, an evaluation of a step dt adds F dt to the impulse; dt = 0 adds
+    nothing."""
+    from grainflow.fluid.coupling import FluidCoupling
+    p = gf.LinearSpringDashpot(k_n=K_N, restitution=0.9, friction=0.3)
+    sim = gf.Simulation(gf.Domain((-1, -1, -1), (1, 1, 1), (True, True, True)),
+                        [gf.Material("m", 2500.0)], gf.ContactModel(p, p), gravity=G,
+                        threads=1, backend=backend_name,
+                        fluid=FluidCoupling(cells=[2, 2, 2], pressure_solver="direct"))
+    v0 = np.array([0.1, 0.2, 0.3])
+    sim.add_particles([[0.0, 0.0, 0.5]], R, velocities=[v0])
+    st = sim.state
+    b, c = 2.5e-6, np.array([1e-6, -2e-6, 3e-6])
+    st.fluid_coefficient[0] = b
+    st.fluid_force[0] = c
+    expected = st.mass[0] * G + c - b * v0
+    sim.compute_forces()
+    assert np.abs(st.force[0] - expected).max() <= 1e-15 * np.abs(expected).max() * 4
+    assert np.abs(st.force[0] - (st.mass[0] * G + c)).max() > 1e-3 * b * 0.1   # twin: no B v
+    assert np.array_equal(st.fluid_impulse[0], np.zeros(3))
+    term = next(t for t in sim.terms if t.name == "fluid")
+    term.collect[0] = 1.0
+    sim.compute_forces(dt=1e-4)
+    np.testing.assert_allclose(st.fluid_impulse[0], 1e-4 * (c - b * v0), rtol=1e-15,
+                               atol=0)
+    term.collect[0] = 0.0
+    sim.compute_forces(dt=1e-4)
+    np.testing.assert_allclose(st.fluid_impulse[0], 1e-4 * (c - b * v0), rtol=1e-15,
+                               atol=0)
 
 
 def test_gravity_term_gives_m_g(backend_name):

@@ -197,7 +197,9 @@ class FluidCoupling:
         st = sim.state
         t = sim.time
         x, v, radius = st.x, st.v, st.radius
-        self._check_resolution(radius)
+        why = self.resolution_problem(radius)
+        if why is not None:
+            raise SimulationError(why)
         eps, clipped = self.gas_fraction(x, radius)
         self.clipped_cells = clipped
         if clipped > MAX_CLIPPED_FRACTION * eps.size:
@@ -244,17 +246,19 @@ class FluidCoupling:
         self.steps += 1
         return dt_f
 
-    def _check_resolution(self, radius) -> None:
+    def resolution_problem(self, radius) -> str | None:
+        """Why particles of ``radius`` (n,) [m] cannot be resolved by this grid (cells under
+        1.5 diameters without a filter of at least 2 diameters), or None."""
         if radius.shape[0] == 0:
-            return
+            return None
         d = 2.0 * float(radius.max())
         h = float(np.min(self.grid.h))
         if h < 1.5 * d and self.filter_width < 2.0 * d:
-            raise ValueError(
-                f"fluid.cells: cells of {h:.3g} m are smaller than 1.5 particle diameters "
-                f"({1.5 * d:.3g} m) and fluid.filter_width = {self.filter_width:g} m is below "
-                f"2 diameters ({2 * d:.3g} m): the deposited gas fraction would be noise; use "
-                f"fewer cells or a filter_width of at least {2 * d:.3g} m")
+            return (f"fluid.cells: cells of {h:.3g} m are smaller than 1.5 particle diameters "
+                    f"({1.5 * d:.3g} m) and fluid.filter_width = {self.filter_width:g} m is "
+                    f"below 2 diameters ({2 * d:.3g} m): the deposited gas fraction would be "
+                    f"noise; use fewer cells or a filter_width of at least {2 * d:.3g} m")
+        return None
 
     # -- budgets and monitors -------------------------------------------------------------------
     def momentum_gap(self, sim) -> np.ndarray:

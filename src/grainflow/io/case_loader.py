@@ -488,10 +488,21 @@ def build_simulation(case: Case, threads: int | None = None, particles: bool = T
     from ..ordering import ReorderPolicy
     ordering = (None if case.ordering.method == "none"
                 else ReorderPolicy(case.ordering.method, every_rebuilds=case.ordering.every))
-    sim = Simulation(domain, materials, _contact_model(case, materials), tuple(case.gravity),
-                     _walls(case), skin=t.skin, dt=t.dt, tcoll_ratio=t.tcoll_ratio,
-                     threads=threads if threads is not None else case.threads,
-                     impact_speed=case.contacts.impact_speed, ordering=ordering)
+    fluid = None
+    if case.fluid is not None:
+        from ..fluid.coupling import FluidCoupling
+        fluid = FluidCoupling(**case.fluid.coupling_arguments())
+    try:
+        sim = Simulation(domain, materials, _contact_model(case, materials),
+                         tuple(case.gravity), _walls(case), skin=t.skin, dt=t.dt,
+                         tcoll_ratio=t.tcoll_ratio,
+                         threads=threads if threads is not None else case.threads,
+                         impact_speed=case.contacts.impact_speed, ordering=ordering,
+                         fluid=fluid)
+    except ValueError as exc:
+        if fluid is None:
+            raise
+        raise CaseError([f"{name}: {exc}"]) from None
     if t.scheme == "adaptive":
         from ..integrators.adaptive import DEFAULT_TOLERANCE, AdaptiveIntegrator
         sim.integrator = AdaptiveIntegrator(tol=t.tolerance or DEFAULT_TOLERANCE,
@@ -505,6 +516,10 @@ def build_simulation(case: Case, threads: int | None = None, particles: bool = T
         x, r, v = source_particles(src, case, f"{name}: particles[{k}]",
                                    case.materials[mat].density)
         sim.add_particles(x, r, mat, velocities=v)
+    if sim.fluid is not None:
+        why = sim.fluid.resolution_problem(sim.state.radius)
+        if why is not None:
+            raise CaseError([f"{name}: {why}"])
     for msg in physics_warnings(sim, case):
         warnings.warn(msg, GrainflowWarning, stacklevel=2)
     return sim

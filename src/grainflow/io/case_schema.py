@@ -614,6 +614,11 @@ class OutputSpec(_Model):
         default=None, description="Interval [s] between rows of monitors.csv (energies, "
                                   "contacts, ...), plotted to monitors.png at the end. Default: "
                                   "end_time / 100.")
+    fluid_vtk_every: Positive | None = Field(
+        default=None, description="Interval [s] between VTK frames of the gas (fluid.pvd of "
+                                  "fluid_NNNNNN.vti: eps, velocity, pressure, drag "
+                                  "coefficient, solids velocity); needs [fluid]. Default: no "
+                                  "fluid output.")
     checkpoint_every: Positive | None = Field(
         default=None, description="Interval [s] between checkpoints (checkpoint.h5, overwritten;"
                                   " one is also written at the end). Default: none (a checkpoint"
@@ -635,6 +640,100 @@ class OutputSpec(_Model):
                 raise ValueError(f"unknown field '{name}' (entry {k}){hint} Known: "
                                  f"{', '.join(dict.fromkeys(known))}")
         return v
+
+
+# -- the gas of a CFD-DEM run ------------------------------------------------------------------
+class FluidBoundarySpec(_Model):
+    """One entry of [fluid] boundaries: the condition on one face of the domain box."""
+
+    face: Literal["x-", "x+", "y-", "y+", "z-", "z+"] = Field(
+        description="Face of the domain box. Required.")
+    type: Literal["no-slip", "free-slip", "inflow", "outlet"] = Field(
+        description="'no-slip' or 'free-slip' wall, 'inflow' (prescribed superficial "
+                    "velocity), 'outlet' (prescribed pressure). Required.")
+    velocity: Vec3 | None = Field(default=None, description="Inflow only: superficial gas "
+                                  "velocity eps u [m/s]; its normal component points into the "
+                                  "domain. Required for an inflow.")
+    ramp: list[Annotated[list[float], Field(min_length=2, max_length=2)]] | None = Field(
+        default=None, description="Inflow only: [[time [s], speed [m/s]], ...], interpolated "
+                                  "linearly and held beyond the ends; sets |U| with the "
+                                  "direction of velocity; the last speed must be |velocity|. "
+                                  "Default: none (velocity from the start).")
+    pressure: float | None = Field(default=None, description="Outlet only: pressure [Pa]. "
+                                   "Default: 0.")
+
+    @model_validator(mode="after")
+    def _keys_of_the_type(self):
+        for key in ("velocity", "ramp"):
+            if key in self.model_fields_set and self.type != "inflow":
+                raise case_check((key,), f"applies to an inflow face, not to type = "
+                                         f"'{self.type}'")
+        if "pressure" in self.model_fields_set and self.type != "outlet":
+            raise case_check(("pressure",), f"applies to an outlet face, not to type = "
+                                            f"'{self.type}'")
+        if self.type == "inflow" and self.velocity is None:
+            raise case_check(("velocity",), "is required for an inflow face")
+        return self
+
+    def table(self) -> dict:
+        """The face's table as :func:`grainflow.fluid.boundaries.make_condition` reads it."""
+        d = {"face": self.face, "type": self.type}
+        if self.velocity is not None:
+            d["velocity"] = list(self.velocity)
+        if self.ramp is not None:
+            d["ramp"] = [list(p) for p in self.ramp]
+        if self.type == "outlet":
+            d["pressure"] = 0.0 if self.pressure is None else self.pressure
+        return d
+
+
+class FluidSpec(_Model):
+    """[fluid]: the gas of a CFD-DEM run (docs/cfddem.md): volume-averaged incompressible
+    Navier-Stokes on a uniform grid over the domain, two-way coupled to the particles."""
+
+    density: Positive = Field(default=1.2, description="Gas density [kg/m^3], > 0. Default: "
+                              "1.2 (air).")
+    viscosity: Positive = Field(default=1.8e-5, description="Gas dynamic viscosity [Pa s], "
+                                "> 0. Default: 1.8e-5 (air).")
+    cells: Annotated[list[Annotated[int, Field(ge=1)]], Field(min_length=3, max_length=3)] = \
+        Field(description="Fluid cells per axis [-], three integers >= 1. Required.")
+    drag: Literal["schiller-naumann", "wen-yu", "gidaspow", "bvk", "tgs"] = Field(
+        default="gidaspow", description="Drag law (docs/cfddem.md): schiller-naumann, wen-yu, "
+                                        "gidaspow (atan blend), bvk, tgs. Default: 'gidaspow'.")
+    filter_width: NonNegative = Field(default=0.0, description="Full width at half maximum "
+                                      "of the diffusion filter on deposited and interpolated "
+                                      "fields [m]; 0: trilinear only. Default: 0.")
+    pressure_solver: Literal["amg", "direct", "cg"] = Field(
+        default="amg", description="Pressure Poisson solver: amg (pyamg-preconditioned CG), "
+                                   "direct (SuperLU), cg (Jacobi CG). Default: 'amg'.")
+    solver_rtol: Annotated[float, *_interval(0.0, 1.0, True, True)] = Field(
+        default=1e-8, description="Relative tolerance of the iterative pressure solvers [-], "
+                                  "in (0, 1). Default: 1e-8.")
+    cfl: Annotated[float, *_interval(0.0, 1.0, True, False)] = Field(
+        default=0.5, description="CFL number of the fluid time step [-], in (0, 1]. "
+                                 "Default: 0.5.")
+    dt_max: Positive = Field(default=1e-3, description="Largest fluid time step [s], > 0. "
+                             "Default: 1e-3.")
+    eps_min: Annotated[float, *_interval(0.0, 1.0, True, True)] = Field(
+        default=0.2, description="Gas fractions below it are clipped to it (counted; a run "
+                                 "stops when over 1 % of the cells are) [-]. Default: 0.2.")
+    eps_rate_in_constraint: bool = Field(
+        default=True, description="Keep the (eps^n - eps^(n-1)) / dt term in the projection's "
+                                  "constraint (MFIX-Exa omits it). Default: true.")
+    initial_velocity: Vec3 = Field(default=[0.0, 0.0, 0.0], description="Initial interstitial "
+                                   "gas velocity [m/s]. Default: [0, 0, 0].")
+    ignore_internal_walls: bool = Field(
+        default=False, description="Run with particle walls the gas does not see (any wall "
+                                   "not on a face of the domain box, meshes). Default: false.")
+    boundaries: list[FluidBoundarySpec] = Field(
+        default=[], description="Conditions on the faces of the domain box; unlisted faces of "
+                                "non-periodic axes are no-slip walls. Default: none.")
+
+    def coupling_arguments(self) -> dict:
+        """The keyword arguments of :class:`grainflow.fluid.coupling.FluidCoupling`."""
+        d = self.model_dump(exclude={"boundaries"})
+        d["boundaries"] = [b.table() for b in self.boundaries]
+        return d
 
 
 # -- the whole case ---------------------------------------------------------------------------
@@ -670,6 +769,8 @@ class Case(_Model):
     threads: Annotated[int, Field(ge=1)] | None = Field(
         default=None, description="Numba threads [-], >= 1 (``grainflow run --threads`` "
                                   "overrides it). Default: all cores.")
+    fluid: FluidSpec | None = Field(default=None, description="The gas of a CFD-DEM run "
+                                    "(docs/cfddem.md). Default: none (dry granular flow).")
 
     _source_path: str | None = PrivateAttr(default=None)
     _source_text: str = PrivateAttr(default="")
@@ -732,6 +833,19 @@ class Case(_Model):
             if s.material is not None and s.material not in self.materials:
                 raise case_check(("inlets", k, "material"),
                                  f"unknown material '{s.material}' (known: {known})")
+        if self.fluid is None and self.output.fluid_vtk_every is not None:
+            raise case_check(("output", "fluid_vtk_every"), "needs a [fluid] table (there is "
+                                                            "no gas to write)")
+        if self.fluid is not None:
+            for k, b in enumerate(self.fluid.boundaries):
+                if self.domain.periodic[AXES.index(b.face[0])]:
+                    raise case_check(("fluid", "boundaries", k, "face"),
+                                     f"'{b.face}' is on the periodic {b.face[0]} axis, which "
+                                     f"has no faces")
+            if self.time.scheme != "euler":
+                raise case_check(("time", "scheme"), "a case with [fluid] needs scheme = "
+                                 "'euler' (the coupling's impulse sum counts every force "
+                                 "evaluation as an accepted step)")
         lo, hi = self.domain.lo, self.domain.hi
         for k, s in enumerate(self.particles):
             if s.material is None and len(names) > 1:

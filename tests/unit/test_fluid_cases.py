@@ -1,0 +1,139 @@
+"""Case files with a [fluid] table (issue 13): a coupled run from the command line with its
+fluid frames, monitors and a restart that ends bitwise like the uninterrupted run; the bad
+inputs of the issue, each refused with a message that names the key."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from grainflow.cli import app
+from grainflow.io.case_loader import CaseError, build_simulation, load_case_text
+from grainflow.io.fluid_vtk import read_vti
+from grainflow.io.vtk_output import read_pvd
+
+runner = CliRunner()
+
+BED = """
+gravity = [0.0, -9.81, 0.0]
+
+[domain]
+lo = [0.0, 0.0, 0.0]
+hi = [0.012, 0.024, 0.006]
+periodic = [false, false, true]
+
+[materials.glass]
+density = 1000.0
+
+[contacts.particle_particle]
+k_n = 110.0
+restitution = 0.95
+friction = 0.1
+
+[box_walls]
+
+[[particles]]
+kind = "random"
+count = 150
+radius = 0.0006
+seed = 2
+region = { lo = [0.0, 0.0, 0.0], hi = [0.012, 0.008, 0.006] }
+
+[time]
+end_time = 0.02
+tcoll_ratio = 20
+
+[fluid]
+cells = [4, 8, 2]
+drag = "gidaspow"
+boundaries = [
+  { face = "y-", type = "inflow", velocity = [0.0, 0.6, 0.0], ramp = [[0.0, 0.3], [0.02, 0.6]] },
+  { face = "y+", type = "outlet", pressure = 0.0 } ]
+"""
+
+
+def _write(tmp_path, text, extra=""):
+    path = tmp_path / "bed.toml"
+    path.write_text(text + extra)
+    return path
+
+
+def test_fluid_run_writes_frames_and_monitors_and_restarts_bitwise(tmp_path):
+    case = _write(tmp_path, BED, "\n[output]\nfluid_vtk_every = 0.005\ncheckpoint_every = "
+                                 "0.01\nmonitor_every = 0.002\n")
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    result = runner.invoke(app, ["run", str(case), "--out", str(whole), "--threads", "1", "-q"])
+    assert result.exit_code == 0, result.output
+    frames = read_pvd(str(whole / "vtk" / "fluid.pvd"))
+    # a frame at the first fluid-step boundary at or after each 5 ms, and at the end
+    times = [t for t, _ in frames]
+    assert len(times) == 5 and times[0] == 0.0 and times[-1] == pytest.approx(0.02, abs=1e-12)
+    for k, t in enumerate(times[1:4], start=1):
+        assert 0.005 * k - 1e-12 <= t < 0.005 * k + 1e-3
+    data = read_vti(str(whole / "vtk" / frames[-1][1]))
+    assert data["eps"].shape == (64,) and data["velocity"].shape == (64, 3)
+    assert np.all((data["eps"] > 0.2) & (data["eps"] <= 1.0))
+    assert data["eps"].min() < 0.8                       # the bed is in the bottom cells
+    header = (whole / "monitors.csv").read_text().splitlines()[0].split(",")
+    for column in ("fluid_dt", "poisson_iterations", "bed_pressure_drop", "clipped_cells"):
+        assert column in header, column
+    result = runner.invoke(app, ["run", str(case), "--out", str(parts), "--threads", "1", "-q",
+                                 "--max-wall", "0.000001"])
+    assert result.exit_code == 0, result.output
+    with h5py.File(parts / "checkpoint.h5") as f:
+        stopped = json.loads(f["run"].attrs["time"])
+        assert 0 < stopped < 0.02 and "fluid" in f
+    result = runner.invoke(app, ["run", str(case), "--out", str(parts), "--threads", "1", "-q",
+                                 "--restart", str(parts / "checkpoint.h5")])
+    assert result.exit_code == 0, result.output
+    with h5py.File(whole / "checkpoint.h5") as a, h5py.File(parts / "checkpoint.h5") as b:
+        assert a["run"].attrs["time"] == b["run"].attrs["time"]
+        for name in ("x", "v", "fluid_impulse"):
+            assert np.array_equal(a["particles"][name][()], b["particles"][name][()]), name
+        for name in ("u", "p", "flux_y"):
+            assert np.array_equal(a["fluid"][name][()], b["fluid"][name][()]), name
+
+
+BAD = [
+    ('drag = "gidaspow"', 'drag = "stokes"', "fluid.drag"),
+    ('{ face = "y+", type = "outlet", pressure = 0.0 } ]',
+     '{ face = "y+", type = "outlet", pressure = 0.0 }, { face = "z-", type = "free-slip" } ]',
+     "fluid.boundaries[2].face"),
+    ("[box_walls]", "[box_walls]\naxes = [\"x\"]", "needs a particle wall"),
+    ("tcoll_ratio = 20", 'tcoll_ratio = 20\nscheme = "adaptive"', "time.scheme"),
+    ("cells = [4, 8, 2]", "cells = [12, 24, 6]", "fluid.cells"),
+    ("cells = [4, 8, 2]", "cells = [4, 8, 2]\nfilter_width = 0.01", "fluid.filter_width"),
+    ('{ face = "y+", type = "outlet", pressure = 0.0 } ]', "]", "needs an outlet"),
+    ('type = "outlet", pressure = 0.0', 'type = "no-slip", pressure = 0.0',
+     "fluid.boundaries[1].pressure"),
+]
+
+
+@pytest.mark.parametrize("old, new, message", BAD, ids=[b[2] for b in BAD])
+def test_bad_fluid_input_is_refused_naming_the_key(tmp_path, old, new, message):
+    assert old in BED
+    text = BED.replace(old, new)
+    case = _write(tmp_path, text)
+    result = runner.invoke(app, ["run", str(case), "--out", str(tmp_path / "o"), "-q"])
+    assert result.exit_code == 2, result.output
+    assert message in " ".join(result.output.split()), result.output
+    assert "Traceback" not in result.output
+
+
+def test_twin_the_good_case_is_accepted():
+    sim = build_simulation(load_case_text(BED), threads=1)
+    assert sim.fluid is not None and sim.state.n == 150
+    with pytest.raises(CaseError):
+        build_simulation(load_case_text(BED.replace("[box_walls]", "[box_walls]\naxes = "
+                                                                   "[\"x\"]")), threads=1)
+
+
+def test_fluid_frames_need_a_fluid(tmp_path):
+    text = BED.split("[fluid]")[0] + "\n[output]\nfluid_vtk_every = 0.01\n"
+    result = runner.invoke(app, ["run", str(_write(tmp_path, text)), "--out",
+                                 str(tmp_path / "o"), "-q"])
+    assert result.exit_code == 2 and "output.fluid_vtk_every" in result.output, result.output
