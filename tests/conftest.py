@@ -6,15 +6,21 @@ import pytest
 def pytest_addoption(parser):
     parser.addoption("--full", action="store_true", default=False,
                      help="run the full-mode validation cases (long)")
+    parser.addoption("--muller", action="store_true", default=False,
+                     help="run the Muller bubbling bed's quick validation (about 5 minutes; "
+                          "CI runs it after the default tests)")
 
 
 def pytest_collection_modifyitems(config, items):
     if config.getoption("--full"):
         return
     marker = pytest.mark.skip(reason="full validation mode: run with --full")
+    muller = pytest.mark.skip(reason="the CFD-DEM bubbling bed: run with --muller or --full")
     for item in items:
         if "full" in item.keywords:
             item.add_marker(marker)
+        if "muller" in item.keywords and not config.getoption("--muller"):
+            item.add_marker(muller)
 
 
 @pytest.fixture(scope="session")

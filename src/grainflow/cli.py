@@ -2,7 +2,7 @@
 
 ``grainflow run [CASE.toml]`` runs a case file (none: the built-in settling bed) with a
 progress bar and ends with a one-screen summary; ``grainflow validate [NAME ...]`` runs the
-validation cases (binary, hertz, oblique, hcs, hopper) and writes a report; ``grainflow schema`` prints
+validation cases (binary, hertz, oblique, hcs, hopper, muller) and writes a report; ``grainflow schema`` prints
 the case-file JSON Schema; ``grainflow info`` reports versions and the available accelerators.
 
 Exit codes: 0 done (also when stopped by ``--max-wall``, after writing a checkpoint), 1 the run
@@ -472,8 +472,8 @@ def _validation_table(results, verbose: bool) -> Table:
 def validate(
     names: Optional[list[str]] = typer.Argument(
         None, metavar="NAME", show_default=False,
-        help="Validation cases to run: binary, hertz, oblique, hcs, hopper (default: all; hcs "
-             "and hopper last)."),
+        help="Validation cases to run: binary, hertz, oblique, hcs, hopper, muller (default: "
+             "all; hcs, hopper and muller last)."),
     quick: bool = typer.Option(True, "--quick/--full", help="Quick mode (fewer angles and "
                                "cases, minutes) or full mode (all of them; hcs is long)."),
     as_json: bool = typer.Option(False, "--json", help="Print only one JSON object "

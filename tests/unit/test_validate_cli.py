@@ -43,10 +43,11 @@ def broken_case(quick=True, perturb=0.0, scheme="euler"):
 
 # -- registry ----------------------------------------------------------------------------------
 def test_registry_order_and_checks():
-    assert list(registry.CASES) == ["binary", "hertz", "oblique", "hcs", "hopper"]
-    assert registry.check_names(None) == ["binary", "hertz", "oblique", "hcs", "hopper"]
+    assert list(registry.CASES) == ["binary", "hertz", "oblique", "hcs", "hopper", "muller"]
+    assert registry.check_names(None) == ["binary", "hertz", "oblique", "hcs", "hopper",
+                                          "muller"]
     assert registry.check_names(["hertz", "binary", "hertz"]) == ["hertz", "binary"]
-    with pytest.raises(ValueError, match="valid: binary, hertz, oblique, hcs, hopper"):
+    with pytest.raises(ValueError, match="valid: binary, hertz, oblique, hcs, hopper, muller"):
         registry.run_cases(["binary", "nope"])
     with pytest.raises(ValueError, match="supported: euler, adaptive"):
         registry.run_cases(["hertz"], scheme="rk4")

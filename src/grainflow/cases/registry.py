@@ -1,8 +1,8 @@
 """The validation cases by name, and a runner for a selection of them (``grainflow validate``).
 
 ``CASES`` maps a case name to its ``run(quick=True, perturb=0.0, scheme="euler") -> CaseResult``,
-in the order ``grainflow validate`` runs them when none is named (``hcs`` and ``hopper`` last:
-they are the slow ones, minutes on a few cores in quick mode).
+in the order ``grainflow validate`` runs them when none is named (``hcs``, ``hopper`` and
+``muller`` last: they are the slow ones, minutes on a few cores in quick mode).
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 from typing import Callable, Iterable, Optional
 
-from . import binary, hcs, hertz, hopper, oblique
+from . import binary, hcs, hertz, hopper, muller, oblique
 from .metrics import CaseResult
 from .schemes import SCHEMES as _SCHEMES
 
@@ -20,6 +20,7 @@ CASES: dict[str, Callable[..., CaseResult]] = {
     "oblique": oblique.run,
     "hcs": hcs.run,
     "hopper": hopper.run,
+    "muller": muller.run,
 }
 
 #: Time-integration schemes the cases accept (grainflow.cases.schemes).

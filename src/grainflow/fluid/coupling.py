@@ -221,6 +221,8 @@ class FluidCoupling:
         dt_f = self.gas.stable_dt()
         if dt_f * (1.0 + 1e-9) >= remaining:
             dt_f = remaining
+        elif 2.0 * dt_f > remaining:
+            dt_f = 0.5 * remaining          # two even steps rather than a sliver at the end
         self.last = self.gas.advance(dt_f, t, eps, s_p, s_c, gap)
         volume = (4.0 / 3.0) * math.pi * radius ** 3
         u_p = self._interpolate(x, self.gas.u)
@@ -266,8 +268,9 @@ class FluidCoupling:
         return sim.state.fluid_impulse.sum(axis=0)
 
     def bed_pressure_drop(self) -> float:
-        """Mean pressure of the cells next to the inflow face minus the outlet's pressure
-        [Pa] (nan without an inflow and an outlet); includes the gas's own weight."""
+        """Mean pressure on the inflow face (extrapolated linearly from the two cell layers
+        next to it) minus the outlet's pressure [Pa]; nan without an inflow and an outlet.
+        Includes the gas's own weight."""
         bc = self.gas.bc
         inflow = [c for c in bc.faces.values() if c.kind == "inflow"]
         outlet = [c for c in bc.faces.values() if c.kind == "outlet"]
@@ -275,8 +278,11 @@ class FluidCoupling:
             return math.nan
         c = inflow[0]
         m = self.gas.p.shape[c.axis]
-        cells = np.take(self.gas.p, [0 if c.side == 0 else m - 1], axis=c.axis)
-        return float(cells.mean()) - outlet[0].pressure
+        first = float(np.take(self.gas.p, [0 if c.side == 0 else m - 1], axis=c.axis).mean())
+        if m < 2:
+            return first - outlet[0].pressure
+        second = float(np.take(self.gas.p, [1 if c.side == 0 else m - 2], axis=c.axis).mean())
+        return first + 0.5 * (first - second) - outlet[0].pressure
 
     def diagnostics(self) -> dict:
         return {"fluid_steps": self.steps,

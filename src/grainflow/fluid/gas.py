@@ -278,6 +278,20 @@ class GasSolver:
                              - float(_slab(self.flux[axis], axis, 0, 1).sum()))
         return total
 
+    def inflow(self) -> float:
+        """Volume flow of gas entering through the inflow faces [m^3/s]."""
+        h = self.grid.h
+        total = 0.0
+        for (axis, side), c in self.bc.faces.items():
+            if c.kind != "inflow":
+                continue
+            area = float(np.prod(np.delete(h, axis)))
+            m = self.eps.shape[axis]
+            face = 0 if side == 0 else m
+            flux = float(_slab(self.flux[axis], axis, face, face + 1).sum())
+            total += area * (flux if side == 0 else -flux)
+        return total
+
     def momentum(self) -> np.ndarray:
         """Gas momentum sum eps rho u V_c [kg m/s] (3,)."""
         return (self.eps[..., None] * self.rho * self.u).sum(axis=(0, 1, 2)) * \

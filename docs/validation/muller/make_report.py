@@ -1,0 +1,101 @@
+"""The Müller bubbling bed report (issue 13): run the case (full mode: 18 s, averaging the last
+15 s; ``--quick``: 1.5 s) or reload a saved run, and write ``<out>/muller_<mode>.json`` (the
+metrics and the series), ``<out>/muller_<mode>.pkl`` (the raw measurement) and the plots
+``<out>/muller_<mode>_profiles.png`` and ``<out>/muller_<mode>_pressure.png``.
+
+    python docs/validation/muller/make_report.py [--quick] [--threads 2] [--filter-width 0.0024]
+    python docs/validation/muller/make_report.py --load docs/validation/muller/muller_full.pkl
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pickle
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--filter-width", type=float, default=0.0)
+    ap.add_argument("--out", default=str(Path(__file__).parent))
+    ap.add_argument("--load", default=None)
+    args = ap.parse_args()
+    from grainflow.cases import muller
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    mode = "quick" if args.quick else "full"
+    tag = mode + (f"_filter{args.filter_width * 1e3:g}mm" if args.filter_width else "")
+    if args.load:
+        with open(args.load, "rb") as fh:
+            data = pickle.load(fh)
+        tag = Path(args.load).stem.replace("muller_", "")
+    else:
+        started = time.time()
+        data = muller.measure(quick=args.quick, threads=args.threads,
+                              filter_width=args.filter_width)
+        data["wall_time_s"] = time.time() - started
+        with open(out / f"muller_{tag}.pkl", "wb") as fh:
+            pickle.dump(data, fh)
+    res = muller.evaluate(data)
+    report = {"passed": res.passed, "metrics": {m.name: m.as_dict() for m in res.metrics},
+              "info": res.info, "curves": res.curves,
+              "wall_time_s": data.get("wall_time_s"),
+              "command": "python docs/validation/muller/make_report.py"
+                         + (" --quick" if args.quick else "")
+                         + (f" --filter-width {args.filter_width:g}" if args.filter_width else "")}
+    (out / f"muller_{tag}.json").write_text(json.dumps(report, indent=1, default=float))
+    plot(data, res, out, tag)
+    for m in res.metrics:
+        print(f"{'PASS' if m.passed else 'FAIL'}  {m.name}: {m.value:.4g} (reference "
+              f"{m.reference:.4g} +- {m.tolerance:.3g} {m.unit})")
+
+
+def plot(data, res, out: Path, tag: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from grainflow.cases import muller
+    from grainflow.cases.reference_data import muller_void_fraction
+    s = data["samples"]
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    wa = muller.weight_per_area()
+    ax.plot(s["t"], (s["dp"] - muller.GAS_DENSITY * muller.GRAVITY * muller.HEIGHT) / wa,
+            lw=0.8)
+    ax.axhspan(*muller.PRESSURE_RANGE, color="0.9", label="gate [0.95, 1.08]")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("dp / (W/A)")
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(out / f"muller_{tag}_pressure.png", dpi=120)
+    plt.close(fig)
+    if not res.curves:
+        return
+    x = np.array(res.curves["x_m"]) * 1e3
+    ref = muller.muller_profiles()
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    for ax, key, label in ((axes[0], "void_16.4", "void fraction, 16.4 mm"),
+                           (axes[1], "void_31.2", "void fraction, 31.2 mm"),
+                           (axes[2], "velocity_19.9", "vertical particle velocity [m/s], 19.9 mm")):
+        ax.plot(x, res.curves[key], "k-", label="grainflow")
+        xr, yr = ref[key]
+        ax.plot(np.asarray(xr) * 1e3, yr, "o", mfc="none", label="Müller et al. (MRI)")
+        if key.startswith("void"):
+            sec = muller_void_fraction(float(key.split("_")[1]), source="sim")
+            ax.plot(sec["x_from_left_wall_m"] * 1e3, sec["void_fraction"], "x", color="0.5",
+                    label="presumed Müller DEM (secondary)")
+        ax.set_xlabel("x [mm]")
+        ax.set_title(label, fontsize=9)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / f"muller_{tag}_profiles.png", dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,306 @@
+"""Validation case "muller": the pseudo-2D bubbling bed of Müller et al. (MRI measurements;
+Powder Technol. 184 (2008) 241-253), CFD-DEM (VALIDATION.md section 6, issue 13).
+
+Set-up (MFIX-Exa's benchmark input, as the issue states it): a box 44 mm wide (x), 120 mm
+tall (y, up), 10 mm deep (z), 16 x 44 x 4 fluid cells; 9240 spheres of d = 1.2 mm, 1000
+kg/m^3; LSD contacts k_n = 110 N/m, e = 0.95, mu = 0.1, k_t/k_n = 2/7 with particles and
+walls, dt = t_c / 20; air (1.2 kg/m^3, 1.8e-5 Pa s), Gidaspow drag; no-slip walls, the gas
+entering through the bottom with a superficial velocity ramped from 0.3 to U = 0.6 m/s over
+1 s, a pressure outlet on top. The bed is first settled without gas (particles placed at
+random below 70 mm, dropped until at rest: about 32 mm deep).
+
+Measured:
+- bed pressure drop: the mean pressure on the distributor (extrapolated from the two cell
+  layers above it) minus the outlet's, less the gas column's own weight, over the weight of the particles per area,
+  W/A = 186 Pa (time average over the second half of the run; MFIX-Exa's regression value
+  is 1.032);
+- bed expansion: the mean height of the particles over the settled bed's;
+- budgets: the particle count; the largest per-cell continuity residual of any fluid step;
+  the gas volume balance (inflow - outflow = d/dt int eps dV) over the run;
+- (full mode) void fraction = 1 - time-averaged solids fraction in 2 mm slabs at 16.4 and
+  31.2 mm (full depth, 2 mm x-bins, particles binned by centre), and the mass-weighted
+  vertical particle velocity in a 1 mm slab at 19.9 mm, read at the data's x, against
+  ../shared/data/muller_fluidized_bed (the project's copy: cases/data/muller/).
+
+Quick mode (CI): 1.5 s (pressure drop, expansion, budgets). Full mode (report): 18 s,
+averaging the last 15 s, with the profile metrics of the issue.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..fluid.coupling import FluidCoupling
+from ..geometry.domain import Domain
+from ..geometry.fill import random_fill
+from ..geometry.walls import PlaneWall
+from ..materials import ContactModel, LinearSpringDashpot, Material
+from ..simulation import Simulation
+from .metrics import CaseResult
+
+WIDTH, HEIGHT, DEPTH = 0.044, 0.120, 0.010          # [m]
+CELLS = (16, 44, 4)
+COUNT, DIAMETER, DENSITY = 9240, 1.2e-3, 1000.0
+K_N, RESTITUTION, FRICTION = 110.0, 0.95, 0.1
+TCOLL_RATIO = 20.0
+GAS_DENSITY, GAS_VISCOSITY = 1.2, 1.8e-5
+GRAVITY = 9.81
+U_START, U_FINAL, RAMP_TIME = 0.3, 0.6, 1.0
+PRESSURE_RANGE = (0.95, 1.08)
+"""Accepted dp / (W/A) (the issue's gate; MFIX-Exa's regression value is 1.032)."""
+EXPANSION_MIN = 1.02
+"""Least mean height of the fluidized bed over the settled bed's: above U_mf (Wen-Yu 0.338
+m/s) the bed must expand; the value is a floor, not a prediction."""
+
+QUICK = dict(t_end=1.5, average_from=0.75, sample_every=0.01)
+FULL = dict(t_end=18.0, average_from=3.0, sample_every=0.005)
+
+
+def contact_model() -> ContactModel:
+    law = LinearSpringDashpot(k_n=K_N, restitution=RESTITUTION, friction=FRICTION,
+                              k_t_ratio=2.0 / 7.0)
+    return ContactModel(law, law)
+
+
+def _walls() -> list[PlaneWall]:
+    lo, hi = (0.0, 0.0, 0.0), (WIDTH, HEIGHT, DEPTH)
+    walls = []
+    for axis in range(3):
+        for side, point in ((0, lo), (1, hi)):
+            normal = [0.0, 0.0, 0.0]
+            normal[axis] = 1.0 if side == 0 else -1.0
+            p = [0.0, 0.0, 0.0]
+            p[axis] = point[axis]
+            walls.append(PlaneWall(tuple(p), tuple(normal), name=f"{'xyz'[axis]}{'-+'[side]}"))
+    return walls
+
+
+def fluid(u_final: float = U_FINAL, drag: str = "gidaspow", filter_width: float = 0.0,
+          pressure_solver: str = "amg") -> FluidCoupling:
+    """The gas of the case: inflow ramped from 0.3 m/s to ``u_final`` over 1 s."""
+    ramp = [[0.0, min(U_START, u_final)], [RAMP_TIME, u_final]]
+    return FluidCoupling(cells=list(CELLS), density=GAS_DENSITY, viscosity=GAS_VISCOSITY,
+                         drag=drag, filter_width=filter_width, pressure_solver=pressure_solver,
+                         boundaries=[{"face": "y-", "type": "inflow",
+                                      "velocity": [0.0, u_final, 0.0], "ramp": ramp},
+                                     {"face": "y+", "type": "outlet", "pressure": 0.0}])
+
+
+def simulation(threads: int | None = None, coupled: FluidCoupling | None = None) -> Simulation:
+    """The box with its walls (and the gas ``coupled``, if given), no particles."""
+    return Simulation(Domain((0.0, 0.0, 0.0), (WIDTH, HEIGHT, DEPTH)),
+                      [Material("bead", DENSITY)], contact_model(),
+                      gravity=(0.0, -GRAVITY, 0.0), walls=_walls(), tcoll_ratio=TCOLL_RATIO,
+                      threads=threads, ordering="cell", fluid=coupled)
+
+
+def settle(threads: int | None = None, seed: int = 1, max_time: float = 1.0) -> dict:
+    """The settled bed without gas: positions, velocities, spins, the mean particle height
+    and the time it took [s]."""
+    sim = simulation(threads)
+    r = np.full(COUNT, 0.5 * DIAMETER)
+    x = random_fill((0.0, 0.0, 0.0), (WIDTH, 0.070, DEPTH), r, seed=seed)
+    sim.add_particles(x, r)
+    m = float(sim.state.mass[0])
+    while sim.time < max_time:
+        sim.run(time=0.05)
+        ke = sim.diagnostics()["kinetic_energy"] / COUNT
+        if sim.time >= 0.2 and ke < 1e-6 * m * GRAVITY * DIAMETER:
+            break
+    st = sim.state
+    return {"x": st.x.copy(), "v": st.v.copy(), "omega": st.omega.copy(),
+            "mean_height": float(st.x[:, 1].mean()), "settle_time": sim.time}
+
+
+def slab_profiles(x, v, mass, heights, thickness, bins):
+    """Per height: the solids volume fraction in x-bins of the slab |y - h| < thickness/2
+    (full depth, particles binned by centre), and the mass-weighted mean vertical velocity
+    there (nan in an empty bin). ``bins``: x edges [m]."""
+    volume = math.pi * DIAMETER ** 3 / 6.0
+    out = []
+    for h, t in zip(heights, thickness):
+        inside = np.abs(x[:, 1] - h) < 0.5 * t
+        idx = np.clip(np.digitize(x[inside, 0], bins) - 1, 0, len(bins) - 2)
+        count = np.bincount(idx, minlength=len(bins) - 1).astype(float)
+        m = np.bincount(idx, weights=mass[inside], minlength=len(bins) - 1)
+        mv = np.bincount(idx, weights=mass[inside] * v[inside, 1], minlength=len(bins) - 1)
+        widths = np.diff(bins)
+        out.append((count * volume / (widths * t * DEPTH), m, mv))
+    return out
+
+
+def measure(quick: bool = True, threads: int | None = None, u_final: float = U_FINAL,
+            filter_width: float = 0.0, bed: dict | None = None) -> dict:
+    """Settle the bed (unless ``bed`` is given), then run the coupled bed and sample it."""
+    mode = QUICK if quick else FULL
+    bed = bed or settle(threads)
+    gas = fluid(u_final, filter_width=filter_width)
+    sim = simulation(threads, gas)
+    sim.add_particles(bed["x"], np.full(COUNT, 0.5 * DIAMETER), velocities=bed["v"])
+    sim.state.omega[:] = bed["omega"]
+    bins = np.linspace(0.0, WIDTH, 23)
+    heights, thickness = (0.0164, 0.0312, 0.0199), (0.002, 0.002, 0.001)
+    sums = [np.zeros(len(bins) - 1) for _ in range(3 * 3)]
+    halves = {0: [np.zeros(len(bins) - 1) for _ in range(9)],
+              1: [np.zeros(len(bins) - 1) for _ in range(9)]}
+    samples = {"t": [], "dp": [], "mean_height": [], "residual": [], "iterations": []}
+    volume_in = volume_change = gross_in = 0.0
+    worst_residual = 0.0
+    eps_integral_0 = float(gas.gas.eps.sum()) * gas.grid.cell_volume
+    count = [0, 0]
+    t_mid = 0.5 * (mode["average_from"] + mode["t_end"])
+    first = True
+    while sim.time < mode["t_end"] - 1e-12:
+        target = min(mode["t_end"], sim.time + mode["sample_every"])
+        while sim.time < target - 1e-12:
+            sim.fluid.step(sim, target)
+            if first:
+                eps_integral_0 = float(gas.gas.eps.sum()) * gas.grid.cell_volume
+                first = False
+            else:
+                volume_in -= gas.last["outflow"] * gas.gas.dt
+                gross_in += gas.gas.inflow() * gas.gas.dt
+            worst_residual = max(worst_residual, gas.last["continuity_residual"])
+        st = sim.state
+        samples["t"].append(sim.time)
+        samples["dp"].append(gas.bed_pressure_drop())
+        samples["mean_height"].append(float(st.x[:, 1].mean()))
+        samples["iterations"].append(gas.last["iterations"])
+        if sim.time >= mode["average_from"] - 1e-12:
+            prof = slab_profiles(st.x, st.v, st.mass, heights, thickness, bins)
+            half = 0 if sim.time < t_mid else 1
+            for k, (phi, m, mv) in enumerate(prof):
+                for j, a in enumerate((phi, m, mv)):
+                    sums[3 * k + j] += a
+                    halves[half][3 * k + j] += a
+            count[half] += 1
+    volume_change = (float(gas.gas.eps.sum()) * gas.grid.cell_volume - eps_integral_0)
+    n_avg = count[0] + count[1]
+    return {"samples": {k: np.array(v) for k, v in samples.items()}, "bins": bins,
+            "heights": heights, "sums": sums, "halves": halves, "counts": count,
+            "n_avg": n_avg, "mode": mode, "bed": {k: bed[k] for k in ("mean_height",
+                                                                      "settle_time")},
+            "particles": sim.state.n, "worst_residual": worst_residual,
+            "volume_in": volume_in, "volume_change": volume_change, "gross_in": gross_in,
+            "fluid_steps": gas.steps, "steps": sim.step_count, "u_final": u_final,
+            "filter_width": filter_width}
+
+
+def weight_per_area() -> float:
+    """W/A [Pa] of the particles."""
+    return COUNT * DENSITY * math.pi * DIAMETER ** 3 / 6.0 * GRAVITY / (WIDTH * DEPTH)
+
+
+def evaluate(data: dict, perturb: float = 0.0) -> CaseResult:
+    """Metrics of module docstring; ``perturb`` (the must-fail twin) scales the measured
+    pressure drop by (1 + perturb) and moves every profile away from the data by perturb."""
+    res = CaseResult("muller")
+    mode, s = data["mode"], data["samples"]
+    wa = weight_per_area()
+    gas_column = GAS_DENSITY * GRAVITY * HEIGHT
+    late = s["t"] >= 0.5 * mode["t_end"] - 1e-12
+    dp = float(np.mean(s["dp"][late])) - gas_column
+    ratio = dp / wa * (1.0 + perturb)
+    lo, hi = PRESSURE_RANGE
+    res.add("bed pressure drop dp / (W/A)", ratio, 0.5 * (lo + hi), 0.5 * (hi - lo), "-",
+            note=f"W/A = {wa:.4g} Pa; gate [{lo}, {hi}]; MFIX-Exa regression 1.032")
+    expansion = float(np.mean(s["mean_height"][late])) / data["bed"]["mean_height"]
+    res.add("bed expansion: mean particle height / settled", expansion * (1.0 - perturb),
+            EXPANSION_MIN + 1.0, 1.0, "-", note=f"floor {EXPANSION_MIN} (U > U_mf)")
+    res.add("particles kept (count lost)", float(COUNT - data["particles"]), 0.0, 0.0,
+            "particles")
+    rate = data["u_final"] / (HEIGHT / CELLS[1])
+    res.add("largest per-cell continuity residual of any fluid step / (U/h)",
+            data["worst_residual"] / rate, 0.0, 1e-6, "-",
+            note=f"U/h = {rate:.3g} 1/s; the pressure solve's relative tolerance is 1e-8")
+    scale = max(abs(data["gross_in"]), 1e-30)
+    res.add("gas volume balance |in - out - d(int eps dV)| / volume in", abs(
+        data["volume_in"] - data["volume_change"]) / scale, 0.0, 1e-8, "-",
+            note="the per-cell residuals of the pressure solve (above) bound it by 2e-7 H/h = "
+                 "9e-6; a wrong face flux gives 1e-3 or more")
+    if mode["t_end"] >= FULL["t_end"]:
+        _profile_metrics(res, data, perturb)
+    res.info.update(_info(data, dp, wa, expansion))
+    return res
+
+
+def _profiles(data, sums, n):
+    bins = data["bins"]
+    centres = 0.5 * (bins[1:] + bins[:-1])
+    phi16, phi31 = sums[0] / n, sums[3] / n
+    with np.errstate(invalid="ignore", divide="ignore"):
+        vel = np.where(sums[7] > 0, sums[8] / sums[7], np.nan)
+    return centres, 1.0 - phi16, 1.0 - phi31, vel
+
+
+def muller_profiles() -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Müller et al.'s measured profiles at U = 0.6 m/s (cases/data/muller_fluidized_bed):
+    key -> (x from the left wall [m], value): void fraction at 16.4 and 31.2 mm, time-averaged
+    vertical particle velocity [m/s] at 19.9 mm."""
+    from .reference_data import muller_vertical_particle_velocity, muller_void_fraction
+    out = {}
+    for h in (16.4, 31.2):
+        d = muller_void_fraction(h)
+        out[f"void_{h}"] = (d["x_from_left_wall_m"], d["void_fraction"])
+    v = muller_vertical_particle_velocity()
+    out["velocity_19.9"] = (v["x_from_left_wall_m"],
+                            v["time_avg_vertical_particle_velocity_m_per_s"])
+    return out
+
+
+def _profile_metrics(res: CaseResult, data: dict, perturb: float) -> None:
+    ref = muller_profiles()
+    centres, void16, void31, vel = _profiles(data, data["sums"], data["n_avg"])
+    for label, void, key in (("16.4 mm", void16, "void_16.4"), ("31.2 mm", void31,
+                                                                "void_31.2")):
+        xr, yr = ref[key]
+        sim_at = np.interp(xr, centres, void) + perturb
+        rms = float(np.sqrt(np.mean((sim_at - yr) ** 2)))
+        res.add(f"void fraction at {label}: RMS against Müller's MRI", rms, 0.0, 0.07, "-")
+        centre = float(np.mean(void[(centres > 0.015) & (centres < 0.030)]))
+        walls = float(np.mean(void[(centres < 0.006) | (centres > 0.038)]))
+        floor = 0.03 if key == "void_16.4" else 0.10
+        res.add(f"void fraction at {label}: centre - walls", centre - walls - perturb,
+                floor + 1.0, 1.0, "-", note=f"floor {floor}")
+    xr, yr = ref["velocity_19.9"]
+    sim_at = np.interp(xr, centres, np.nan_to_num(vel)) + perturb
+    rms = float(np.sqrt(np.mean((sim_at - yr) ** 2)))
+    res.add("vertical particle velocity at 19.9 mm: RMS", rms, 0.0, 0.04, "m/s")
+    centre = float(np.nanmean(vel[(centres > 0.018) & (centres < 0.026)]))
+    walls = float(np.nanmean(vel[(centres < 0.006) | (centres > 0.038)]))
+    res.add("vertical particle velocity at 19.9 mm: centre", centre - perturb, 0.04 + 1.0, 1.0,
+            "m/s", note="floor +0.04 m/s")
+    res.add("vertical particle velocity at 19.9 mm: walls", walls + perturb, -0.02 - 1.0, 1.0,
+            "m/s", note="ceiling -0.02 m/s")
+    h = data["halves"]
+    a = _profiles(data, h[0], max(data["counts"][0], 1))
+    b = _profiles(data, h[1], max(data["counts"][1], 1))
+    void_gap = max(float(np.nanmax(np.abs(a[1] - b[1]))), float(np.nanmax(np.abs(a[2] - b[2]))))
+    res.add("void fraction: the two halves of the window", void_gap, 0.0, 0.02, "-")
+    vel_gap = float(np.nanmax(np.abs(np.nan_to_num(a[3]) - np.nan_to_num(b[3]))))
+    res.add("particle velocity: the two halves of the window", vel_gap, 0.0, 0.015, "m/s")
+    res.curves.update({"x_m": centres.tolist(), "void_16.4": void16.tolist(),
+                       "void_31.2": void31.tolist(), "velocity_19.9": vel.tolist()})
+
+
+def _info(data, dp, wa, expansion) -> dict:
+    s = data["samples"]
+    return {"pressure_drop_pa": dp, "weight_per_area_pa": wa, "expansion": expansion,
+            "settled_mean_height_m": data["bed"]["mean_height"],
+            "settle_time_s": data["bed"]["settle_time"], "fluid_steps": data["fluid_steps"],
+            "particle_steps": data["steps"], "u_final": data["u_final"],
+            "filter_width_m": data["filter_width"], "t_end_s": data["mode"]["t_end"],
+            "dp_series_pa": s["dp"].tolist(), "t_series_s": s["t"].tolist(),
+            "mean_height_series_m": s["mean_height"].tolist()}
+
+
+def run(quick: bool = True, perturb: float = 0.0, scheme: str = "euler",
+        threads: int | None = None) -> CaseResult:
+    """Validation case "muller" (:func:`measure` then :func:`evaluate`); Euler only (the
+    coupling's impulse sum needs it)."""
+    if scheme != "euler":
+        raise ValueError(f"the muller case runs the Euler scheme only (the fluid coupling "
+                         f"needs it), not {scheme!r}")
+    return evaluate(measure(quick, threads), perturb)
