@@ -137,27 +137,35 @@ def ergun_gradient(eps, d, u_superficial):
             + 1.75 * RHO_G * phi * u_superficial ** 2 / (eps ** 3 * d))
 
 
-def fixed_bed_gradient(eps_target, reynolds, drag="gidaspow"):
-    """-dp/dy [Pa/m] inside a frozen lattice bed (8 spheres per cell at the quarter points, so
-    the trilinear deposition is uniform), gas through it at the superficial velocity of
-    particle Reynolds number ``reynolds`` = rho U d / mu; and the eps the grid holds."""
-    h = 2e-3
+H_CELL, NY = 2e-3, 24
+BED_ROWS = (6, 18)                          # the cell rows the bed fills
+
+
+def lattice_bed(eps_target):
+    """8 spheres per cell at the quarter points of rows 6-17 (a uniform trilinear
+    deposition): positions and the diameter giving gas fraction ``eps_target``."""
+    h = H_CELL
     d = h * (6.0 * (1.0 - eps_target) / (8.0 * math.pi)) ** (1.0 / 3.0)
-    u_sup = reynolds * MU_G / (RHO_G * d)
-    ny = 24
-    dom = gf.Domain((0, 0, 0), (2 * h, ny * h, 2 * h), (True, False, True))
-    fluid = FluidCoupling(cells=[2, ny, 2], density=RHO_G, viscosity=MU_G, drag=drag,
+    q = np.array([0.25, 0.75]) * h
+    xs = [(i * h + a, j * h + b, k * h + c) for i in range(2) for k in range(2)
+          for j in range(*BED_ROWS) for a in q for b in q for c in q]
+    return np.array(xs), d
+
+
+def frozen_bed_gradient(x, d, u_sup, drag="gidaspow", steps=60):
+    """-dp/dy [Pa/m] inside a frozen bed of spheres of diameter ``d`` at ``x`` (rows 9-14
+    of a 2 x 24 x 2 column of 2 mm cells, periodic in x and z), gas entering at the
+    superficial velocity ``u_sup``; and the mean gas fraction of those rows."""
+    h = H_CELL
+    dom = gf.Domain((0, 0, 0), (2 * h, NY * h, 2 * h), (True, False, True))
+    fluid = FluidCoupling(cells=[2, NY, 2], density=RHO_G, viscosity=MU_G, drag=drag,
                           pressure_solver="direct", dt_max=1e-3,
                           boundaries=[{"face": "y-", "type": "inflow",
                                        "velocity": [0, u_sup, 0]},
                                       {"face": "y+", "type": "outlet", "pressure": 0.0}])
-    sim = gf.Simulation(dom, [gf.Material("p", 2500.0)], gf.ContactModel(
+    gf.Simulation(dom, [gf.Material("p", 2500.0)], gf.ContactModel(
         gf.LinearSpringDashpot(k_n=1e3, restitution=0.9, friction=0.3)),
         walls=[gf.PlaneWall((0, 0, 0), (0, 1, 0))], threads=1, fluid=fluid, ordering=None)
-    q = np.array([0.25, 0.75]) * h
-    xs = [(i * h + a, j * h + b, k * h + c) for i in range(2) for k in range(2)
-          for j in range(6, 18) for a in q for b in q for c in q]
-    x = np.array(xs)
     radius = np.full(len(x), 0.5 * d)
     eps, clipped = fluid.gas_fraction(x, radius)
     assert clipped == 0
@@ -166,17 +174,26 @@ def fixed_bed_gradient(eps_target, reynolds, drag="gidaspow"):
     eps_p = fluid._interpolate(x, eps, filtered=False)[:, 0]
     gas = fluid.gas
     t = 0.0
-    for _ in range(60):
+    for _ in range(steps):
         u_p = fluid._interpolate(x, gas.u)
         drag_coefficients(DRAG_LAWS[drag], eps_p, u_p, v, radius, RHO_G, MU_G, b)
         sources = fluid._deposit(x, np.column_stack([b, b[:, None] * v]))
         dt = gas.stable_dt()
         gas.advance(dt, t, eps, sources[..., 0], sources[..., 1:4])
         t += dt
-    p = gas.p[0, :, 0]
-    inside = slice(9, 15)                  # cells well inside the bed (rows 6-17 hold it)
-    gradient = -(p[inside.stop - 1] - p[inside.start]) / ((inside.stop - 1 - inside.start) * h)
-    return gradient, float(eps[0, 12, 0]), d, u_sup
+    p = gas.p.mean(axis=(0, 2))
+    lo, hi = 9, 14
+    gradient = -(p[hi] - p[lo]) / ((hi - lo) * h)
+    return gradient, float(eps[:, lo:hi + 1, :].mean())
+
+
+def fixed_bed_gradient(eps_target, reynolds, drag="gidaspow"):
+    """The frozen lattice bed of :func:`lattice_bed` with the gas at particle Reynolds
+    number ``reynolds`` = rho U d / mu: (-dp/dy [Pa/m], eps, d [m], U [m/s])."""
+    x, d = lattice_bed(eps_target)
+    u_sup = reynolds * MU_G / (RHO_G * d)
+    gradient, eps = frozen_bed_gradient(x, d, u_sup, drag)
+    return gradient, eps, d, u_sup
 
 
 @pytest.mark.parametrize("eps_target, reynolds", [(0.4, 1.0), (0.5, 10.0), (0.6, 100.0)])
@@ -193,6 +210,67 @@ def test_twin_fixed_bed_with_wen_yu_is_not_ergun():
     gradient, eps, d, u_sup = fixed_bed_gradient(0.5, 10.0, drag="wen-yu")
     reference = ergun_gradient(eps, d, u_sup)
     assert abs(gradient - reference) > 0.01 * reference
+
+
+def total_force_coefficient(law, eps, reynolds):
+    """F = F_total / (3 pi mu d U) of one sphere in a fixed bed (U superficial): BVK's
+    drag-only F (Beetstra et al. 2007) over eps, TGS's total-force F (Tenneti et al. 2011),
+    both written out here from the papers' formulas (physics/drag.py's docstring)."""
+    phi = 1.0 - eps
+    if law == "bvk":
+        f = (10.0 * phi / eps ** 2 + eps ** 2 * (1.0 + 1.5 * math.sqrt(phi))
+             + 0.413 * reynolds / (24.0 * eps ** 2) * (1.0 / eps + 3.0 * eps * phi
+                                                       + 8.4 * reynolds ** -0.343)
+             / (1.0 + 10.0 ** (3.0 * phi) * reynolds ** (-(1.0 + 4.0 * phi) / 2.0)))
+        return f / eps
+    return ((1.0 + 0.15 * reynolds ** 0.687) / eps ** 3 + 5.81 * phi / eps ** 3
+            + 0.48 * phi ** (1.0 / 3.0) / eps ** 4
+            + phi ** 3 * reynolds * (0.95 + 0.61 * phi ** 3 / eps ** 2))
+
+
+@pytest.mark.parametrize("law", ["bvk", "tgs"])
+def test_fixed_bed_with_bvk_and_tgs_gives_n_times_their_total_force(law):
+    # -dp/dy = n F_total, n = phi / V_p the number density (the gas's weight is off)
+    gradient, eps, d, u_sup = fixed_bed_gradient(0.5, 10.0, drag=law)
+    reynolds = RHO_G * d * u_sup / MU_G            # Re = eps rho d |u - v| / mu, |u - v| = U/eps
+    n = (1.0 - eps) / (math.pi * d ** 3 / 6.0)
+    expected = n * 3.0 * math.pi * MU_G * d * u_sup * total_force_coefficient(law, eps,
+                                                                              reynolds)
+    assert abs(gradient - expected) < 0.01 * expected
+    # twin: the other law's total force is not within 1 %
+    other = "tgs" if law == "bvk" else "bvk"
+    wrong = n * 3.0 * math.pi * MU_G * d * u_sup * total_force_coefficient(other, eps,
+                                                                           reynolds)
+    assert abs(gradient - wrong) > 0.01 * wrong
+
+
+@functools.lru_cache(maxsize=1)
+def random_bed():
+    """A frozen random packing (random sequential addition, solid fraction about 0.32) in
+    the bed rows, gas at U = 0.2 m/s: (-dp/dy [Pa/m], mean eps of the measured rows, d, U)."""
+    from grainflow.geometry.fill import random_fill
+    d = 0.8e-3
+    r = np.full(460, 0.5 * d)
+    x = random_fill((0, BED_ROWS[0] * H_CELL, 0), (2 * H_CELL, BED_ROWS[1] * H_CELL,
+                                                   2 * H_CELL), r, periodic=(True, False, True),
+                    seed=5)
+    u_sup = 0.2
+    gradient, eps = frozen_bed_gradient(x, d, u_sup)
+    return gradient, eps, d, u_sup
+
+
+def test_random_packing_pressure_gradient_is_ergun_within_five_percent():
+    gradient, eps, d, u_sup = random_bed()
+    assert 0.6 < eps < 0.72
+    reference = ergun_gradient(eps, d, u_sup)
+    # 5 %: the issue's tolerance for a random packing, whose cell-to-cell eps varies
+    assert abs(gradient - reference) < 0.05 * reference
+
+
+def test_twin_random_packing_against_ergun_at_a_gas_fraction_two_points_off_fails():
+    gradient, eps, d, u_sup = random_bed()
+    reference = ergun_gradient(eps + 0.02, d, u_sup)
+    assert abs(gradient - reference) > 0.05 * reference
 
 
 # -- test 6: momentum --------------------------------------------------------------------------
@@ -250,3 +328,102 @@ def test_twin_momentum_without_the_gap_correction_drifts():
         sim.fluid.step(sim, math.inf)
         sim.state.fluid_impulse[:] = 0.0          # drop the gap: the gas never gets it back
     assert np.abs(total_momentum(sim) - start).max() > 1e-8 * scale
+
+
+# -- test 1 (the coupling's part): TGS outside its fitted range ---------------------------------
+def test_tgs_warns_once_outside_its_fitted_range():
+    from grainflow.fluid.coupling import DragRangeWarning
+    sim = periodic_suspension()
+    sim.fluid.law = DRAG_LAWS["tgs"]                 # phi about 0.03, below TGS's 0.1
+    with pytest.warns(DragRangeWarning, match="outside the law's fitted range"):
+        sim.fluid.step(sim, math.inf)
+    import warnings as _w
+    with _w.catch_warnings():
+        _w.simplefilter("error", DragRangeWarning)
+        sim.fluid.step(sim, math.inf)                # once per run
+
+
+def test_twin_tgs_inside_its_range_does_not_warn():
+    from grainflow.fluid.coupling import DragRangeWarning
+    import warnings as _w
+    x, d = lattice_bed(0.7)                          # phi 0.3
+    fluid = FluidCoupling(cells=[2, NY, 2], drag="tgs", pressure_solver="direct",
+                          initial_velocity=(0, 0.3, 0),
+                          boundaries=[{"face": "y-", "type": "inflow", "velocity": [0, 0.3, 0]},
+                                      {"face": "y+", "type": "outlet"}])
+    sim = gf.Simulation(gf.Domain((0, 0, 0), (2 * H_CELL, NY * H_CELL, 2 * H_CELL),
+                                  (True, False, True)), [gf.Material("p", 2500.0)],
+                        gf.ContactModel(gf.LinearSpringDashpot(k_n=1e3, restitution=0.9,
+                                                               friction=0.3)),
+                        walls=[gf.PlaneWall((0, 0, 0), (0, 1, 0))], threads=1, fluid=fluid,
+                        ordering=None, dt=1e-5)
+    sim.add_particles(x[x[:, 1] < 0.03], 0.5 * d)
+    with _w.catch_warnings():
+        _w.simplefilter("error", DragRangeWarning)
+        fluid.step(sim, 1e-4)
+
+
+# -- test 6: a dilute suspension against the two-phase ODE --------------------------------------
+def dilute_suspension():
+    """A periodic box without gravity, 24 mm across, 6^3 cells: 520 spheres of 0.8 mm (phi
+    0.01) moving at 0.5 m/s along x through gas at rest; no contacts can occur (a rigid
+    translation)."""
+    mat = gf.Material("p", 1500.0)
+    law = gf.LinearSpringDashpot(k_n=50.0, restitution=0.8, friction=0.3)
+    side = 0.024
+    dom = gf.Domain((0, 0, 0), (side, side, side), (True, True, True))
+    fluid = FluidCoupling(cells=[6, 6, 6], density=RHO_G, viscosity=MU_G, drag="wen-yu",
+                          pressure_solver="direct", dt_max=2e-4)
+    sim = gf.Simulation(dom, [mat], gf.ContactModel(law), threads=1, fluid=fluid,
+                        ordering=None)
+    from grainflow.geometry.fill import random_fill
+    r = np.full(520, 0.4e-3)
+    x = random_fill((0, 0, 0), (side,) * 3, r, periodic=(True, True, True), seed=8)
+    sim.add_particles(x, r, velocities=np.tile([0.5, 0.0, 0.0], (520, 1)))
+    return sim
+
+
+@functools.lru_cache(maxsize=1)
+def dilute_run():
+    sim = dilute_suspension()
+    st = sim.state
+    volume = sim.domain.length.prod()
+    times, slips = [0.0], [0.5]
+    for k in range(1, 31):
+        sim.advance_to(0.002 * k)
+        gas_mean = sim.fluid.gas.momentum()[0] / (RHO_G * float(sim.fluid.gas.eps.sum())
+                                                  * sim.fluid.grid.cell_volume)
+        times.append(sim.time)
+        slips.append(float(st.v[:, 0].mean()) - gas_mean)
+    eps = 1.0 - float(np.sum(4.0 / 3.0 * math.pi * st.radius ** 3)) / volume
+    return np.array(times), np.array(slips), eps, float(st.mass[0]), st.n, volume
+
+
+def two_phase_slip(times, eps, m, n, volume, drag_scale=1.0):
+    """Slip s = v - u of the two-phase ODE: m dv/dt = -B(s) s, rho eps V du/dt = n B(s) s,
+    B = Wen-Yu beta/phi at eps and Re = eps rho d s / mu times V_p."""
+    d = 0.8e-3
+    vp = math.pi * d ** 3 / 6.0
+
+    def b_of(s):
+        re = eps * RHO_G * d * abs(s) / MU_G
+        return drag_scale * 0.75 * cd_re_sphere(re) * MU_G / d ** 2 * eps ** -2.65 * vp
+
+    def rhs(t, y):
+        s = y[0]
+        return [-b_of(s) * s * (1.0 / m + n / (RHO_G * eps * volume))]
+    return solve_ivp(rhs, (0, times[-1]), [0.5], t_eval=times, rtol=1e-10, atol=1e-12).y[0]
+
+
+def test_dilute_suspension_slip_follows_the_two_phase_ode():
+    times, slips, eps, m, n, volume = dilute_run()
+    ode = two_phase_slip(times, eps, m, n, volume)
+    # 1 % of the initial slip: the issue's tolerance
+    assert np.max(np.abs(slips - ode)) < 0.01 * 0.5
+    assert slips[-1] < 0.6 * slips[0]                 # the slip has decayed substantially
+
+
+def test_twin_dilute_suspension_against_a_drag_five_percent_off_fails():
+    times, slips, eps, m, n, volume = dilute_run()
+    ode = two_phase_slip(times, eps, m, n, volume, drag_scale=1.05)
+    assert np.max(np.abs(slips - ode)) > 0.01 * 0.5

@@ -29,11 +29,12 @@ departure from "only the backend launches kernels" noted in ARCHITECTURE.md.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
 from ..jit import cpu_serial
-from ..physics.drag import DRAG_LAWS, drag_coefficient
+from ..physics.drag import DRAG_LAWS, DRAG_TGS, drag_coefficient
 from .boundaries import Boundaries
 from .filter import diffusion_filter
 from .gas import GasSolver
@@ -43,6 +44,13 @@ from .transfer import deposit, interpolate
 
 MAX_CLIPPED_FRACTION = 0.01
 """Fraction of cells whose gas fraction may be clipped at ``eps_min`` before the run stops."""
+
+TGS_RANGE = {"phi": (0.1, 0.5), "Re": (0.01, 300.0)}
+"""Solid fractions and Reynolds numbers the TGS law was fitted for (Tenneti et al. 2011)."""
+
+
+class DragRangeWarning(UserWarning):
+    """A drag law is used outside the range it was fitted for."""
 
 
 @cpu_serial
@@ -99,6 +107,7 @@ class FluidCoupling:
         self.term = None
         self.steps = 0
         self.clipped_cells = 0
+        self._warned_range = False
         self.s_p = self.s_c = None
         """The last step's deposited drag coefficient S_p [kg/(m^3 s)] and source S_c [N/m^3]."""
         self.last = {"iterations": 0, "continuity_residual": 0.0, "outflow": 0.0}
@@ -214,6 +223,8 @@ class FluidCoupling:
         if st.n:
             drag_coefficients(self.law, eps_p, u_p, np.ascontiguousarray(v), radius,
                               float(self.density), float(self.viscosity), b)
+        if self.law == DRAG_TGS and not self._warned_range and st.n:
+            self._check_tgs_range(eps_p, u_p, v, radius, t)
         sources = self._deposit(x, np.column_stack([b, b[:, None] * v, -st.fluid_impulse]))
         s_p, s_c, gap = sources[..., 0], sources[..., 1:4], sources[..., 4:7]
         self.s_p, self.s_c = s_p, s_c
@@ -247,6 +258,23 @@ class FluidCoupling:
             self.term.collect[0] = 0.0
         self.steps += 1
         return dt_f
+
+    def _check_tgs_range(self, eps_p, u_p, v, radius, t) -> None:
+        """Warn once when some particle's solid fraction or Reynolds number lies outside
+        :data:`TGS_RANGE`."""
+        phi = 1.0 - eps_p
+        re = eps_p * self.density * 2.0 * radius * np.linalg.norm(u_p - v, axis=1) / \
+            self.viscosity
+        (plo, phi_hi), (rlo, rhi) = TGS_RANGE["phi"], TGS_RANGE["Re"]
+        outside = (phi < plo) | (phi > phi_hi) | (re < rlo) | (re > rhi)
+        if np.any(outside):
+            self._warned_range = True
+            warnings.warn(
+                f"fluid.drag = 'tgs': {int(outside.sum())} of {outside.size} particles at t = "
+                f"{t:.6g} s lie outside the law's fitted range (solid fraction {plo}-{phi_hi}, "
+                f"Re {rlo}-{rhi:g}; here phi {phi.min():.3g}-{phi.max():.3g}, Re "
+                f"{re.min():.3g}-{re.max():.3g}); warned once per run", DragRangeWarning,
+                stacklevel=3)
 
     def resolution_problem(self, radius) -> str | None:
         """Why particles of ``radius`` (n,) [m] cannot be resolved by this grid (cells under
