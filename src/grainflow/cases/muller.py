@@ -188,6 +188,79 @@ def measure(quick: bool = True, threads: int | None = None, u_final: float = U_F
             "filter_width": filter_width}
 
 
+def wen_yu_minimum_fluidization() -> float:
+    """U_mf [m/s] of the Wen & Yu (1966) correlation, Re_mf = sqrt(33.7^2 + 0.0408 Ar) -
+    33.7, Ar = d^3 rho_g (rho_p - rho_g) g / mu^2 (0.338 m/s for these particles)."""
+    ar = DIAMETER ** 3 * GAS_DENSITY * (DENSITY - GAS_DENSITY) * GRAVITY / GAS_VISCOSITY ** 2
+    re = math.sqrt(33.7 ** 2 + 0.0408 * ar) - 33.7
+    return re * GAS_VISCOSITY / (GAS_DENSITY * DIAMETER)
+
+
+def ergun_minimum_fluidization(eps: float) -> float:
+    """U_mf [m/s] where Ergun's pressure gradient equals the bed's buoyant weight,
+    (1 - eps)(rho_p - rho_g) g: 1.75 Re^2 / eps^3 + 150 (1 - eps) Re / eps^3 = Ar."""
+    ar = DIAMETER ** 3 * GAS_DENSITY * (DENSITY - GAS_DENSITY) * GRAVITY / GAS_VISCOSITY ** 2
+    a, b = 1.75 / eps ** 3, 150.0 * (1.0 - eps) / eps ** 3
+    re = (-b + math.sqrt(b * b + 4.0 * a * ar)) / (2.0 * a)
+    return re * GAS_VISCOSITY / (GAS_DENSITY * DIAMETER)
+
+
+def minimum_fluidization(threads: int | None = None, ramp_time: float = 0.8,
+                         count: int = COUNT // 4, seed: int = 3) -> dict:
+    """The Müller particles in a column periodic in x and z (11 x 60 x 10 mm, 4 x 22 x 4
+    cells; a quarter of the bed: the same depth of bed), settled without gas, then the gas
+    ramped linearly from 0 to 0.6 m/s over ``ramp_time`` [s]. Returns the inflow velocity,
+    the bed pressure drop less the gas column's weight [Pa], the bed's gas fraction (from
+    its mean particle height, 1 - N V_p / (2 A h_mean)) every 10 ms, and W/A [Pa]."""
+    width, height = WIDTH / 4.0, 0.060
+    dom = Domain((0.0, 0.0, 0.0), (width, height, DEPTH), (True, False, True))
+    walls = [PlaneWall((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), name="distributor"),
+             PlaneWall((0.0, height, 0.0), (0.0, -1.0, 0.0), name="top")]
+
+    def build(coupled):
+        return Simulation(dom, [Material("bead", DENSITY)], contact_model(),
+                          gravity=(0.0, -GRAVITY, 0.0), walls=walls, tcoll_ratio=TCOLL_RATIO,
+                          threads=threads, ordering="cell", fluid=coupled)
+    dry = build(None)
+    r = np.full(count, 0.5 * DIAMETER)
+    dry.add_particles(random_fill((0.0, 0.0, 0.0), (width, 0.058, DEPTH), r,
+                                  periodic=(True, False, True), seed=seed), r)
+    dry.run(time=0.3)
+    gas = FluidCoupling(cells=[4, 22, 4], density=GAS_DENSITY, viscosity=GAS_VISCOSITY,
+                        drag="gidaspow", boundaries=[
+                            {"face": "y-", "type": "inflow", "velocity": [0.0, U_FINAL, 0.0],
+                             "ramp": [[0.0, 0.0], [ramp_time, U_FINAL]]},
+                            {"face": "y+", "type": "outlet", "pressure": 0.0}])
+    sim = build(gas)
+    sim.add_particles(dry.state.x, r, velocities=dry.state.v)
+    area = width * DEPTH
+    vp = math.pi * DIAMETER ** 3 / 6.0
+    out = {"u": [], "dp": [], "eps": []}
+    while sim.time < ramp_time - 1e-12:
+        sim.advance_to(min(ramp_time, sim.time + 0.01))
+        out["u"].append(U_FINAL * sim.time / ramp_time)
+        out["dp"].append(gas.bed_pressure_drop() - GAS_DENSITY * GRAVITY * height)
+        out["eps"].append(1.0 - count * vp / (2.0 * area * float(sim.state.x[:, 1].mean())))
+    wa = count * DENSITY * vp * GRAVITY / area
+    return {k: np.array(v) for k, v in out.items()} | {"weight_per_area": wa}
+
+
+def fluidization_point(data: dict) -> dict:
+    """The plateau pressure drop (mean over U in [0.45, 0.6] m/s), U_mf where the fixed
+    bed's fit dp = a U + b U^2 (U in [0.05, 0.25] m/s) reaches the plateau, and the bed's
+    gas fraction there."""
+    u, dp, eps = data["u"], data["dp"], data["eps"]
+    plateau = float(np.mean(dp[(u >= 0.45) & (u <= 0.6)]))
+    fixed = (u >= 0.05) & (u <= 0.25)
+    a, b = np.linalg.lstsq(np.column_stack([u[fixed], u[fixed] ** 2]), dp[fixed],
+                           rcond=None)[0]
+    u_mf = float((-a + math.sqrt(a * a + 4.0 * b * plateau)) / (2.0 * b)) if b > 0 else \
+        plateau / a
+    eps_mf = float(np.interp(u_mf, u, eps))
+    return {"plateau": plateau, "u_mf": u_mf, "eps_mf": eps_mf,
+            "weight_per_area": data["weight_per_area"]}
+
+
 def weight_per_area() -> float:
     """W/A [Pa] of the particles."""
     return COUNT * DENSITY * math.pi * DIAMETER ** 3 / 6.0 * GRAVITY / (WIDTH * DEPTH)
