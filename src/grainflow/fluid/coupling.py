@@ -29,6 +29,7 @@ departure from "only the backend launches kernels" noted in ARCHITECTURE.md.
 from __future__ import annotations
 
 import math
+import time
 import warnings
 
 import numpy as np
@@ -108,6 +109,12 @@ class FluidCoupling:
         self.steps = 0
         self.clipped_cells = 0
         self._warned_range = False
+        self.timings = dict.fromkeys(("deposit", "drag", "gas", "interpolate", "particles"),
+                                     0.0)
+        """Wall time [s] spent per phase of the fluid steps (benchmarks/cfddem.py): deposit
+        (eps, sources, filter), drag (interpolation and coefficients), gas (the gas step;
+        its own phases in ``gas.timings``), interpolate (the frozen force), particles."""
+        self.sub_steps = 0
         self.s_p = self.s_c = None
         """The last step's deposited drag coefficient S_p [kg/(m^3 s)] and source S_c [N/m^3]."""
         self.last = {"iterations": 0, "continuity_residual": 0.0, "outflow": 0.0}
@@ -206,6 +213,8 @@ class FluidCoupling:
         st = sim.state
         t = sim.time
         x, v, radius = st.x, st.v, st.radius
+        clock = time.perf_counter
+        started = clock()
         why = self.resolution_problem(radius)
         if why is not None:
             raise SimulationError(why)
@@ -217,6 +226,8 @@ class FluidCoupling:
                 f"= {self.eps_min:g} at t = {t:.6g} s (more than "
                 f"{100 * MAX_CLIPPED_FRACTION:g} %): the particles are packed denser than "
                 f"the grid resolves; use coarser fluid.cells or a fluid.filter_width")
+        tick = clock()
+        self.timings["deposit"] += tick - started
         eps_p = self._interpolate(x, eps, filtered=False)[:, 0]
         u_p = self._interpolate(x, self.gas.u)
         b = np.zeros(st.n)
@@ -225,9 +236,13 @@ class FluidCoupling:
                               float(self.density), float(self.viscosity), b)
         if self.law == DRAG_TGS and not self._warned_range and st.n:
             self._check_tgs_range(eps_p, u_p, v, radius, t)
+        tock = clock()
+        self.timings["drag"] += tock - tick
         sources = self._deposit(x, np.column_stack([b, b[:, None] * v, -st.fluid_impulse]))
         s_p, s_c, gap = sources[..., 0], sources[..., 1:4], sources[..., 4:7]
         self.s_p, self.s_c = s_p, s_c
+        tick = clock()
+        self.timings["deposit"] += tick - tock
         remaining = t_end - t
         dt_f = self.gas.stable_dt()
         if dt_f * (1.0 + 1e-9) >= remaining:
@@ -235,9 +250,11 @@ class FluidCoupling:
         elif 2.0 * dt_f > remaining:
             dt_f = 0.5 * remaining          # two even steps rather than a sliver at the end
         self.last = self.gas.advance(dt_f, t, eps, s_p, s_c, gap)
+        tock = clock()
+        self.timings["gas"] += tock - tick
         volume = (4.0 / 3.0) * math.pi * radius ** 3
-        u_p = self._interpolate(x, self.gas.u)
-        grad_p = self._interpolate(x, self.gas.grad_p)
+        both = self._interpolate(x, np.concatenate([self.gas.u, self.gas.grad_p], axis=-1))
+        u_p, grad_p = both[:, 0:3], both[:, 3:6]
         c = b[:, None] * u_p - volume[:, None] * grad_p
         if st.n:
             stiff = sim.dt * b / st.mass
@@ -251,11 +268,16 @@ class FluidCoupling:
         st.fluid_coefficient[:] = b
         st.fluid_force[:] = c
         st.fluid_impulse[:] = -dt_f * (c - b[:, None] * v)
+        tick = clock()
+        self.timings["interpolate"] += tick - tock
+        steps_before = sim.step_count
         self.term.collect[0] = 1.0
         try:
             sim.advance_particles_to(t + dt_f if dt_f != remaining else t_end)
         finally:
             self.term.collect[0] = 0.0
+        self.timings["particles"] += clock() - tick
+        self.sub_steps += sim.step_count - steps_before
         self.steps += 1
         return dt_f
 

@@ -40,6 +40,7 @@ of the last step), capped by ``dt_max``.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -96,6 +97,9 @@ class GasSolver:
         self.grad_p = np.zeros(shape + (3,))
         self.dt = None
         self.steps = 0
+        self.timings = dict.fromkeys(("predictor", "poisson", "correct"), 0.0)
+        """Wall time [s] per phase of :meth:`advance`: predictor (and the projection's
+        right-hand side), poisson (the solve, its set-up in ``solver.timings``), correct."""
         self._fluxes_from_cells(self.eps, self.u, 0.0)
 
     # -- faces ----------------------------------------------------------------------------------
@@ -176,6 +180,8 @@ class GasSolver:
         [kg/(m^3 s)], drag source ``s_c`` (nx, ny, nz, 3) [N/m^3] and gap impulse
         ``impulse`` (nx, ny, nz, 3) [N s/m^3] or None. Returns the step's numbers: Poisson
         iterations, the largest continuity residual [1/s], the net outflow [m^3/s]."""
+        clock = time.perf_counter
+        started = clock()
         rho, h = self.rho, self.grid.h
         eps = np.asarray(eps, dtype=np.float64)
         eps_old = self.eps
@@ -204,7 +210,12 @@ class GasSolver:
         if not self.bc.has_outlet:
             b = b - b.mean()
         before = self.solver.iterations
-        p = self.solver.solve(sigma, b, h, self.bc.periodic, self.bc.pressure_faces())
+        tick = clock()
+        self.timings["predictor"] += tick - started
+        p = self.solver.solve(sigma, b, h, self.bc.periodic, self.bc.pressure_faces(),
+                              guess=self.p)
+        tock = clock()
+        self.timings["poisson"] += tock - tick
         grad = np.zeros_like(self.u)
         for axis in range(3):
             face_grad = self._face_gradient(p, axis)
@@ -227,6 +238,7 @@ class GasSolver:
         self.u, self.p, self.grad_p, self.eps = u_new, p, grad, eps.copy()
         self.dt = float(dt)
         self.steps += 1
+        self.timings["correct"] += clock() - tock
         return {"iterations": self.solver.iterations - before,
                 "continuity_residual": float(np.max(np.abs(self.continuity_residual(
                     eps_old, dt)))),

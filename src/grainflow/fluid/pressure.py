@@ -21,6 +21,8 @@ Solvers, behind one class (:class:`PressureSolver`, ``fluid.pressure_solver``):
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -111,12 +113,17 @@ class PressureSolver:
         self._hierarchy = None
         self._since_build = 0
         self._iterations_at_build = 0
+        self.timings = dict.fromkeys(("setup", "hierarchy", "total"), 0.0)
+        """Wall time [s]: assembly (setup), AMG hierarchy builds, and all of the solves."""
         self._current = None          # (sigma, shape) of the latest solve
         self._built_from = None       # the same, of the solve the hierarchy was built for
 
-    def solve(self, sigma, b, h, periodic, faces) -> np.ndarray:
+    def solve(self, sigma, b, h, periodic, faces, guess=None) -> np.ndarray:
         """phi (nx, ny, nz) for face coefficients ``sigma`` and right-hand side ``b``
-        (nx, ny, nz); see :func:`assemble` for ``h``, ``periodic``, ``faces``."""
+        (nx, ny, nz); see :func:`assemble` for ``h``, ``periodic``, ``faces``. ``guess``
+        (nx, ny, nz): the iterative solvers' start (the previous step's pressure: a few
+        iterations instead of ten; the stopping test is relative to ``b`` either way)."""
+        started = time.perf_counter()
         b = np.asarray(b, dtype=np.float64)
         matrix, boundary, pinned = assemble(sigma, h, periodic, faces)
         self._current = ([np.array(s, dtype=np.float64) for s in sigma], b.shape)
@@ -125,10 +132,17 @@ class PressureSolver:
             rhs = rhs - rhs.mean()
             matrix = _pin_first(matrix)
             rhs[0] = 0.0
-        phi = self._solve(matrix, rhs)
+        x0 = None
+        if guess is not None:
+            x0 = np.asarray(guess, dtype=np.float64).ravel(order="F").copy()
+            if pinned:
+                x0 -= x0[0]
+        self.timings["setup"] += time.perf_counter() - started
+        phi = self._solve(matrix, rhs, x0)
+        self.timings["total"] += time.perf_counter() - started
         return phi.reshape(b.shape, order="F")
 
-    def _solve(self, matrix, rhs):
+    def _solve(self, matrix, rhs, x0=None):
         if self.kind == "direct":
             return spla.spsolve(matrix.tocsc(), rhs)
         count = [0]
@@ -137,13 +151,13 @@ class PressureSolver:
             count[0] += 1
         if self.kind == "cg":
             jacobi = sp.diags(1.0 / matrix.diagonal())
-            phi, info = spla.cg(matrix, rhs, rtol=self.rtol, M=jacobi, callback=counted,
-                                maxiter=10 * matrix.shape[0])
+            phi, info = spla.cg(matrix, rhs, x0=x0, rtol=self.rtol, M=jacobi,
+                                callback=counted, maxiter=10 * matrix.shape[0])
         else:
             if (self._hierarchy is None or self._since_build >= self.rebuild_every
                     or self._hierarchy[1] != matrix.shape):
                 self._build(matrix)
-            phi, info = spla.cg(matrix, rhs, rtol=self.rtol, M=self._hierarchy[0],
+            phi, info = spla.cg(matrix, rhs, x0=x0, rtol=self.rtol, M=self._hierarchy[0],
                                 callback=counted, maxiter=1000)
             self._since_build += 1
             if self._iterations_at_build and count[0] > 2 * self._iterations_at_build:
@@ -158,7 +172,9 @@ class PressureSolver:
 
     def _build(self, matrix) -> None:
         import pyamg
+        started = time.perf_counter()
         ml = pyamg.ruge_stuben_solver(matrix.tocsr())
+        self.timings["hierarchy"] += time.perf_counter() - started
         self._hierarchy = (ml.aspreconditioner(cycle="V"), matrix.shape)
         self._built_from = self._current
         self._since_build = 0
