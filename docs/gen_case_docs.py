@@ -51,6 +51,7 @@ SECTIONS = [
      "[1.0, 0.6]] },\n  { face = \"y+\", type = \"outlet\", pressure = 0.0 } ]\n```\n\n"
      "An inflow face needs a particle wall on it (e.g. `[box_walls]`); a case with [fluid] "
      "needs `time.scheme = \"euler\"`."),
+    ("[fluid.averaging]", cs.FluidAveragingSpec, None),
     ("boundaries (of [fluid])", cs.FluidBoundarySpec,
      "Inline tables in the list `fluid.boundaries`; unlisted faces of non-periodic axes are "
      "no-slip walls, periodic axes have no faces."),

@@ -176,6 +176,9 @@ class _Runner:
         if (completed and self.fluid_vtk is not None
                 and self.last_written.get("fluid_vtk") != t):
             self.fluid_vtk.write(self.sim)
+        if self.sim.fluid is not None and self.sim.fluid.means() is not None:
+            from .io.fluid_vtk import write_means
+            self.files.append(write_means(self.out / "vtk", self.sim))
         for close in self.closers:
             close()
         self.closers = []

@@ -63,8 +63,9 @@ def _write(tmp_path, text, extra=""):
 
 
 def test_fluid_run_writes_frames_and_monitors_and_restarts_bitwise(tmp_path):
-    case = _write(tmp_path, BED, "\n[output]\nfluid_vtk_every = 0.005\ncheckpoint_every = "
-                                 "0.01\nmonitor_every = 0.002\n")
+    case = _write(tmp_path, BED, "\n[fluid.averaging]\nstart = 0.01\n\n[output]\n"
+                                 "fluid_vtk_every = 0.005\ncheckpoint_every = 0.01\n"
+                                 "monitor_every = 0.002\n")
     whole, parts = tmp_path / "whole", tmp_path / "parts"
     result = runner.invoke(app, ["run", str(case), "--out", str(whole), "--threads", "1", "-q"])
     assert result.exit_code == 0, result.output
@@ -79,8 +80,12 @@ def test_fluid_run_writes_frames_and_monitors_and_restarts_bitwise(tmp_path):
     assert np.all((data["eps"] > 0.2) & (data["eps"] <= 1.0))
     assert data["eps"].min() < 0.8                       # the bed is in the bottom cells
     header = (whole / "monitors.csv").read_text().splitlines()[0].split(",")
-    for column in ("fluid_dt", "poisson_iterations", "bed_pressure_drop", "clipped_cells"):
+    for column in ("fluid_dt", "poisson_iterations", "bed_pressure_drop", "clipped_cells",
+                   "gas_inflow_kg_s", "gas_outflow_kg_s"):
         assert column in header, column
+    means = read_vti(str(whole / "vtk" / "fluid_mean.vti"))
+    assert np.all((means["eps"] > 0.2) & (means["eps"] <= 1.0))
+    assert not np.array_equal(means["eps"], data["eps"])         # a mean, not the last frame
     result = runner.invoke(app, ["run", str(case), "--out", str(parts), "--threads", "1", "-q",
                                  "--max-wall", "0.000001"])
     assert result.exit_code == 0, result.output
@@ -94,7 +99,7 @@ def test_fluid_run_writes_frames_and_monitors_and_restarts_bitwise(tmp_path):
         assert a["run"].attrs["time"] == b["run"].attrs["time"]
         for name in ("x", "v", "fluid_impulse"):
             assert np.array_equal(a["particles"][name][()], b["particles"][name][()]), name
-        for name in ("u", "p", "flux_y"):
+        for name in ("u", "p", "flux_y", "average_eps", "average_solids_momentum"):
             assert np.array_equal(a["fluid"][name][()], b["fluid"][name][()]), name
 
 
@@ -137,3 +142,29 @@ def test_fluid_frames_need_a_fluid(tmp_path):
     result = runner.invoke(app, ["run", str(_write(tmp_path, text)), "--out",
                                  str(tmp_path / "o"), "-q"])
     assert result.exit_code == 2 and "output.fluid_vtk_every" in result.output, result.output
+
+
+def test_runtime_errors_of_the_coupling_name_the_cause():
+    from grainflow.simulation import SimulationError
+    text = BED.replace('drag = "gidaspow"', 'drag = "gidaspow"\neps_min = 0.8')
+    sim = build_simulation(load_case_text(text), threads=1)
+    with pytest.raises(SimulationError, match="below fluid.eps_min"):
+        sim.run(time=1e-3)
+    # twin of the clipping: the default eps_min runs
+    build_simulation(load_case_text(BED), threads=1).run(time=1e-3)
+    # a 20 um sphere relaxes to the gas in m / B = rho_p d^2 / (18 mu) = 1.2 ms (Stokes)
+    import grainflow as gf
+    from grainflow.fluid.coupling import FluidCoupling
+
+    def speck(dt):
+        sim = gf.Simulation(gf.Domain((0, 0, 0), (0.004,) * 3, (True, True, True)),
+                            [gf.Material("p", 1000.0)], gf.ContactModel(
+                                gf.LinearSpringDashpot(k_n=1.0, restitution=0.9,
+                                                       friction=0.3)),
+                            threads=1, dt=dt, ordering=None,
+                            fluid=FluidCoupling(cells=[2, 2, 2], pressure_solver="direct"))
+        sim.add_particles([[0.002, 0.002, 0.002]], 10e-6, velocities=[[0.1, 0, 0]])
+        return sim
+    with pytest.raises(SimulationError, match="dt B/m"):
+        speck(2e-3).run(time=4e-3)
+    speck(5e-4).run(time=1e-3)                     # twin: below the relaxation time it runs

@@ -75,9 +75,9 @@ def bubbling_channel(eps_rate: bool = True, steps: int = 40):
         eps = np.broadcast_to(eps, gas.eps.shape).copy()
         s_p = 200.0 * (1.0 - eps)
         s_c = np.zeros(eps.shape + (3,))
-        before = gas.eps.copy() if k else eps.copy()
         if k == 0:
-            gas.eps = eps.copy()
+            gas.initialize(eps, t)
+        before = gas.eps.copy()
         info = gas.advance(dt, t, eps, s_p, s_c)
         inflow = bc.normal_flux(1, 0, t + dt) * grid.h[0] * grid.h[2] * grid.cells[0] * \
             grid.cells[2]

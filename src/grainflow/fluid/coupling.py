@@ -77,14 +77,15 @@ class FluidCoupling:
     :mod:`grainflow.fluid.boundaries`), ``filter_width`` [m] (0: trilinear only),
     ``pressure_solver`` ("amg", "direct", "cg"), ``solver_rtol``, ``cfl``, ``dt_max`` [s],
     ``eps_min``, ``eps_rate_in_constraint``, ``initial_velocity`` (3,) [m/s],
-    ``ignore_internal_walls`` (allow particle walls the gas does not see)."""
+    ``ignore_internal_walls`` (allow particle walls the gas does not see), ``averaging_start``
+    [s] (time averages of the gas and the solids from then on, :meth:`means`; None: off)."""
 
     def __init__(self, cells, density: float = 1.2, viscosity: float = 1.8e-5,
                  drag: str = "gidaspow", boundaries=(), filter_width: float = 0.0,
                  pressure_solver: str = "amg", solver_rtol: float = 1e-8, cfl: float = 0.5,
                  dt_max: float = 1e-3, eps_min: float = 0.2,
                  eps_rate_in_constraint: bool = True, initial_velocity=(0.0, 0.0, 0.0),
-                 ignore_internal_walls: bool = False):
+                 ignore_internal_walls: bool = False, averaging_start: float | None = None):
         if drag not in DRAG_LAWS:
             raise ValueError(f"fluid.drag: {drag!r}, expected one of {', '.join(DRAG_LAWS)}")
         if not (0.0 < eps_min < 1.0):
@@ -99,6 +100,14 @@ class FluidCoupling:
         self.filter_width = float(filter_width)
         self.eps_min = float(eps_min)
         self.ignore_internal_walls = bool(ignore_internal_walls)
+        if averaging_start is not None and not (math.isfinite(averaging_start)
+                                                and averaging_start >= 0):
+            raise ValueError(f"fluid.averaging.start: expected a time >= 0 s, got "
+                             f"{averaging_start!r}")
+        self.averaging_start = averaging_start
+        self.averages = None
+        """Time integrals since ``averaging_start`` (:meth:`means`): 'time' [s], 'eps',
+        'velocity', 'pressure', 'solids_mass', 'solids_momentum' (per cell)."""
         self._solver_args = (pressure_solver, solver_rtol)
         self._gas_args = dict(cfl=cfl, dt_max=dt_max, eps_rate=eps_rate_in_constraint,
                               initial_velocity=initial_velocity)
@@ -128,7 +137,6 @@ class FluidCoupling:
         self.gas = GasSolver(self.grid, bc, self.density, self.viscosity, sim.gravity,
                              PressureSolver(*self._solver_args), **self._gas_args)
         self.term = term
-        h = self.grid.h
         extent = self.grid.hi - self.grid.lo
         if self.filter_width > 0.5 * float(np.min(extent)):
             raise ValueError(f"fluid.filter_width: {self.filter_width:g} m is wider than half "
@@ -151,7 +159,6 @@ class FluidCoupling:
                     f"fluid.boundaries: the inflow face {c.face!r} needs a particle wall on "
                     f"it (a plane wall at the domain's {c.face} face), or the particles "
                     f"fall out through the distributor")
-        del h
 
     def _face_of(self, wall):
         """(axis, side) of the domain face a plane wall lies on, else None."""
@@ -226,6 +233,8 @@ class FluidCoupling:
                 f"= {self.eps_min:g} at t = {t:.6g} s (more than "
                 f"{100 * MAX_CLIPPED_FRACTION:g} %): the particles are packed denser than "
                 f"the grid resolves; use coarser fluid.cells or a fluid.filter_width")
+        if self.gas.steps == 0:
+            self.gas.initialize(eps, t)
         tick = clock()
         self.timings["deposit"] += tick - started
         eps_p = self._interpolate(x, eps, filtered=False)[:, 0]
@@ -279,7 +288,42 @@ class FluidCoupling:
         self.timings["particles"] += clock() - tick
         self.sub_steps += sim.step_count - steps_before
         self.steps += 1
+        if self.averaging_start is not None and t >= self.averaging_start - 1e-12:
+            self._accumulate(sim, dt_f)
         return dt_f
+
+    def _accumulate(self, sim, dt_f: float) -> None:
+        """Add the step's gas (at its end) and solids (at the step's end) times dt_f to the
+        time integrals."""
+        st = sim.state
+        solids = self._deposit(st.x, np.column_stack([st.mass, st.mass[:, None] * st.v]))
+        gas = self.gas
+        if self.averages is None:
+            self.averages = {"time": np.zeros(1), "eps": np.zeros_like(gas.eps),
+                             "velocity": np.zeros_like(gas.u), "pressure": np.zeros_like(gas.p),
+                             "solids_mass": np.zeros_like(gas.p),
+                             "solids_momentum": np.zeros_like(gas.u)}
+        a = self.averages
+        a["time"] += dt_f
+        a["eps"] += dt_f * gas.eps
+        a["velocity"] += dt_f * gas.u
+        a["pressure"] += dt_f * gas.p
+        a["solids_mass"] += dt_f * solids[..., 0]
+        a["solids_momentum"] += dt_f * solids[..., 1:4]
+
+    def means(self) -> dict | None:
+        """Time means since ``averaging_start`` (None before any): eps, velocity [m/s],
+        pressure [Pa], solids_velocity (mass-weighted [m/s], 0 where no solids passed),
+        and 'time' [s], the length of the window."""
+        a = self.averages
+        if a is None or a["time"][0] <= 0:
+            return None
+        t = float(a["time"][0])
+        mass = a["solids_mass"]
+        solids = np.where(mass[..., None] > 0, a["solids_momentum"] / np.where(
+            mass > 0, mass, 1.0)[..., None], 0.0)
+        return {"eps": a["eps"] / t, "velocity": a["velocity"] / t,
+                "pressure": a["pressure"] / t, "solids_velocity": solids, "time": t}
 
     def _check_tgs_range(self, eps_p, u_p, v, radius, t) -> None:
         """Warn once when some particle's solid fraction or Reynolds number lies outside
@@ -339,7 +383,8 @@ class FluidCoupling:
                 "fluid_dt": math.nan if self.gas.dt is None else self.gas.dt,
                 "poisson_iterations": self.last["iterations"],
                 "continuity_residual": self.last["continuity_residual"],
-                "gas_outflow": self.last["outflow"],
+                "gas_inflow_kg_s": self.density * self.gas.inflow(),
+                "gas_outflow_kg_s": self.density * (self.gas.inflow() + self.last["outflow"]),
                 "bed_pressure_drop": self.bed_pressure_drop(),
                 "clipped_cells": self.clipped_cells}
 
@@ -348,6 +393,9 @@ class FluidCoupling:
         d["coupling"] = np.array([self.steps, self.clipped_cells], dtype=np.int64)
         for key, value in self.gas.solver.state_dict().items():
             d[f"solver_{key}"] = value
+        if self.averages is not None:
+            for key, value in self.averages.items():
+                d[f"average_{key}"] = value.copy()
         return d
 
     def check_state_dict(self, d: dict) -> str | None:
@@ -358,6 +406,9 @@ class FluidCoupling:
     def load_state_dict(self, d: dict) -> None:
         self.gas.load_state_dict(d)
         self.steps, self.clipped_cells = (int(v) for v in np.asarray(d["coupling"]))
+        averages = {k[len("average_"):]: np.array(v, dtype=np.float64)
+                    for k, v in d.items() if k.startswith("average_")}
+        self.averages = averages or None
         solver = {k[len("solver_"):]: v for k, v in d.items() if k.startswith("solver_")}
         self.gas.solver.load_state_dict(solver, self.grid.h, self.grid.periodic,
                                         self.gas.bc.pressure_faces())

@@ -136,6 +136,14 @@ class GasSolver:
                 _slab(f, axis, face, face + 1)[...] = self.bc.normal_flux(axis, side, t)
             self.flux[axis] = f
 
+    def initialize(self, eps, t: float = 0.0) -> None:
+        """Start from the gas fraction ``eps`` (nx, ny, nz) of the particles at time ``t``
+        [s] (before the first step): the gas's momentum is weighted with it and the first
+        step's eps-rate term is zero (without this, the first step would see the particles
+        appear: a rate (eps - 1) / dt)."""
+        self.eps = np.array(eps, dtype=np.float64)
+        self._fluxes_from_cells(self.eps, self.u, t)
+
     # -- time step ------------------------------------------------------------------------------
     def stable_dt(self) -> float:
         """The CFL time step of the module docstring [s]."""

@@ -687,6 +687,14 @@ class FluidBoundarySpec(_Model):
         return d
 
 
+class FluidAveragingSpec(_Model):
+    """[fluid.averaging]: time averages of the gas and the solids per fluid cell."""
+
+    start: NonNegative = Field(description="Time [s] from which the averages run; they are "
+                               "written at the end as vtk/fluid_mean.vti and checkpointed. "
+                               "Required.")
+
+
 class FluidSpec(_Model):
     """[fluid]: the gas of a CFD-DEM run (docs/cfddem.md): volume-averaged incompressible
     Navier-Stokes on a uniform grid over the domain, two-way coupled to the particles."""
@@ -728,11 +736,15 @@ class FluidSpec(_Model):
     boundaries: list[FluidBoundarySpec] = Field(
         default=[], description="Conditions on the faces of the domain box; unlisted faces of "
                                 "non-periodic axes are no-slip walls. Default: none.")
+    averaging: FluidAveragingSpec | None = Field(
+        default=None, description="Time averages per fluid cell (eps, gas velocity, pressure, "
+                                  "mass-weighted solids velocity). Default: none.")
 
     def coupling_arguments(self) -> dict:
         """The keyword arguments of :class:`grainflow.fluid.coupling.FluidCoupling`."""
-        d = self.model_dump(exclude={"boundaries"})
+        d = self.model_dump(exclude={"boundaries", "averaging"})
         d["boundaries"] = [b.table() for b in self.boundaries]
+        d["averaging_start"] = None if self.averaging is None else self.averaging.start
         return d
 
 

@@ -5,7 +5,8 @@ atomically after each frame (so a run killed at any moment leaves a collection t
 Cell data: ``eps`` (gas fraction [-]), ``velocity`` (interstitial gas velocity [m/s]),
 ``pressure`` [Pa], ``drag_coefficient`` (S_p [kg/(m^3 s)]) and ``solids_velocity`` (the
 mass-weighted particle velocity deposited on the cell [m/s]; 0 where there are no
-particles).
+particles). With ``[fluid.averaging]``, ``fluid_mean.vti`` holds the time means (eps,
+velocity, pressure, solids_velocity) at the end of the run.
 """
 
 from __future__ import annotations
@@ -97,3 +98,14 @@ class FluidVtkWriter:
         self.frame += 1
         write_pvd(self.pvd_path, self.entries)
         return name
+
+
+def write_means(directory, sim) -> "os.PathLike":
+    """``fluid_mean.vti`` of the time means of ``sim.fluid`` (:meth:`FluidCoupling.means`)
+    in ``directory``; returns its path."""
+    from pathlib import Path
+    means = sim.fluid.means()
+    path = Path(directory) / "fluid_mean.vti"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_vti(str(path), sim.fluid.grid, {k: v for k, v in means.items() if k != "time"})
+    return path
