@@ -243,6 +243,15 @@ class FluidCoupling:
         if st.n:
             drag_coefficients(self.law, eps_p, u_p, np.ascontiguousarray(v), radius,
                               float(self.density), float(self.viscosity), b)
+        if st.n:            # before anything changes: a failed run loses nothing
+            stiff = sim.dt * b / st.mass
+            worst = int(np.argmax(stiff))
+            if stiff[worst] > 1.0:
+                raise SimulationError(
+                    f"particle id {int(st.id[worst])}: its drag relaxes its velocity in "
+                    f"{st.mass[worst] / b[worst]:.3g} s, less than the particle time step "
+                    f"{sim.dt:.3g} s (dt B/m = {stiff[worst]:.3g} > 1) at t = {t:.6g} s: "
+                    f"reduce dt (or tcoll_ratio's step) or use larger particles")
         if self.law == DRAG_TGS and not self._warned_range and st.n:
             self._check_tgs_range(eps_p, u_p, v, radius, t)
         tock = clock()
@@ -265,15 +274,6 @@ class FluidCoupling:
         both = self._interpolate(x, np.concatenate([self.gas.u, self.gas.grad_p], axis=-1))
         u_p, grad_p = both[:, 0:3], both[:, 3:6]
         c = b[:, None] * u_p - volume[:, None] * grad_p
-        if st.n:
-            stiff = sim.dt * b / st.mass
-            worst = int(np.argmax(stiff))
-            if stiff[worst] > 1.0:
-                raise SimulationError(
-                    f"particle id {int(st.id[worst])}: its drag relaxes its velocity in "
-                    f"{st.mass[worst] / b[worst]:.3g} s, less than the particle time step "
-                    f"{sim.dt:.3g} s (dt B/m = {stiff[worst]:.3g} > 1) at t = {t:.6g} s: "
-                    f"reduce dt (or tcoll_ratio's step) or use larger particles")
         st.fluid_coefficient[:] = b
         st.fluid_force[:] = c
         st.fluid_impulse[:] = -dt_f * (c - b[:, None] * v)
