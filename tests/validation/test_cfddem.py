@@ -274,7 +274,7 @@ def test_twin_random_packing_against_ergun_at_a_gas_fraction_two_points_off_fail
 
 
 # -- test 6: momentum --------------------------------------------------------------------------
-def periodic_suspension(seed=3):
+def periodic_suspension(seed=3, filter_width=0.0):
     """A periodic box without gravity: 300 spheres (phi about 0.03) with random velocities
     about a mean drift of 0.3 m/s along x, in a gas at rest; contacts, drag and pressure all
     exchange momentum."""
@@ -282,7 +282,7 @@ def periodic_suspension(seed=3):
     law = gf.LinearSpringDashpot(k_n=50.0, restitution=0.8, friction=0.3)
     dom = gf.Domain((0, 0, 0), (0.012, 0.012, 0.012), (True, True, True))
     fluid = FluidCoupling(cells=[4, 4, 4], density=RHO_G, viscosity=MU_G, drag="gidaspow",
-                          pressure_solver="direct", dt_max=2e-4)
+                          pressure_solver="direct", dt_max=2e-4, filter_width=filter_width)
     sim = gf.Simulation(dom, [mat], gf.ContactModel(law), threads=1, fluid=fluid,
                         ordering=None)
     from grainflow.geometry.fill import random_fill
@@ -300,8 +300,11 @@ def total_momentum(sim) -> np.ndarray:
         sim.fluid.momentum_gap(sim)
 
 
-def test_momentum_is_conserved_by_the_two_way_coupling():
-    sim = periodic_suspension()
+@pytest.mark.parametrize("filter_width", [0.0, 2.4e-3])
+def test_momentum_is_conserved_by_the_two_way_coupling(filter_width):
+    """With and without the diffusion filter (2.4 mm: 0.8 of a cell), which being symmetric
+    keeps deposition and interpolation adjoint."""
+    sim = periodic_suspension(filter_width=filter_width)
     scale = float(np.sum(sim.state.mass * np.linalg.norm(sim.state.v, axis=1)))
     start = total_momentum(sim)
     drift = []
