@@ -98,6 +98,9 @@ def test_every_per_step_launcher_runs_without_reference_counting():
     assert found == set(STEP_LAUNCHERS)
     for name in STEP_LAUNCHERS:
         assert _compiled_without_refcounting(getattr(launchers, name)), name
+    # the compiled run of steps that calls them (jit.cpu_step_sequence: serial, no refcounts)
+    assert _compiled_without_refcounting(launchers.euler_steps)
+    assert not launchers.euler_steps.targetoptions.get("parallel")
 
 
 def test_twin_a_plain_cpu_launcher_is_seen_as_reference_counted():
