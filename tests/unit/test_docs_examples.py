@@ -28,6 +28,10 @@ def test_example_case_runs_shortened(case, tmp_path):
     from grainflow.io.case_loader import build_simulation, load_case
 
     sim = build_simulation(load_case(case))
+    if sim.fluid is not None:                  # a fluid step spans many particle steps
+        sim.run(time=20 * sim.dt)
+        assert sim.step_count >= 20 and sim.fluid.steps >= 1 and sim.state.n > 0
+        return
     sim.run(steps=20)
     assert sim.step_count == 20 and sim.state.n > 0
 
