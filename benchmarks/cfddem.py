@@ -9,8 +9,9 @@ Prints, per ordering: wall time per fluid step by phase (deposit + filter, drag,
 Poisson set-up / hierarchy / solve and iterations, correction, interpolation of the frozen
 force), particle sub-steps per fluid step and their time, the fluid share of the run
 (everything but the particle sub-steps; target <= 20 %), the neighbour-list builds and the
-load average. The settled bed is cached in the temp directory (its settling is not timed).
-Run it on an otherwise idle machine.
+load average. The settled bed is cached in the temp directory (its settling is not timed) and
+its particles are put in memory in a random order (the settling run left them sorted), so that
+`none` is the unsorted case. Run it on an otherwise idle machine.
 """
 
 from __future__ import annotations
@@ -45,8 +46,9 @@ def run(ordering: str, seconds: float, warm: float, threads: int, bed: dict) -> 
                      gravity=(0.0, -muller.GRAVITY, 0.0), walls=muller._walls(),
                      tcoll_ratio=muller.TCOLL_RATIO, threads=threads,
                      ordering=None if ordering == "none" else ordering, fluid=gas)
-    sim.add_particles(bed["x"], np.full(muller.COUNT, 0.5 * muller.DIAMETER),
-                      velocities=bed["v"])
+    order = np.random.default_rng(7).permutation(muller.COUNT)     # memory order: random
+    sim.add_particles(bed["x"][order], np.full(muller.COUNT, 0.5 * muller.DIAMETER),
+                      velocities=bed["v"][order])
     sim.advance_to(warm)
     for timers in (gas.timings, gas.gas.timings, gas.gas.solver.timings):
         for k in timers:
