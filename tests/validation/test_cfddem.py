@@ -43,7 +43,7 @@ def terminal_simulation() -> gf.Simulation:
 
 
 def slip_of(sim) -> float:
-    u = sim.fluid._interpolate(sim.state.x, sim.fluid.gas.u)[0, 1]
+    u = sim.fluid.interpolate_field(sim.state.x, sim.fluid.gas.u)[0, 1]
     return float(u - sim.state.v[0, 1])
 
 
@@ -171,13 +171,13 @@ def frozen_bed_gradient(x, d, u_sup, drag="gidaspow", steps=60):
     assert clipped == 0
     v = np.zeros_like(x)
     b = np.zeros(len(x))
-    eps_p = fluid._interpolate(x, eps, filtered=False)[:, 0]
+    eps_p = fluid.interpolate_field(x, eps, filtered=False)[:, 0]
     gas = fluid.gas
     t = 0.0
     for _ in range(steps):
-        u_p = fluid._interpolate(x, gas.u)
+        u_p = fluid.interpolate_field(x, gas.u)
         drag_coefficients(DRAG_LAWS[drag], eps_p, u_p, v, radius, RHO_G, MU_G, b)
-        sources = fluid._deposit(x, np.column_stack([b, b[:, None] * v]))
+        sources = fluid.deposit_field(x, np.column_stack([b, b[:, None] * v]))
         dt = gas.stable_dt()
         gas.advance(dt, t, eps, sources[..., 0], sources[..., 1:4])
         t += dt
@@ -315,7 +315,7 @@ def test_momentum_is_conserved_by_the_two_way_coupling(filter_width):
         # the force the gas felt equals minus the particles' frozen force at v^n, to 1e-12
         gas_force = fl.grid.cell_volume * (fl.s_c - fl.s_p[..., None] * fl.gas.u).sum(
             axis=(0, 1, 2))
-        u_p = fl._interpolate(x_n, fl.gas.u)
+        u_p = fl.interpolate_field(x_n, fl.gas.u)
         particle_drag = (sim.state.fluid_coefficient[:, None] * (u_p - v_n)).sum(axis=0)
         assert np.all(np.abs(gas_force + particle_drag) <= 1e-12 * np.abs(particle_drag).max())
         drift.append(np.abs(total_momentum(sim) - start).max())

@@ -34,6 +34,7 @@ import warnings
 
 import numpy as np
 
+from ..geometry.walls import PlaneWall
 from ..jit import cpu_serial
 from ..physics.drag import DRAG_LAWS, DRAG_TGS, drag_coefficient
 from .boundaries import Boundaries
@@ -162,10 +163,9 @@ class FluidCoupling:
 
     def _face_of(self, wall):
         """(axis, side) of the domain face a plane wall lies on, else None."""
-        normal = getattr(wall, "normal", None)
-        if normal is None or type(wall).__name__ != "PlaneWall":
+        if not isinstance(wall, PlaneWall):
             return None
-        n = np.asarray(normal, dtype=np.float64)
+        n = np.asarray(wall.normal, dtype=np.float64)
         axis = int(np.argmax(np.abs(n)))
         if abs(abs(n[axis]) - 1.0) > 1e-12:
             return None
@@ -181,15 +181,18 @@ class FluidCoupling:
         g = self.grid
         return g.lo, g.h, g.cells, g.periodic
 
-    def _deposit(self, x, values) -> np.ndarray:
-        """Filtered deposition of ``values`` (n, k) per cell volume (nx, ny, nz, k)."""
+    def deposit_field(self, x, values) -> np.ndarray:
+        """Filtered deposition of particle ``values`` (n, k) at positions ``x`` (n, 3) [m],
+        per cell volume: (nx, ny, nz, k) [unit of values / m^3]."""
         out = np.zeros(tuple(int(c) for c in self.grid.cells) + (values.shape[1],))
         if x.shape[0]:
             deposit(x, np.ascontiguousarray(values), *self._args(), out)
         out /= self.grid.cell_volume
         return diffusion_filter(out, self.grid.h, self.grid.periodic, self.filter_width)
 
-    def _interpolate(self, x, field, filtered: bool = True) -> np.ndarray:
+    def interpolate_field(self, x, field, filtered: bool = True) -> np.ndarray:
+        """``field`` (nx, ny, nz[, k]) at positions ``x`` (n, 3) [m]: (n, k), filtered first
+        unless ``filtered`` is False (the adjoint of :meth:`deposit_field`)."""
         field = field if field.ndim == 4 else field[..., None]
         if filtered:
             field = diffusion_filter(field, self.grid.h, self.grid.periodic,
@@ -203,7 +206,7 @@ class FluidCoupling:
         """eps (nx, ny, nz) of particles at ``x`` with ``radius`` (clipped at eps_min) and
         the number of cells clipped."""
         volume = (4.0 / 3.0) * math.pi * radius ** 3
-        eps = 1.0 - self._deposit(x, volume[:, None])[..., 0]
+        eps = 1.0 - self.deposit_field(x, volume[:, None])[..., 0]
         low = eps < self.eps_min
         return np.where(low, self.eps_min, eps), int(low.sum())
 
@@ -237,8 +240,8 @@ class FluidCoupling:
             self.gas.initialize(eps, t)
         tick = clock()
         self.timings["deposit"] += tick - started
-        eps_p = self._interpolate(x, eps, filtered=False)[:, 0]
-        u_p = self._interpolate(x, self.gas.u)
+        eps_p = self.interpolate_field(x, eps, filtered=False)[:, 0]
+        u_p = self.interpolate_field(x, self.gas.u)
         b = np.zeros(st.n)
         if st.n:
             drag_coefficients(self.law, eps_p, u_p, np.ascontiguousarray(v), radius,
@@ -256,7 +259,7 @@ class FluidCoupling:
             self._check_tgs_range(eps_p, u_p, v, radius, t)
         tock = clock()
         self.timings["drag"] += tock - tick
-        sources = self._deposit(x, np.column_stack([b, b[:, None] * v, -st.fluid_impulse]))
+        sources = self.deposit_field(x, np.column_stack([b, b[:, None] * v, -st.fluid_impulse]))
         s_p, s_c, gap = sources[..., 0], sources[..., 1:4], sources[..., 4:7]
         self.s_p, self.s_c = s_p, s_c
         tick = clock()
@@ -271,7 +274,7 @@ class FluidCoupling:
         tock = clock()
         self.timings["gas"] += tock - tick
         volume = (4.0 / 3.0) * math.pi * radius ** 3
-        both = self._interpolate(x, np.concatenate([self.gas.u, self.gas.grad_p], axis=-1))
+        both = self.interpolate_field(x, np.concatenate([self.gas.u, self.gas.grad_p], axis=-1))
         u_p, grad_p = both[:, 0:3], both[:, 3:6]
         c = b[:, None] * u_p - volume[:, None] * grad_p
         st.fluid_coefficient[:] = b
@@ -296,7 +299,7 @@ class FluidCoupling:
         """Add the step's gas (at its end) and solids (at the step's end) times dt_f to the
         time integrals."""
         st = sim.state
-        solids = self._deposit(st.x, np.column_stack([st.mass, st.mass[:, None] * st.v]))
+        solids = self.deposit_field(st.x, np.column_stack([st.mass, st.mass[:, None] * st.v]))
         gas = self.gas
         if self.averages is None:
             self.averages = {"time": np.zeros(1), "eps": np.zeros_like(gas.eps),

@@ -26,7 +26,7 @@ def fluid_cell_data(sim) -> dict[str, np.ndarray]:
     fluid = sim.fluid
     st = sim.state
     gas = fluid.gas
-    moving = fluid._deposit(st.x, np.column_stack([st.mass, st.mass[:, None] * st.v]))
+    moving = fluid.deposit_field(st.x, np.column_stack([st.mass, st.mass[:, None] * st.v]))
     mass = moving[..., 0]
     solids = np.where(mass[..., None] > 0, moving[..., 1:4] / np.where(
         mass > 0, mass, 1.0)[..., None], 0.0)
