@@ -115,6 +115,8 @@ BAD = [
     ('{ face = "y+", type = "outlet", pressure = 0.0 } ]', "]", "needs an outlet"),
     ('type = "outlet", pressure = 0.0', 'type = "no-slip", pressure = 0.0',
      "fluid.boundaries[1].pressure"),
+    ("[box_walls]", '[[walls]]\ntype = "plane"\npoint = [0.0, 0.02, 0.0]\nnormal = [0.0, -1.0, '
+     '0.0]\n\n[box_walls]', "ignore_internal_walls"),
 ]
 
 
@@ -132,6 +134,10 @@ def test_bad_fluid_input_is_refused_naming_the_key(tmp_path, old, new, message):
 def test_twin_the_good_case_is_accepted():
     sim = build_simulation(load_case_text(BED), threads=1)
     assert sim.fluid is not None and sim.state.n == 150
+    inner = BED.replace("[box_walls]", '[[walls]]\ntype = "plane"\npoint = [0.0, 0.02, 0.0]\n'
+                                       'normal = [0.0, -1.0, 0.0]\n\n[box_walls]')
+    inner = inner.replace('drag = "gidaspow"', 'drag = "gidaspow"\nignore_internal_walls = true')
+    assert len(build_simulation(load_case_text(inner), threads=1).walls) == 7
     with pytest.raises(CaseError):
         build_simulation(load_case_text(BED.replace("[box_walls]", "[box_walls]\naxes = "
                                                                    "[\"x\"]")), threads=1)
