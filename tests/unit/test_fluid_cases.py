@@ -137,7 +137,7 @@ def test_twin_the_good_case_is_accepted():
     inner = BED.replace("[box_walls]", '[[walls]]\ntype = "plane"\npoint = [0.0, 0.02, 0.0]\n'
                                        'normal = [0.0, -1.0, 0.0]\n\n[box_walls]')
     inner = inner.replace('drag = "gidaspow"', 'drag = "gidaspow"\nignore_internal_walls = true')
-    assert len(build_simulation(load_case_text(inner), threads=1).walls) == 7
+    assert len(build_simulation(load_case_text(inner), threads=1).walls) == 5   # 4 box + 1
     with pytest.raises(CaseError):
         build_simulation(load_case_text(BED.replace("[box_walls]", "[box_walls]\naxes = "
                                                                    "[\"x\"]")), threads=1)
