@@ -280,6 +280,7 @@ class FluidCoupling:
         st.fluid_coefficient[:] = b
         st.fluid_force[:] = c
         st.fluid_impulse[:] = -dt_f * (c - b[:, None] * v)
+        sim.system.touch()          # new coefficients: a force cached on the version is stale
         tick = clock()
         self.timings["interpolate"] += tick - tock
         steps_before = sim.step_count
