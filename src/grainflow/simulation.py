@@ -481,7 +481,9 @@ class Simulation:
 
     def step(self, dt: float | None = None, dt_limit: float | None = None,
              land_on: float | None = None) -> float:
-        """Advance by one accepted step of :attr:`integrator`; returns its dt [s]. ``dt`` [s]:
+        """Advance by one accepted step of :attr:`integrator`; returns its dt [s] (with a
+        :attr:`fluid`, a particle step with the fluid force of the last fluid step frozen:
+        the gas advances in :meth:`advance_to` only). ``dt`` [s]:
         this step's size (fixed-step schemes only; default the scheme's); ``dt_limit`` [s]: a
         cap on it; ``land_on`` [s]: when the step taken is exactly ``dt_limit``, the time
         becomes ``land_on`` (:meth:`advance_to` lands on a time so, free of round-off)."""
