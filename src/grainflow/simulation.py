@@ -606,6 +606,8 @@ class Simulation:
         self.force_evaluations += result.force_evaluations
         self.system.touch()
         if swap:
+            if self.fluid is not None:
+                self.fluid.book_step(self, result, released_kin)
             self.integrator.committed(self.system, result, released_kin, released_loads)
         self._last_stats = result.stats.copy()
         self._last_dt = result.dt

@@ -109,7 +109,6 @@ BAD = [
      '{ face = "y+", type = "outlet", pressure = 0.0 }, { face = "z-", type = "free-slip" } ]',
      "fluid.boundaries[2].face"),
     ("[box_walls]", "[box_walls]\naxes = [\"x\"]", "needs a particle wall"),
-    ("tcoll_ratio = 20", 'tcoll_ratio = 20\nscheme = "adaptive"', "time.scheme"),
     ("cells = [4, 8, 2]", "cells = [12, 24, 6]", "fluid.cells"),
     ("cells = [4, 8, 2]", "cells = [4, 8, 2]\nfilter_width = 0.01", "fluid.filter_width"),
     ('{ face = "y+", type = "outlet", pressure = 0.0 } ]', "]", "needs an outlet"),

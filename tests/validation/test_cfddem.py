@@ -430,3 +430,33 @@ def test_twin_dilute_suspension_against_a_drag_five_percent_off_fails():
     times, slips, eps, m, n, volume = dilute_run()
     ode = two_phase_slip(times, eps, m, n, volume, drag_scale=1.05)
     assert np.max(np.abs(slips - ode)) > 0.01 * 0.5
+
+
+# -- the adaptive scheme with a gas -----------------------------------------------------------
+def test_adaptive_scheme_conserves_momentum_and_follows_the_terminal_ode():
+    """AdaptiveIntegrator(reuse_force=False): each accepted Heun step's fluid impulse,
+    dt (C - B (v^n + v*) / 2), is booked on commit; momentum of the periodic suspension to
+    1e-10 over 50 fluid steps, and the falling sphere's slip at 0.12 s within 1 % of the
+    ODE's."""
+    from grainflow.integrators.adaptive import AdaptiveIntegrator
+    sim = periodic_suspension()
+    sim.integrator = AdaptiveIntegrator(tol=1e-3, reuse_force=False)
+    scale = float(np.sum(sim.state.mass * np.linalg.norm(sim.state.v, axis=1)))
+    start = total_momentum(sim)
+    for _ in range(50):
+        sim.fluid.step(sim, math.inf)
+    assert np.abs(total_momentum(sim) - start).max() <= 1e-10 * scale
+    assert sim.integrator.accepted > 50
+    one = terminal_simulation()
+    one.integrator = AdaptiveIntegrator(tol=1e-3, reuse_force=False)
+    one.advance_to(0.12)
+    ode, _ = ode_slip(np.array([0.0, 0.12]))
+    assert abs(slip_of(one) - ode[-1]) < 0.01 * ode[-1]
+
+
+def test_twin_adaptive_scheme_with_a_reused_start_force_is_refused():
+    from grainflow.integrators.adaptive import AdaptiveIntegrator
+    sim = periodic_suspension()
+    sim.integrator = AdaptiveIntegrator(tol=1e-3)
+    with pytest.raises(ValueError, match="reuse_force=False"):
+        sim.fluid.step(sim, math.inf)

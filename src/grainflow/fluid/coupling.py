@@ -125,6 +125,8 @@ class FluidCoupling:
         (eps, sources, filter), drag (interpolation and coefficients), gas (the gas step;
         its own phases in ``gas.timings``), interpolate (the frozen force), particles."""
         self.sub_steps = 0
+        self.collecting = False
+        """True while the particles sub-step through a fluid step (their impulse is summed)."""
         self.s_p = self.s_c = None
         """The last step's deposited drag coefficient S_p [kg/(m^3 s)] and source S_c [N/m^3]."""
         self.last = {"iterations": 0, "continuity_residual": 0.0, "outflow": 0.0}
@@ -215,11 +217,7 @@ class FluidCoupling:
         """One fluid step from ``sim.time`` toward ``t_end`` [s] (module docstring), the
         particles sub-stepped to its end; returns the step's dt_f [s]."""
         from ..simulation import SimulationError
-        from ..integrators.euler import EulerIntegrator
-        if not isinstance(sim.integrator, EulerIntegrator):
-            raise ValueError(f"scheme: the fluid coupling needs the Euler scheme (its impulse "
-                             f"sum counts every evaluation as an accepted step), not "
-                             f"{sim.integrator.name!r}")
+        euler = self._check_scheme(sim.integrator)
         st = sim.state
         t = sim.time
         x, v, radius = st.x, st.v, st.radius
@@ -284,11 +282,13 @@ class FluidCoupling:
         tick = clock()
         self.timings["interpolate"] += tick - tock
         steps_before = sim.step_count
-        self.term.collect[0] = 1.0
+        self.term.collect[0] = 1.0 if euler else 0.0       # the adaptive scheme books on commit
+        self.collecting = True
         try:
             sim.advance_particles_to(t + dt_f if dt_f != remaining else t_end)
         finally:
             self.term.collect[0] = 0.0
+            self.collecting = False
         self.timings["particles"] += clock() - tick
         self.sub_steps += sim.step_count - steps_before
         self.steps += 1
@@ -328,6 +328,40 @@ class FluidCoupling:
             mass > 0, mass, 1.0)[..., None], 0.0)
         return {"eps": a["eps"] / t, "velocity": a["velocity"] / t,
                 "pressure": a["pressure"] / t, "solids_velocity": solids, "time": t}
+
+    @staticmethod
+    def _check_scheme(integrator) -> bool:
+        """True for the Euler scheme (the fluid term collects its impulse in the kernel:
+        every evaluation is an accepted step), False for the adaptive scheme without a
+        reused start force (its accepted steps are booked by :meth:`book_step`); ValueError
+        otherwise."""
+        from ..integrators.adaptive import AdaptiveIntegrator
+        from ..integrators.euler import EulerIntegrator
+        if isinstance(integrator, EulerIntegrator):
+            return True
+        if isinstance(integrator, AdaptiveIntegrator) and not integrator.reuse_force:
+            return False
+        raise ValueError(
+            f"scheme: the fluid coupling needs the Euler scheme or "
+            f"AdaptiveIntegrator(reuse_force=False) (a reused start force is the corrector's "
+            f"force of the step before, at another velocity), not {integrator.name!r}"
+            f"{' with reuse_force=True' if isinstance(integrator, AdaptiveIntegrator) else ''}")
+
+    def book_step(self, sim, result, released_kin) -> None:
+        """After an accepted step (``Simulation._commit``) of the adaptive scheme inside a
+        fluid step (:attr:`collecting`): add its fluid impulse to ``fluid_impulse``. Heun's update applies
+        (F(v^n) + F(v*)) dt / 2 with F linear in v and v* the predicted velocity, so the
+        impulse is dt (C - B (v^n + v*) / 2) [N s], exactly. The Euler scheme collects in
+        the kernel instead (nothing to do here)."""
+        from ..integrators.adaptive import AdaptiveIntegrator
+        integ = sim.integrator
+        if not self.collecting or not isinstance(integ, AdaptiveIntegrator):
+            return
+        st = sim.state
+        v0 = released_kin[1][:st.n]
+        v1 = integ.trial[1][:st.n]
+        st.fluid_impulse[:] += result.dt * (st.fluid_force - st.fluid_coefficient[:, None]
+                                            * (0.5 * (v0 + v1)))
 
     def _check_tgs_range(self, eps_p, u_p, v, radius, t) -> None:
         """Warn once when some particle's solid fraction or Reynolds number lies outside

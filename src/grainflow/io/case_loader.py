@@ -505,9 +505,11 @@ def build_simulation(case: Case, threads: int | None = None, particles: bool = T
         raise CaseError([f"{name}: {exc}"]) from None
     if t.scheme == "adaptive":
         from ..integrators.adaptive import DEFAULT_TOLERANCE, AdaptiveIntegrator
+        # with a gas the start force is recomputed each step (the coupling books each
+        # accepted step's impulse from it: fluid/coupling.FluidCoupling.book_step)
         sim.integrator = AdaptiveIntegrator(tol=t.tolerance or DEFAULT_TOLERANCE,
                                         norm=t.norm or "absolute", dt_min=t.dt_min,
-                                        dt_max=t.dt_max)
+                                        dt_max=t.dt_max, reuse_force=case.fluid is None)
     _inlets_and_outlets(sim, case)
     if not particles:
         return sim

@@ -854,10 +854,6 @@ class Case(_Model):
                     raise case_check(("fluid", "boundaries", k, "face"),
                                      f"'{b.face}' is on the periodic {b.face[0]} axis, which "
                                      f"has no faces")
-            if self.time.scheme != "euler":
-                raise case_check(("time", "scheme"), "a case with [fluid] needs scheme = "
-                                 "'euler' (the coupling's impulse sum counts every force "
-                                 "evaluation as an accepted step)")
         lo, hi = self.domain.lo, self.domain.hi
         for k, s in enumerate(self.particles):
             if s.material is None and len(names) > 1:
