@@ -62,8 +62,14 @@ def test_bvk_is_about_twenty_percent_above_ergun_at_low_reynolds_number():
     slip = 0.01 * MU / (eps * RHO * D)
     ratio = (bed_pressure_gradient(drag.DRAG_BVK, eps, slip)
              / ergun_pressure_gradient(eps, eps * slip))
-    # can fail: ratio is computed by drag.bvk (10 phi / eps^2 term, its eps^2 term, the Re
-    # term); a lost factor eps or a wrong coefficient moves it out of 1.1-1.3 (twin below)
+    # the expected ratio written out from the paper's F (Re term included) and Ergun's two
+    # terms at this slip: 1.21; the code's drag.bvk must give it to 1e-9
+    phi, re = 1.0 - eps, eps * RHO * D * slip / MU
+    f = (10.0 * phi / eps ** 2 + eps ** 2 * (1.0 + 1.5 * math.sqrt(phi))
+         + 0.413 * re / (24.0 * eps ** 2) * (1.0 / eps + 3.0 * eps * phi + 8.4 * re ** -0.343)
+         / (1.0 + 10.0 ** (3.0 * phi) * re ** (-(1.0 + 4.0 * phi) / 2.0)))
+    expected = 18.0 * eps * f / (150.0 * phi / eps + 1.75 * RHO * slip * D / MU)
+    assert ratio == pytest.approx(expected, rel=1e-9)
     assert 1.1 < ratio < 1.3
     # twin: BVK's F read as the total force (drag = F / eps, the confusion VALIDATION.md
     # section 7 warns of) gives 3 x Ergun and fails
