@@ -39,13 +39,8 @@ def settled_bed(threads: int) -> dict:
 
 def run(ordering: str, seconds: float, warm: float, threads: int, bed: dict) -> dict:
     from grainflow.cases import muller
-    from grainflow.simulation import Simulation
     gas = muller.fluid()
-    sim = Simulation(muller.Domain((0.0, 0.0, 0.0), (muller.WIDTH, muller.HEIGHT, muller.DEPTH)),
-                     [muller.Material("bead", muller.DENSITY)], muller.contact_model(),
-                     gravity=(0.0, -muller.GRAVITY, 0.0), walls=muller._walls(),
-                     tcoll_ratio=muller.TCOLL_RATIO, threads=threads,
-                     ordering=None if ordering == "none" else ordering, fluid=gas)
+    sim = muller.simulation(threads, gas, ordering=None if ordering == "none" else ordering)
     order = np.random.default_rng(7).permutation(muller.COUNT)     # memory order: random
     sim.add_particles(bed["x"][order], np.full(muller.COUNT, 0.5 * muller.DIAMETER),
                       velocities=bed["v"][order])

@@ -88,12 +88,14 @@ def fluid(u_final: float = U_FINAL, drag: str = "gidaspow", filter_width: float 
                                      {"face": "y+", "type": "outlet", "pressure": 0.0}])
 
 
-def simulation(threads: int | None = None, coupled: FluidCoupling | None = None) -> Simulation:
-    """The box with its walls (and the gas ``coupled``, if given), no particles."""
+def simulation(threads: int | None = None, coupled: FluidCoupling | None = None,
+               ordering="cell") -> Simulation:
+    """The box with its walls (and the gas ``coupled``, if given), no particles; ``ordering``
+    as :class:`~grainflow.simulation.Simulation`'s."""
     return Simulation(Domain((0.0, 0.0, 0.0), (WIDTH, HEIGHT, DEPTH)),
                       [Material("bead", DENSITY)], contact_model(),
                       gravity=(0.0, -GRAVITY, 0.0), walls=_walls(), tcoll_ratio=TCOLL_RATIO,
-                      threads=threads, ordering="cell", fluid=coupled)
+                      threads=threads, ordering=ordering, fluid=coupled)
 
 
 def settle(threads: int | None = None, seed: int = 1, max_time: float = 1.0) -> dict:

@@ -1,3 +1,3 @@
-"""The gas phase of CFD-DEM (issue 13): the uniform fluid grid, the particle-grid transfer
-(deposition and interpolation) and its diffusion filter, the pressure Poisson solve. The rest
-of the gas solver and the fluid force term come next."""
+"""The gas phase of CFD-DEM (issue 13, docs/cfddem.md): the uniform fluid grid, face
+conditions, the particle-grid transfer and its diffusion filter, the gas step with its
+pressure Poisson solve, and the coupling to the particles (FluidCoupling)."""

@@ -149,10 +149,6 @@ class Boundaries:
         """The condition of a face (None on a periodic axis)."""
         return self.faces.get((axis, side))
 
-    @property
-    def has_outlet(self) -> bool:
-        return any(c.kind == "outlet" for c in self.faces.values())
-
     def pressure_faces(self) -> dict:
         """The faces of the pressure solve (:func:`grainflow.fluid.pressure.assemble`): an
         outlet fixes the value, every other face has zero flux."""

@@ -67,7 +67,8 @@ class GasSolver:
     velocity ``initial_velocity`` (3,) [m/s].
 
     State (``state_dict``): u (nx, ny, nz, 3) [m/s], p (nx, ny, nz) [Pa], the face fluxes
-    (superficial face velocities [m/s]) per axis, eps of the last step, the last dt [s]."""
+    (superficial face velocities [m/s]) per axis, eps of the last step, the last dt [s] (the
+    pressure solver's state is its own, stored beside it by the coupling)."""
 
     def __init__(self, grid, boundaries: Boundaries, rho: float, mu: float, g,
                  solver: PressureSolver | None = None, cfl: float = 0.5,
@@ -215,8 +216,7 @@ class GasSolver:
             pre.append(f)
             sigma.append(s)
         b = divergence + ((eps - eps_old) / dt if self.eps_rate else 0.0)
-        if not self.bc.has_outlet:
-            b = b - b.mean()
+        # without an outlet the solve is singular and removes b's mean itself (pressure.py)
         before = self.solver.iterations
         tick = clock()
         self.timings["predictor"] += tick - started
@@ -323,15 +323,14 @@ class GasSolver:
                 "flux_x": self.flux[0].copy(), "flux_y": self.flux[1].copy(),
                 "flux_z": self.flux[2].copy(), "acceleration": self.acceleration.copy(),
                 "grad_p": self.grad_p.copy(),
-                "scalars": np.array([np.nan if self.dt is None else self.dt, self.steps,
-                                     self.solver.iterations, self.solver.rebuilds],
+                "scalars": np.array([np.nan if self.dt is None else self.dt, self.steps],
                                     dtype=np.float64)}
 
     def check_state_dict(self, d: dict) -> str | None:
         shape = self.p.shape
         want = {"u": shape + (3,), "p": shape, "eps": shape, "acceleration": shape + (3,),
                 "grad_p": shape + (3,), "flux_x": self.flux[0].shape,
-                "flux_y": self.flux[1].shape, "flux_z": self.flux[2].shape, "scalars": (4,)}
+                "flux_y": self.flux[1].shape, "flux_z": self.flux[2].shape, "scalars": (2,)}
         for key, s in want.items():
             if key not in d:
                 return f"missing dataset '/fluid/{key}'"
@@ -352,8 +351,6 @@ class GasSolver:
         self.flux = [np.array(d[k], dtype=np.float64) for k in ("flux_x", "flux_y", "flux_z")]
         self.acceleration = np.array(d["acceleration"], dtype=np.float64)
         self.grad_p = np.array(d["grad_p"], dtype=np.float64)
-        dt, steps, iterations, rebuilds = (float(v) for v in d["scalars"])
+        dt, steps = (float(v) for v in d["scalars"])
         self.dt = None if math.isnan(dt) else dt
-        self.steps = int(steps)
-        self.solver.iterations = int(iterations)
-        self.solver.rebuilds = int(rebuilds)
+        self.steps = int(steps)          # the solver's counters: its own state_dict
