@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import workloads as wl  # noqa: E402
 from grainflow.backends.cpu import launchers as L  # noqa: E402
+from grainflow.forces.registry import WALL_ROWS  # noqa: E402
 
 
 def build(case: str, n: int, threads: int, cache_dir: Path):
@@ -52,7 +53,7 @@ def profile(case: str, n: int, threads: int, repeats: int, rounds: int, steps: i
     st, nl = s.state, s.neighbors
     kin, props, law, pairs = b.kinematics(s), b.properties(s), b.law(s), b.pairs(s)
     rec, bounds = b.terms_record(s, sim.terms), b.bounds(s)
-    no_walls = (rec[0], rec[1][:0].copy(), rec[2])      # gravity, no wall rows, masks
+    no_walls = tuple(a[:0].copy() if k == WALL_ROWS else a for k, a in enumerate(rec))
     out, loads = b.new_kinematics(st.n), b.new_loads(st.n)
     walls_in, walls_out = st.arrays["wall_history"], b.wall_history_next
 

@@ -15,46 +15,86 @@ from .records import (FORCE, HI, INERTIA, LO, MASS, PERIODIC, PLANES, POS, RADIU
 
 
 @body
-def euler_particle(i, kin, loads, props, dt, out):
-    """Symplectic Euler (MFiX; Garg et al. 2012, eq. 2.13) for particle i into ``out``:
+def euler_update(i, fx, fy, fz, tx, ty, tz, kin, props, dt, out):
+    """Symplectic Euler (MFiX; Garg et al. 2012, eq. 2.13) for particle i into ``out`` from
+    the loads in registers (fx, fy, fz [N], tx, ty, tz [N m]):
 
         v' = v + (F / m) dt,   x' = x + v' dt,   w' = w + (T / I) dt
 
-    ``kin`` (x [m], v [m/s], omega [rad/s]) is read, ``out`` (same layout) written; dt [s]."""
+    ``kin`` (x [m], v [m/s], omega [rad/s]) is read, ``out`` (same layout) written; dt [s].
+    Returns (x', v') (six values) for :func:`scan_values`, so the fused pass scans the new
+    state without reading it back."""
     inv_m = 1.0 / props[MASS][i]
     inv_i = 1.0 / props[INERTIA][i]
-    for a in range(3):
-        vn = kin[VEL][i, a] + loads[FORCE][i, a] * inv_m * dt
-        out[VEL][i, a] = vn
-        out[POS][i, a] = kin[POS][i, a] + vn * dt
-        out[SPIN][i, a] = kin[SPIN][i, a] + loads[TORQUE][i, a] * inv_i * dt
+    x = kin[POS]
+    v = kin[VEL]
+    w = kin[SPIN]
+    vx = v[i, 0] + fx * inv_m * dt
+    vy = v[i, 1] + fy * inv_m * dt
+    vz = v[i, 2] + fz * inv_m * dt
+    px = x[i, 0] + vx * dt
+    py = x[i, 1] + vy * dt
+    pz = x[i, 2] + vz * dt
+    wx = w[i, 0] + tx * inv_i * dt
+    wy = w[i, 1] + ty * inv_i * dt
+    wz = w[i, 2] + tz * inv_i * dt
+    out[VEL][i, 0] = vx
+    out[VEL][i, 1] = vy
+    out[VEL][i, 2] = vz
+    out[POS][i, 0] = px
+    out[POS][i, 1] = py
+    out[POS][i, 2] = pz
+    out[SPIN][i, 0] = wx
+    out[SPIN][i, 1] = wy
+    out[SPIN][i, 2] = wz
+    return px, py, pz, vx, vy, vz
 
 
 @body
-def scan_particle(i, x, v, bounds):
-    """Post-step checks of particle i: (squared displacement since the neighbour build [m^2],
-    inf if x or v is not finite; True if x or v is not finite; True if outside a non-periodic
-    extent of the box ``bounds``; True if past or within the margin of a watch plane,
+def euler_particle(i, kin, loads, props, dt, out):
+    """:func:`euler_update` of particle i with its loads read from ``loads``."""
+    f = loads[FORCE]
+    t = loads[TORQUE]
+    euler_update(i, f[i, 0], f[i, 1], f[i, 2], t[i, 0], t[i, 1], t[i, 2], kin, props, dt, out)
+
+
+@body
+def scan_values(i, px, py, pz, vx, vy, vz, bounds):
+    """Post-step checks of particle i at position (px, py, pz) [m] and velocity (vx, vy, vz)
+    [m/s]: (squared displacement since the neighbour build [m^2], inf if x or v is not
+    finite; True if x or v is not finite; True if outside a non-periodic extent of the box
+    ``bounds``; True if past or within the margin of a watch plane,
     (x - point) . normal > -margin)."""
-    d2 = 0.0
-    outside = False
-    for a in range(3):
-        d = x[i, a] - bounds[XREF][i, a]
-        d2 += d * d
-        if not bounds[PERIODIC][a] and (x[i, a] < bounds[LO][a] or x[i, a] > bounds[HI][a]):
-            outside = True
-    bad = not (d2 < np.inf and v[i, 0] - v[i, 0] == 0.0 and v[i, 1] - v[i, 1] == 0.0
-               and v[i, 2] - v[i, 2] == 0.0)
+    xr = bounds[XREF]
+    d = px - xr[i, 0]
+    d2 = d * d
+    d = py - xr[i, 1]
+    d2 += d * d
+    d = pz - xr[i, 2]
+    d2 += d * d
+    lo = bounds[LO]
+    hi = bounds[HI]
+    periodic = bounds[PERIODIC]
+    outside = ((not periodic[0] and (px < lo[0] or px > hi[0]))
+               or (not periodic[1] and (py < lo[1] or py > hi[1]))
+               or (not periodic[2] and (pz < lo[2] or pz > hi[2])))
+    bad = not (d2 < np.inf and vx - vx == 0.0 and vy - vy == 0.0 and vz - vz == 0.0)
     if bad:
         d2 = np.inf
     crossed = False
     planes = bounds[PLANES]
     for k in range(planes.shape[0]):
-        s = ((x[i, 0] - planes[k, 3]) * planes[k, 0] + (x[i, 1] - planes[k, 4]) * planes[k, 1]
-             + (x[i, 2] - planes[k, 5]) * planes[k, 2])
+        s = ((px - planes[k, 3]) * planes[k, 0] + (py - planes[k, 4]) * planes[k, 1]
+             + (pz - planes[k, 5]) * planes[k, 2])
         if s > -planes[k, 6]:
             crossed = True
     return d2, bad, outside, crossed
+
+
+@body
+def scan_particle(i, x, v, bounds):
+    """:func:`scan_values` of particle i at ``x[i]`` [m], ``v[i]`` [m/s]."""
+    return scan_values(i, x[i, 0], x[i, 1], x[i, 2], v[i, 0], v[i, 1], v[i, 2], bounds)
 
 
 @body

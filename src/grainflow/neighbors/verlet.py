@@ -40,7 +40,8 @@ def _build_half_list(x, radius, n, skin, box_len, ncell, periodic, cell_of, cell
     nx = ncell[0]
     ny = ncell[1]
     nz = ncell[2]
-    for i in prange(n):
+    for owner in prange(n):
+        i = np.uint64(owner)       # unsigned indices: no negative-index wraparound
         ci = cell_of[i]
         c = (ci % nx, (ci // nx) % ny, ci // (nx * ny))
         xi = x[i, 0]
@@ -82,8 +83,8 @@ def _build_half_list(x, radius, n, skin, box_len, ncell, periodic, cell_of, cell
                         w0 = -1 if q0 < 0 else 1
                         q0 -= w0 * nx
                     cell = (q2 * ny + q1) * nx + q0
-                    for s in range(cell_start[cell], cell_start[cell + 1]):
-                        j = sorted_index[s]
+                    for s in range(np.uint64(cell_start[cell]), np.uint64(cell_start[cell + 1])):
+                        j = np.uint64(sorted_index[s])
                         if j <= i:
                             continue
                         # image of j next to i: x_j + w L on axes with >= 3 cells
@@ -122,7 +123,8 @@ def _build_half_stencil(x, radius, n, skin, box_len, ncell, periodic, cell_of, c
     nx = ncell[0]
     ny = ncell[1]
     nz = ncell[2]
-    for i in prange(n):
+    for owner in prange(n):
+        i = np.uint64(owner)       # unsigned indices: no negative-index wraparound
         ci = cell_of[i]
         c0 = ci % nx
         c1 = (ci // nx) % ny
@@ -160,8 +162,8 @@ def _build_half_stencil(x, radius, n, skin, box_len, ncell, periodic, cell_of, c
             sz = w2 * box_len[2]
             code = (w0 + 1) + 3 * (w1 + 1) + 9 * (w2 + 1)
             own = s_ == 0
-            for s in range(cell_start[cell], cell_start[cell + 1]):
-                j = sorted_index[s]
+            for s in range(np.uint64(cell_start[cell]), np.uint64(cell_start[cell + 1])):
+                j = np.uint64(sorted_index[s])
                 if own and j <= i:
                     continue
                 dx = x[j, 0] + sx - xi

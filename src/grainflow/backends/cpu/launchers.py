@@ -12,6 +12,15 @@ evaluation is therefore two parallel regions: the pair pass and one particle pas
 :func:`euler_steps` runs a sequence of such Euler steps in one call from Python (between the
 events that need Python: rebuilds, hooks, checks, landing on a time).
 
+Unsigned indices. Numba wraps a negative signed index (``a[-1]``) with a compare and select
+on every array access, and LLVM can drop it only where it proves the index non-negative (a
+loop from 0, not a chunk's range ``c * step ..`` nor an index read from the pair list). The
+loops here therefore run over ``np.uint64`` ranges and convert partner indices to
+``np.uint64``: the same arithmetic (bitwise the same results), 1.25x faster pair pass and
+1.1x faster particle pass on the 1e4 gas (docs/benchmarks.md, "Unsigned indices"). Mixing
+uint64 with a signed variable in arithmetic gives float64 in Numba: only literals (``i + 1``)
+are mixed with an index here.
+
 Statistics layout, per chunk (``stats[c]``): :data:`STAT_CONTACTS`, :data:`STAT_MAX_OVERLAP`
 (overlap / diameter), :data:`STAT_ENERGY` [J], :data:`STAT_WALL_CONTACTS`.
 """
@@ -25,8 +34,8 @@ from ...kernels.pair_body import pair_separation, particle_pair
 from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, C_BAD, C_DISP2, C_ERR, C_OUT,
                                 C_OVERLAP, C_VMAX2, C_VSUM2, CHUNKS, FORCE, IMAGES, MASS, MODEL, PARTNERS,
                                 POS, PP, RADIUS, SHIFTS, SPIN, START, TORQUE, TYPE, VEL)
-from ...kernels.update_body import (euler_particle, heun_correct_particle,
-                                    heun_predict_particle, scan_particle)
+from ...kernels.update_body import (euler_update, heun_correct_particle,
+                                    heun_predict_particle, scan_particle, scan_values)
 
 STAT_CONTACTS = 0
 STAT_MAX_OVERLAP = 1
@@ -68,11 +77,11 @@ def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, acc, stats):
         contacts = 0
         max_ratio = 0.0
         energy = 0.0
-        for i in range(chunk_bounds[c], chunk_bounds[c + 1]):
+        for i in range(np.uint64(chunk_bounds[c]), np.uint64(chunk_bounds[c + 1])):
             ti = ptype[i]
-            for s in range(start[i], start[i + 1]):
-                j = partners[s]
-                code = images[s]
+            for s in range(np.uint64(start[i]), np.uint64(start[i + 1])):
+                j = np.uint64(partners[s])
+                code = np.uint64(images[s])
                 dx, dy, dz, dist2 = pair_separation(i, j, x, shifts[code, 0], shifts[code, 1],
                                                     shifts[code, 2])
                 reach = radius[i] + radius[j]
@@ -119,7 +128,8 @@ def particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt, acc, loads)
     """Total force [N] and torque [N m] on particle i into ``loads``: the per-chunk pair
     buffers of the accumulator ``acc`` summed in chunk order (only those whose block mask
     holds i's block; the rows read are cleared), then the particle-stage force terms.
-    Returns the terms' (contacts, max overlap / diameter, spring energy [J]).
+    Returns the totals (fx, fy, fz [N], tx, ty, tz [N m], as written) and the terms'
+    (contacts, max overlap / diameter, spring energy [J]).
 
     Skipping a buffer whose block is clear skips adding +0.0, which changes no sum: the sum
     starts at +0.0 and so is never -0.0."""
@@ -150,13 +160,15 @@ def particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt, acc, loads)
     (fx, fy, fz, tx, ty, tz, nw, ratio,
      e) = add_particle_terms(i, kin, props, law, terms, wall_in, wall_out, dt, fx, fy, fz, tx,
                              ty, tz)
-    loads[FORCE][i, 0] = fx
-    loads[FORCE][i, 1] = fy
-    loads[FORCE][i, 2] = fz
-    loads[TORQUE][i, 0] = tx
-    loads[TORQUE][i, 1] = ty
-    loads[TORQUE][i, 2] = tz
-    return nw, ratio, e
+    force = loads[FORCE]
+    torque = loads[TORQUE]
+    force[i, 0] = fx
+    force[i, 1] = fy
+    force[i, 2] = fz
+    torque[i, 0] = tx
+    torque[i, 1] = ty
+    torque[i, 2] = tz
+    return fx, fy, fz, tx, ty, tz, nw, ratio, e
 
 
 @body
@@ -177,9 +189,9 @@ def particle_forces(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, a
         wall_contacts = 0
         max_ratio = 0.0
         energy = 0.0
-        for i in range(c * step, min(n, (c + 1) * step)):
-            nw, ratio, e = particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt,
-                                          acc, loads)
+        for i in range(np.uint64(c * step), np.uint64(min(n, (c + 1) * step))):
+            (_, _, _, _, _, _, nw, ratio,
+             e) = particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt, acc, loads)
             wall_contacts += nw
             if ratio > max_ratio:
                 max_ratio = ratio
@@ -191,8 +203,9 @@ def particle_forces(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, a
 def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc, loads,
                stats, bounds, out, res, red):
     """The particle pass (:func:`particle_loads` into ``loads``) fused with the symplectic
-    Euler update (:func:`~grainflow.kernels.update_body.euler_particle`, from ``kin`` into
-    ``out``) and the post-step scan, in one parallel region.
+    Euler update (:func:`~grainflow.kernels.update_body.euler_update`, from ``kin`` into
+    ``out``) and the post-step scan (:func:`~grainflow.kernels.update_body.scan_values`), in
+    one parallel region; the loads and the new state pass from body to body in registers.
 
     Writes into ``red`` (length 4), reduced over the chunks (per-chunk scratch ``res``,
     (nchunks, 4)): the largest squared displacement of the new positions since the neighbour
@@ -208,15 +221,16 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc, l
         first_bad = -1
         first_out = -1
         crossings = 0
-        for i in range(c * step, min(n, (c + 1) * step)):
-            nw, ratio, e = particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt,
-                                          acc, loads)
+        for i in range(np.uint64(c * step), np.uint64(min(n, (c + 1) * step))):
+            (fx, fy, fz, tx, ty, tz, nw, ratio,
+             e) = particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt, acc, loads)
             wall_contacts += nw
             if ratio > max_ratio:
                 max_ratio = ratio
             energy += e
-            euler_particle(i, kin, loads, props, dt, out)
-            d2, bad, outside, crossed = scan_particle(i, out[POS], out[VEL], bounds)
+            px, py, pz, vx, vy, vz = euler_update(i, fx, fy, fz, tx, ty, tz, kin, props, dt,
+                                                  out)
+            d2, bad, outside, crossed = scan_values(i, px, py, pz, vx, vy, vz, bounds)
             if bad and first_bad < 0:
                 first_bad = i
             if outside and first_out < 0:
@@ -299,7 +313,7 @@ def heun_predict(n, nchunks, kin, loads, props, dt, out, x_ref, start, hist, his
     nw = wall_hist.shape[1]
     for ch in prange(nchunks):
         worst = 0.0
-        for i in range(ch * step, min(n, (ch + 1) * step)):
+        for i in range(np.uint64(ch * step), np.uint64(min(n, (ch + 1) * step))):
             heun_predict_particle(i, kin, loads, props, dt, out)
             d2 = 0.0
             for a in range(3):
@@ -309,7 +323,7 @@ def heun_predict(n, nchunks, kin, loads, props, dt, out, x_ref, start, hist, his
                 d2 = np.inf
             if d2 > worst:
                 worst = d2
-            for s in range(start[i], start[i + 1]):
+            for s in range(np.uint64(start[i]), np.uint64(start[i + 1])):
                 for a in range(3):
                     h = hist[s, a]
                     hist_out[s, a] = h + c * (h - hist_prev[s, a])
@@ -349,9 +363,10 @@ def heun_correct(n, nchunks, trial, props, law, terms, wall_in, wall_out, s, acc
         dmax2 = 0.0
         first_bad = -1
         first_out = -1
-        for i in range(c * step, min(n, (c + 1) * step)):
-            nw, ratio, e = particle_loads(i, trial, props, law, terms, wall_in, wall_out, s,
-                                          acc, trial_loads)
+        for i in range(np.uint64(c * step), np.uint64(min(n, (c + 1) * step))):
+            (_, _, _, _, _, _, nw, ratio,
+             e) = particle_loads(i, trial, props, law, terms, wall_in, wall_out, s, acc,
+                                 trial_loads)
             wall_contacts += nw
             if ratio > max_ratio:
                 max_ratio = ratio
@@ -398,7 +413,7 @@ def scan_state(x, v, n, box_lo, box_hi, periodic, nchunks, res):
     for c in prange(nchunks):
         res[c, 0] = -1
         res[c, 1] = -1
-        for i in range(c * step, min(n, (c + 1) * step)):
+        for i in range(np.uint64(c * step), np.uint64(min(n, (c + 1) * step))):
             bad = False
             outside = False
             for a in range(3):
