@@ -4,10 +4,12 @@ A particle-stage term is a module of :mod:`grainflow.forces` with a ``@body`` th
 loads on particle i, a term class with ``name``, ``stage = "particle"``, ``fields`` (the
 :class:`~grainflow.state.FieldSpec` it registers) and ``record(system)`` (its arrays). Adding
 one: write that module, give it a slot in :data:`TERM_SLOTS` (and a slot constant), and
-add its body's call to :func:`add_particle_terms` (ARCHITECTURE.md, "How to add a force term").
-Every backend's particle pass calls :func:`add_particle_terms` once per particle and
-evaluation, so the fixed step, both Heun evaluations and any later sub-stepping scheme see
-every term at the state they evaluate.
+add its body's call to :func:`add_particle_terms` (ARCHITECTURE.md, "How to add a force term");
+a term with a long body that few particles need (the walls) runs instead in
+:func:`particle_term_stage`, a loop of its own, and passes its loads through scratch.
+Every backend's particle pass calls :func:`particle_term_stage` once per chunk and
+:func:`add_particle_terms` once per particle and evaluation, so the fixed step, both Heun
+evaluations and any later sub-stepping scheme see every term at the state they evaluate.
 """
 
 from __future__ import annotations
@@ -60,21 +62,57 @@ def particle_record(terms, system) -> tuple:
 
 
 @body
-def add_particle_terms(i, kin, props, law, terms, wall_in, wall_out, dt, fx, fy, fz, tx, ty,
-                       tz):
+def particle_term_stage(lo, hi, kin, props, law, terms, wall_in, wall_out, dt, stage_loads):
+    """The particle-stage terms whose bodies are long and needed by few particles (the
+    analytic walls), for particles ``lo`` .. ``hi - 1``, in a loop of their own that a fused
+    particle pass runs over its chunk before its particle loop: each particle whose reach
+    mask is non-zero gets its wall loads into ``stage_loads[i]`` (force [N], torque [N m]),
+    its springs advanced from ``wall_in`` into ``wall_out``; :func:`add_particle_terms` adds
+    them. Returns the walls' (contacts, max overlap / diameter, spring energy [J]).
+
+    Kept out of the particle loop so that loop stays short enough to run from registers:
+    with the wall bodies inside it the pass ran 1.15x slower on the 1e4 gas, which has no
+    wall (docs/benchmarks.md, "Unsigned indices"; the same sums, bitwise)."""
+    contacts = 0
+    max_ratio = 0.0
+    energy = 0.0
+    rows = terms[WALL_ROWS]
+    if rows.shape[0] == 0:
+        return contacts, max_ratio, energy
+    reach = terms[WALL_REACH]
+    for i in range(lo, hi):
+        if reach[i] != 0:
+            (fx, fy, fz, tx, ty, tz, nw, ratio,
+             e) = analytic_wall_forces(i, kin, props, law, rows, reach, wall_in, wall_out, dt)
+            row = stage_loads[i]
+            row[0] = fx
+            row[1] = fy
+            row[2] = fz
+            row[3] = tx
+            row[4] = ty
+            row[5] = tz
+            contacts += nw
+            if ratio > max_ratio:
+                max_ratio = ratio
+            energy += e
+    return contacts, max_ratio, energy
+
+
+@body
+def add_particle_terms(i, kin, props, terms, stage_loads, dt, fx, fy, fz, tx, ty, tz):
     """Add every particle-stage term's loads on particle i to (fx, fy, fz [N], tx, ty, tz
-    [N m]) (the summed pair buffers): walls, then gravity, then the fluid force (if the
-    record has one). Returns the totals and the wall
-    statistics (contacts, max overlap / diameter, spring energy [J])."""
-    (wfx, wfy, wfz, wtx, wty, wtz, contacts, ratio,
-     energy) = analytic_wall_forces(i, kin, props, law, terms[WALL_ROWS], terms[WALL_REACH],
-                                    wall_in, wall_out, dt)
-    fx += wfx
-    fy += wfy
-    fz += wfz
-    tx += wtx
-    ty += wty
-    tz += wtz
+    [N m]) (the summed pair buffers): the walls' (from ``stage_loads``, filled by
+    :func:`particle_term_stage` in the same pass; nothing when i's reach mask is zero, where
+    the walls' loads are zero), then gravity, then the fluid force (if the record has one).
+    Returns the totals."""
+    if terms[WALL_ROWS].shape[0] != 0 and terms[WALL_REACH][i] != 0:
+        row = stage_loads[i]
+        fx += row[0]
+        fy += row[1]
+        fz += row[2]
+        tx += row[3]
+        ty += row[4]
+        tz += row[5]
     gx, gy, gz = gravity_force(i, props, terms[GRAVITY])
     fx += gx
     fy += gy
@@ -85,4 +123,4 @@ def add_particle_terms(i, kin, props, law, terms, wall_in, wall_out, dt, fx, fy,
         fx += ux
         fy += uy
         fz += uz
-    return fx, fy, fz, tx, ty, tz, contacts, ratio, energy
+    return fx, fy, fz, tx, ty, tz

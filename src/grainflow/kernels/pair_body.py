@@ -83,8 +83,9 @@ def particle_pair(i, j, dx, dy, dz, dist2, x, v, omega, radius, mass, params, mo
     vry = v[i, 1] - v[j, 1] + (wz * nx - wx * nz)
     vrz = v[i, 2] - v[j, 2] + (wx * ny - wy * nx)
     m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
-    r_eff = ri * rj / reach
-    k_n, eta_n, k_t, eta_t = law_coefficients(model, params, delta, r_eff, m_eff)
+    # R* = R_i R_j / (R_i + R_j) is written out where it is used (the Hertz branch, the
+    # rolling limiter), so a linear law without rolling resistance divides by nothing else
+    k_n, eta_n, k_t, eta_t = law_coefficients(model, params, delta, ri * rj / reach, m_eff)
     fx, fy, fz, fn_mag, hx, hy, hz = contact_force(delta, nx, ny, nz, vrx, vry, vrz,
                                                    hx, hy, hz, dt, k_n, eta_n, k_t, eta_t,
                                                    params[P_MU])
@@ -99,8 +100,8 @@ def particle_pair(i, j, dx, dy, dz, dist2, x, v, omega, radius, mass, params, mo
     ii = 0.4 * mass[i] * ri * ri
     ij = 0.4 * mass[j] * rj * rj
     rx, ry, rz = rolling_torque(omega[i, 0] - omega[j, 0], omega[i, 1] - omega[j, 1],
-                                omega[i, 2] - omega[j, 2], params[P_MU_ROLL], r_eff, fn_mag,
-                                ii * ij / (ii + ij), dt)
+                                omega[i, 2] - omega[j, 2], params[P_MU_ROLL], ri * rj / reach,
+                                fn_mag, ii * ij / (ii + ij), dt)
     energy = elastic_energy(model, k_n, k_t, delta, hx, hy, hz)
     return (delta, fx, fy, fz, ri * cx + rx, ri * cy + ry, ri * cz + rz,
             rj * cx - rx, rj * cy - ry, rj * cz - rz, hx, hy, hz, energy)

@@ -28,14 +28,20 @@ Statistics layout, per chunk (``stats[c]``): :data:`STAT_CONTACTS`, :data:`STAT_
 import numpy as np
 from numba import prange
 
-from ...forces.registry import add_particle_terms
+from ...forces.registry import add_particle_terms, particle_term_stage
 from ...jit import body, cpu_step_launcher, cpu_step_sequence
 from ...kernels.pair_body import pair_separation, particle_pair
-from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, C_BAD, C_DISP2, C_ERR, C_OUT,
-                                C_OVERLAP, C_VMAX2, C_VSUM2, CHUNKS, FORCE, IMAGES, MASS, MODEL, PARTNERS,
-                                POS, PP, RADIUS, SHIFTS, SPIN, START, TORQUE, TYPE, VEL)
+from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, ACC_STAGE, C_BAD, C_DISP2,
+                                C_ERR, C_OUT, C_OVERLAP, C_VMAX2, C_VSUM2, CHUNKS, FORCE, IMAGES,
+                                MASS, MODEL, PARTNERS, POS, PP, RADIUS, SHIFTS, SPIN, START,
+                                TORQUE, TYPE, VEL)
 from ...kernels.update_body import (euler_update, heun_correct_particle,
                                     heun_predict_particle, scan_particle, scan_values)
+
+RATIO_SLACK = 1.0 - 1e-12
+"""Factor on the pair pass's test ``delta > max_ratio * size`` before it divides: the test then
+passes for every pair whose ratio ``fl(delta / size)`` exceeds ``max_ratio`` (the rounding of
+the quotient and of the product is below 3 ulps), so the statistic is exact."""
 
 STAT_CONTACTS = 0
 STAT_MAX_OVERLAP = 1
@@ -112,9 +118,13 @@ def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, acc, stats):
                     buf[j, 5] += tjz
                     mask |= (1 << (i >> shift)) | (1 << (j >> shift))
                     contacts += 1
-                    ratio = delta / (2.0 * min(radius[i], radius[j]))
-                    if ratio > max_ratio:
-                        max_ratio = ratio
+                    # the division only where the ratio can exceed the chunk's largest (a
+                    # superset of those pairs: RATIO_SLACK covers the product's rounding)
+                    size = 2.0 * min(radius[i], radius[j])
+                    if delta > max_ratio * size * RATIO_SLACK:
+                        ratio = delta / size
+                        if ratio > max_ratio:
+                            max_ratio = ratio
                     energy += e
         masks[c] = mask
         stats[c, STAT_CONTACTS] = contacts
@@ -124,12 +134,13 @@ def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, acc, stats):
 
 
 @body
-def particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt, acc, loads):
+def particle_loads(i, kin, props, terms, dt, acc, loads):
     """Total force [N] and torque [N m] on particle i into ``loads``: the per-chunk pair
     buffers of the accumulator ``acc`` summed in chunk order (only those whose block mask
-    holds i's block; the rows read are cleared), then the particle-stage force terms.
-    Returns the totals (fx, fy, fz [N], tx, ty, tz [N m], as written) and the terms'
-    (contacts, max overlap / diameter, spring energy [J]).
+    holds i's block; the rows read are cleared), then the particle-stage force terms
+    (:func:`~grainflow.forces.registry.add_particle_terms`, the walls' part from the term
+    stage ``acc[ACC_STAGE]`` of this pass). Returns the totals (fx, fy, fz [N], tx, ty, tz
+    [N m], as written).
 
     Skipping a buffer whose block is clear skips adding +0.0, which changes no sum: the sum
     starts at +0.0 and so is never -0.0."""
@@ -157,9 +168,8 @@ def particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt, acc, loads)
             row[3] = 0.0
             row[4] = 0.0
             row[5] = 0.0
-    (fx, fy, fz, tx, ty, tz, nw, ratio,
-     e) = add_particle_terms(i, kin, props, law, terms, wall_in, wall_out, dt, fx, fy, fz, tx,
-                             ty, tz)
+    fx, fy, fz, tx, ty, tz = add_particle_terms(i, kin, props, terms, acc[ACC_STAGE], dt, fx,
+                                                fy, fz, tx, ty, tz)
     force = loads[FORCE]
     torque = loads[TORQUE]
     force[i, 0] = fx
@@ -168,7 +178,7 @@ def particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt, acc, loads)
     torque[i, 0] = tx
     torque[i, 1] = ty
     torque[i, 2] = tz
-    return fx, fy, fz, tx, ty, tz, nw, ratio, e
+    return fx, fy, fz, tx, ty, tz
 
 
 @body
@@ -186,16 +196,13 @@ def particle_forces(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, a
     without an update, for callers that need the loads at a given state."""
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
-        wall_contacts = 0
-        max_ratio = 0.0
-        energy = 0.0
-        for i in range(np.uint64(c * step), np.uint64(min(n, (c + 1) * step))):
-            (_, _, _, _, _, _, nw, ratio,
-             e) = particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt, acc, loads)
-            wall_contacts += nw
-            if ratio > max_ratio:
-                max_ratio = ratio
-            energy += e
+        lo = np.uint64(c * step)
+        hi = np.uint64(min(n, (c + 1) * step))
+        wall_contacts, max_ratio, energy = particle_term_stage(lo, hi, kin, props, law, terms,
+                                                               wall_in, wall_out, dt,
+                                                               acc[ACC_STAGE])
+        for i in range(lo, hi):
+            particle_loads(i, kin, props, terms, dt, acc, loads)
         _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
 
 
@@ -214,20 +221,17 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc, l
     bounds record (else 0)."""
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
-        wall_contacts = 0
-        max_ratio = 0.0
-        energy = 0.0
+        lo = np.uint64(c * step)
+        hi = np.uint64(min(n, (c + 1) * step))
+        wall_contacts, max_ratio, energy = particle_term_stage(lo, hi, kin, props, law, terms,
+                                                               wall_in, wall_out, dt,
+                                                               acc[ACC_STAGE])
         worst = 0.0
         first_bad = -1
         first_out = -1
         crossings = 0
-        for i in range(np.uint64(c * step), np.uint64(min(n, (c + 1) * step))):
-            (fx, fy, fz, tx, ty, tz, nw, ratio,
-             e) = particle_loads(i, kin, props, law, terms, wall_in, wall_out, dt, acc, loads)
-            wall_contacts += nw
-            if ratio > max_ratio:
-                max_ratio = ratio
-            energy += e
+        for i in range(lo, hi):
+            fx, fy, fz, tx, ty, tz = particle_loads(i, kin, props, terms, dt, acc, loads)
             px, py, pz, vx, vy, vz = euler_update(i, fx, fy, fz, tx, ty, tz, kin, props, dt,
                                                   out)
             d2, bad, outside, crossed = scan_values(i, px, py, pz, vx, vy, vz, bounds)
@@ -354,23 +358,19 @@ def heun_correct(n, nchunks, trial, props, law, terms, wall_in, wall_out, s, acc
     non-periodic extent (else 0), largest overlap / diameter of the evaluation."""
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
-        wall_contacts = 0
-        max_ratio = 0.0
-        energy = 0.0
+        lo = np.uint64(c * step)
+        hi = np.uint64(min(n, (c + 1) * step))
+        wall_contacts, max_ratio, energy = particle_term_stage(lo, hi, trial, props, law,
+                                                               terms, wall_in, wall_out, s,
+                                                               acc[ACC_STAGE])
         emax = 0.0
         vmax2 = 0.0
         vsum2 = 0.0
         dmax2 = 0.0
         first_bad = -1
         first_out = -1
-        for i in range(np.uint64(c * step), np.uint64(min(n, (c + 1) * step))):
-            (_, _, _, _, _, _, nw, ratio,
-             e) = particle_loads(i, trial, props, law, terms, wall_in, wall_out, s, acc,
-                                 trial_loads)
-            wall_contacts += nw
-            if ratio > max_ratio:
-                max_ratio = ratio
-            energy += e
+        for i in range(lo, hi):
+            particle_loads(i, trial, props, terms, s, acc, trial_loads)
             err, v2 = heun_correct_particle(i, kin, loads, trial_loads, props, dt, trial, out)
             d2, bad, outside, crossed = scan_particle(i, out[POS], out[VEL], bounds)
             if outside and first_out < 0:
