@@ -45,6 +45,26 @@ def test_switches_to_one_worker_under_load_and_back():
     assert (used[-10000:] == 2).mean() > 0.97 and ch.switches >= 2
 
 
+def test_a_stalled_default_costs_few_steps():
+    """Two workers stalling at 20x a one-worker step (two busy loops on two cores): a decisive
+    probe and losing probes cut after ``probe_first`` steps keep the steps at the stalled
+    setting to the first window plus a few per probe. Twin: without the
+    decisive switch and the early cut (the chooser before issue 12's tenth session) the same
+    load costs more than twice as many."""
+    def stalled_steps(**options):
+        rng = np.random.default_rng(5)
+        ch = WorkerChooser(2, **options)
+        used = drive(ch, lambda w: 1.0 if w == 1 else 20.0, 6000, rng)
+        return int((used == 2).sum()), ch
+    n, ch = stalled_steps()
+    # the first window (32), then losing probes of 1 + 3 steps (log2(256 / 8) + 1 = 6 of
+    # them at most within 6000 steps)
+    assert n <= 32 + 4 * 6, n
+    assert ch.current == 1 and ch.switches == 1
+    old, _ = stalled_steps(decisive=0.0, probe_first=12, abort=1e9)
+    assert old > 1.5 * n, (old, n)
+
+
 def test_twin_a_margin_of_half_keeps_the_slower_default():
     """With a 50 % margin a candidate 44 % faster is not taken: the margin is what decides."""
     rng = np.random.default_rng(2)

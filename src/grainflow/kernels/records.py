@@ -18,8 +18,8 @@ tests/unit/test_backend.py.)
   the CPU backend, packed by owner (owner i's pairs are the slots START[i] .. START[i+1]-1),
   cut into chunks balanced by pair count;
 - loads (FORCE [N], TORQUE [N m]): where a particle pass writes the total loads;
-- pair-load accumulator (ACC_BUFFER, ACC_BLOCKS, ACC_SHIFT, ACC_STAGE): the per-chunk contact loads a
-  pair pass adds into ``buffer[c]`` ((chunks, n, 6): force [N], torque [N m] per particle)
+- pair-load accumulator (ACC_BUFFER, ACC_BLOCKS, ACC_SHIFT, ACC_STAGE): the per-chunk
+  contact loads a pair pass adds into ``buffer[c]`` ((chunks, n, 6): force [N], torque [N m] per particle)
   and, per chunk, a bit mask ``blocks[c]`` (int64) of the blocks of rows it added into (bit
   k: rows ``k << shift`` .. ``((k + 1) << shift) - 1``, with ``shift[0]`` from
   :func:`block_shift`); every row of a block whose bit is clear is zero. The particle pass
