@@ -6,7 +6,8 @@ loads on particle i, a term class with ``name``, ``stage = "particle"``, ``field
 one: write that module, give it a slot in :data:`TERM_SLOTS` (and a slot constant), and
 add its body's call to :func:`add_particle_terms` (ARCHITECTURE.md, "How to add a force term");
 a term with a long body that few particles need (the walls) runs instead in
-:func:`particle_term_stage`, a loop of its own, and passes its loads through scratch.
+:func:`particle_term_stage`, a loop of its own, and passes its loads through the pass's
+output loads.
 Every backend's particle pass calls :func:`particle_term_stage` once per chunk and
 :func:`add_particle_terms` once per particle and evaluation, so the fixed step, both Heun
 evaluations and any later sub-stepping scheme see every term at the state they evaluate.
@@ -18,6 +19,7 @@ import numpy as np
 
 from ..geometry.walls import WALL_ROW
 from ..jit import body
+from ..kernels.records import FORCE, TORQUE
 from .fluid import FluidForceTerm, fluid_force
 from .gravity import GravityTerm, gravity_force
 from .walls import AnalyticWallsTerm, analytic_wall_forces
@@ -62,13 +64,15 @@ def particle_record(terms, system) -> tuple:
 
 
 @body
-def particle_term_stage(lo, hi, kin, props, law, terms, wall_in, wall_out, dt, stage_loads):
+def particle_term_stage(lo, hi, kin, props, law, terms, wall_in, wall_out, dt, loads):
     """The particle-stage terms whose bodies are long and needed by few particles (the
     analytic walls), for particles ``lo`` .. ``hi - 1``, in a loop of their own that a fused
     particle pass runs over its chunk before its particle loop: each particle whose reach
-    mask is non-zero gets its wall loads into ``stage_loads[i]`` (force [N], torque [N m]),
-    its springs advanced from ``wall_in`` into ``wall_out``; :func:`add_particle_terms` adds
-    them. Returns the walls' (contacts, max overlap / diameter, spring energy [J]).
+    mask is non-zero gets its wall loads written into the pass's output ``loads`` (force
+    [N], torque [N m] of particle i, which the particle loop reads back through
+    :func:`add_particle_terms` before it writes the totals there), its springs advanced from
+    ``wall_in`` into ``wall_out``. Returns the walls' (contacts, max overlap / diameter,
+    spring energy [J]).
 
     Kept out of the particle loop so that loop stays short enough to run from registers:
     with the wall bodies inside it the pass ran 1.15x slower on the 1e4 gas, which has no
@@ -80,17 +84,18 @@ def particle_term_stage(lo, hi, kin, props, law, terms, wall_in, wall_out, dt, s
     if rows.shape[0] == 0:
         return contacts, max_ratio, energy
     reach = terms[WALL_REACH]
+    force = loads[FORCE]
+    torque = loads[TORQUE]
     for i in range(lo, hi):
         if reach[i] != 0:
             (fx, fy, fz, tx, ty, tz, nw, ratio,
              e) = analytic_wall_forces(i, kin, props, law, rows, reach, wall_in, wall_out, dt)
-            row = stage_loads[i]
-            row[0] = fx
-            row[1] = fy
-            row[2] = fz
-            row[3] = tx
-            row[4] = ty
-            row[5] = tz
+            force[i, 0] = fx
+            force[i, 1] = fy
+            force[i, 2] = fz
+            torque[i, 0] = tx
+            torque[i, 1] = ty
+            torque[i, 2] = tz
             contacts += nw
             if ratio > max_ratio:
                 max_ratio = ratio
@@ -99,20 +104,19 @@ def particle_term_stage(lo, hi, kin, props, law, terms, wall_in, wall_out, dt, s
 
 
 @body
-def add_particle_terms(i, kin, props, terms, stage_loads, dt, fx, fy, fz, tx, ty, tz):
+def add_particle_terms(i, kin, props, terms, loads, dt, fx, fy, fz, tx, ty, tz):
     """Add every particle-stage term's loads on particle i to (fx, fy, fz [N], tx, ty, tz
-    [N m]) (the summed pair buffers): the walls' (from ``stage_loads``, filled by
-    :func:`particle_term_stage` in the same pass; nothing when i's reach mask is zero, where
-    the walls' loads are zero), then gravity, then the fluid force (if the record has one).
-    Returns the totals."""
+    [N m]) (the summed pair buffers): the walls' (read from ``loads[i]``, where
+    :func:`particle_term_stage` wrote them in the same pass; nothing when i's reach mask is
+    zero, where the walls' loads are zero), then gravity, then the fluid force (if the record
+    has one). Returns the totals."""
     if terms[WALL_ROWS].shape[0] != 0 and terms[WALL_REACH][i] != 0:
-        row = stage_loads[i]
-        fx += row[0]
-        fy += row[1]
-        fz += row[2]
-        tx += row[3]
-        ty += row[4]
-        tz += row[5]
+        fx += loads[FORCE][i, 0]
+        fy += loads[FORCE][i, 1]
+        fz += loads[FORCE][i, 2]
+        tx += loads[TORQUE][i, 0]
+        ty += loads[TORQUE][i, 1]
+        tz += loads[TORQUE][i, 2]
     gx, gy, gz = gravity_force(i, props, terms[GRAVITY])
     fx += gx
     fy += gy

@@ -18,16 +18,13 @@ tests/unit/test_backend.py.)
   the CPU backend, packed by owner (owner i's pairs are the slots START[i] .. START[i+1]-1),
   cut into chunks balanced by pair count;
 - loads (FORCE [N], TORQUE [N m]): where a particle pass writes the total loads;
-- pair-load accumulator (ACC_BUFFER, ACC_BLOCKS, ACC_SHIFT, ACC_STAGE): the per-chunk
-  contact loads a pair pass adds into ``buffer[c]`` ((chunks, n, 6): force [N], torque [N m] per particle)
+- pair-load accumulator (ACC_BUFFER, ACC_BLOCKS, ACC_SHIFT): the per-chunk contact loads a
+  pair pass adds into ``buffer[c]`` ((chunks, n, 6): force [N], torque [N m] per particle)
   and, per chunk, a bit mask ``blocks[c]`` (int64) of the blocks of rows it added into (bit
   k: rows ``k << shift`` .. ``((k + 1) << shift) - 1``, with ``shift[0]`` from
   :func:`block_shift`); every row of a block whose bit is clear is zero. The particle pass
   that consumes the loads reads and clears the rows of the set blocks, so a pair pass needs
-  no zeroing sweep (see ``launchers.pair_forces``); ACC_STAGE (n, 6) (or (0, 6) without
-  walls): the loads of the term stage of a particle pass
-  (:func:`grainflow.forces.registry.particle_term_stage`), written and read by that pass
-  only for the particles it names;
+  no zeroing sweep (see ``launchers.pair_forces``);
 - bounds (LO [m], HI [m], PERIODIC, XREF [m], PLANES): what the post-step scan checks against;
   PLANES (k, 7) are the watch planes of the hooks (:class:`grainflow.simulation.Hook`): unit
   normal, a point [m] and a margin [m] each, a centre with (x - point) . normal > -margin
@@ -40,7 +37,7 @@ RADIUS, MASS, INERTIA, TYPE = 0, 1, 2, 3
 MODEL, PP, PW = 0, 1, 2
 CHUNKS, PARTNERS, IMAGES, START, SHIFTS = 0, 1, 2, 3, 4
 FORCE, TORQUE = 0, 1
-ACC_BUFFER, ACC_BLOCKS, ACC_SHIFT, ACC_STAGE = 0, 1, 2, 3
+ACC_BUFFER, ACC_BLOCKS, ACC_SHIFT = 0, 1, 2
 ACC_MAX_BLOCKS = 63
 LO, HI, PERIODIC, XREF, PLANES = 0, 1, 2, 3, 4
 C_ERR, C_VMAX2, C_VSUM2, C_DISP2, C_BAD, C_OUT, C_OVERLAP = range(7)

@@ -36,9 +36,8 @@ class CpuBackend:
     depend on the worker count, only on ``threads``.
 
     Scratch: the pair-load accumulator ``accumulator`` (``pair_buffer`` (threads, n, 6), its
-    per-chunk block masks ``buffer_blocks`` (threads,) and block shift, zero between force
-    evaluations: the particle passes clear what they read; ``stage_loads`` (n, 6) with walls,
-    the walls' loads a particle pass computes in its term stage and then adds), ``wall_history_next`` (n, n_walls, 3),
+    per-chunk block masks ``buffer_blocks`` (threads,) and block shift; zero between force
+    evaluations: the particle passes clear what they read), ``wall_history_next`` (n, n_walls, 3),
     ``mesh_history_next`` (n, slots, 4), ``stats`` (threads, N_STATS), and the per-chunk and
     reduced scans of the fused passes (the per-step launchers allocate nothing:
     :func:`grainflow.jit.cpu_step_launcher`). Resized by :meth:`resize` when the particle
@@ -105,18 +104,17 @@ class CpuBackend:
         st = system.state
         n = st.n
         nw = len(system.walls)
-        self._set_pair_buffer(n, nw)
+        self._set_pair_buffer(n)
         self.wall_history_next = np.zeros((n, nw, 3))
         system.wall_reach = np.full(n, -1, dtype=np.int64)
         self._reach_key = None
         self.mesh_history_next = np.full((n, MESH_SLOTS * len(system.meshes), 4), -1.0)
 
-    def _set_pair_buffer(self, n: int, n_walls: int = 0) -> None:
+    def _set_pair_buffer(self, n: int) -> None:
         self.pair_buffer = np.zeros((self.threads, n, 6))
         self.buffer_blocks = np.zeros(self.threads, dtype=np.int64)
-        self.stage_loads = np.zeros((n if n_walls else 0, 6))
         self.accumulator = (self.pair_buffer, self.buffer_blocks,
-                            np.array([block_shift(n)], dtype=np.int64), self.stage_loads)
+                            np.array([block_shift(n)], dtype=np.int64))
         self._loads_pending = False
 
     def _clear_pending_loads(self) -> None:

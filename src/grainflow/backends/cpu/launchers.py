@@ -31,7 +31,7 @@ from numba import prange
 from ...forces.registry import add_particle_terms, particle_term_stage
 from ...jit import body, cpu_step_launcher, cpu_step_sequence
 from ...kernels.pair_body import pair_separation, particle_pair
-from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, ACC_STAGE, C_BAD, C_DISP2,
+from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, C_BAD, C_DISP2,
                                 C_ERR, C_OUT, C_OVERLAP, C_VMAX2, C_VSUM2, CHUNKS, FORCE, IMAGES,
                                 MASS, MODEL, PARTNERS, POS, PP, RADIUS, SHIFTS, SPIN, START,
                                 TORQUE, TYPE, VEL)
@@ -138,8 +138,8 @@ def particle_loads(i, kin, props, terms, dt, acc, loads):
     """Total force [N] and torque [N m] on particle i into ``loads``: the per-chunk pair
     buffers of the accumulator ``acc`` summed in chunk order (only those whose block mask
     holds i's block; the rows read are cleared), then the particle-stage force terms
-    (:func:`~grainflow.forces.registry.add_particle_terms`, the walls' part from the term
-    stage ``acc[ACC_STAGE]`` of this pass). Returns the totals (fx, fy, fz [N], tx, ty, tz
+    (:func:`~grainflow.forces.registry.add_particle_terms`, the walls' part read back from
+    ``loads[i]``, where the term stage of this pass wrote it). Returns the totals (fx, fy, fz [N], tx, ty, tz
     [N m], as written).
 
     Skipping a buffer whose block is clear skips adding +0.0, which changes no sum: the sum
@@ -168,8 +168,8 @@ def particle_loads(i, kin, props, terms, dt, acc, loads):
             row[3] = 0.0
             row[4] = 0.0
             row[5] = 0.0
-    fx, fy, fz, tx, ty, tz = add_particle_terms(i, kin, props, terms, acc[ACC_STAGE], dt, fx,
-                                                fy, fz, tx, ty, tz)
+    fx, fy, fz, tx, ty, tz = add_particle_terms(i, kin, props, terms, loads, dt, fx, fy, fz,
+                                                tx, ty, tz)
     force = loads[FORCE]
     torque = loads[TORQUE]
     force[i, 0] = fx
@@ -200,7 +200,7 @@ def particle_forces(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, a
         hi = np.uint64(min(n, (c + 1) * step))
         wall_contacts, max_ratio, energy = particle_term_stage(lo, hi, kin, props, law, terms,
                                                                wall_in, wall_out, dt,
-                                                               acc[ACC_STAGE])
+                                                               loads)
         for i in range(lo, hi):
             particle_loads(i, kin, props, terms, dt, acc, loads)
         _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
@@ -225,7 +225,7 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc, l
         hi = np.uint64(min(n, (c + 1) * step))
         wall_contacts, max_ratio, energy = particle_term_stage(lo, hi, kin, props, law, terms,
                                                                wall_in, wall_out, dt,
-                                                               acc[ACC_STAGE])
+                                                               loads)
         worst = 0.0
         first_bad = -1
         first_out = -1
@@ -362,7 +362,7 @@ def heun_correct(n, nchunks, trial, props, law, terms, wall_in, wall_out, s, acc
         hi = np.uint64(min(n, (c + 1) * step))
         wall_contacts, max_ratio, energy = particle_term_stage(lo, hi, trial, props, law,
                                                                terms, wall_in, wall_out, s,
-                                                               acc[ACC_STAGE])
+                                                               trial_loads)
         emax = 0.0
         vmax2 = 0.0
         vsum2 = 0.0
