@@ -165,7 +165,8 @@ def draining_box(steps_per_call: int, watch_shift: float | None = None) -> tuple
     law = gf.LinearSpringDashpot(k_n=200.0, restitution=0.6, friction=0.4)
     dom = gf.Domain((0, 0, 0), (0.01, 0.01, 0.02), (True, True, False))
     sim = gf.Simulation(dom, [mat], gf.ContactModel(law), gravity=(0, 0, -9.81),
-                        walls=[gf.PlaneWall((0, 0, 0), (0, 0, 1))], threads=2, ordering="cell")
+                        walls=[gf.PlaneWall((0, 0, 0), (0, 0, 1))], threads=2, ordering="cell",
+                        adapt_workers=False)   # runs end only where the list or a plane says
     n = 300
     r = np.full(n, 0.4e-3)
     x = random_fill((0, 0, 0.008), (0.01, 0.01, 0.016), r, periodic=(True, True, False), seed=2)
