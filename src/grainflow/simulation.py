@@ -49,6 +49,7 @@ from .forces.walls import advance_walls, sync_wall_motion
 from .geometry.domain import Domain
 from .geometry.mesh import MeshWall
 from .geometry.walls import WALL_ROW, PlaneWall, RevolvedWall, mark_joined_rims
+from .errors import SimulationError
 from .integrators.euler import EulerIntegrator
 from .kernels.mesh_body import MESH_SLOTS
 from .materials import ContactModel, Material
@@ -90,10 +91,6 @@ def _interrupts_held():
         signal.signal(signal.SIGINT, previous)
         if caught:
             signal.raise_signal(signal.SIGINT)
-
-
-class SimulationError(RuntimeError):
-    """The run reached an unphysical state; the message names the particle, time and cause."""
 
 
 @dataclass

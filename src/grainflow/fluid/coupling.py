@@ -34,6 +34,7 @@ import warnings
 
 import numpy as np
 
+from ..errors import SimulationError
 from ..geometry.walls import PlaneWall
 from ..jit import cpu_serial
 from ..physics.drag import DRAG_LAWS, DRAG_TGS, drag_coefficient
@@ -216,7 +217,6 @@ class FluidCoupling:
     def step(self, sim, t_end: float) -> float:
         """One fluid step from ``sim.time`` toward ``t_end`` [s] (module docstring), the
         particles sub-stepped to its end; returns the step's dt_f [s]."""
-        from ..simulation import SimulationError
         euler = self._check_scheme(sim.integrator)
         st = sim.state
         t = sim.time
