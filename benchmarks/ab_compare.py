@@ -42,6 +42,8 @@ def worker(case: str, n: int, threads: int, steps: int) -> None:
         rec, bounds = b.terms_record(s, sim.terms), b.bounds(s)
         out, loads = b.new_kinematics(st.n), b.new_loads(st.n)
         springs = nl.history_next.copy()
+        scan = (b.euler_scan_scratch() if hasattr(b, "euler_scan_scratch")
+                else (b._chunk_scan, b._euler_scan))       # a checkout from before it
 
         def pair():
             L.pair_forces(pairs, kin, props, law, nl.history, springs, sim.dt, acc, b.stats)
@@ -49,7 +51,7 @@ def worker(case: str, n: int, threads: int, steps: int) -> None:
         def particle():
             L.euler_pass(st.n, b.threads, kin, props, law, rec, st.arrays["wall_history"],
                          b.wall_history_next, sim.dt, acc, loads, b.stats, bounds, out,
-                         b._chunk_scan, b._euler_scan)
+                         *scan)
         res = {}
         for name, fn in (("pair", pair), ("particle", particle)):
             best = float("inf")
@@ -59,7 +61,9 @@ def worker(case: str, n: int, threads: int, steps: int) -> None:
                     fn()
                 best = min(best, (time.perf_counter() - t0) / 10 * 1e6)
             res[name] = best
-        if hasattr(b, "_loads_pending"):      # the loads of the timed pair passes: stale
+        if hasattr(b, "discard_pending_loads"):    # the loads of the timed pair passes: stale
+            b.discard_pending_loads()
+        elif hasattr(b, "_loads_pending"):         # a checkout from before that method
             b._loads_pending = True
         t0 = time.perf_counter()
         sim.run(steps=steps)

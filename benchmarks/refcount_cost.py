@@ -57,8 +57,8 @@ def main() -> None:
         "pair_forces": (pairs, kin, props, law, nl.history, nl.history_next, sim.dt,
                         b.accumulator, b.stats),
         "euler_pass": (st.n, b.threads, kin, props, law, rec, walls_in, walls_out, sim.dt,
-                       b.accumulator, loads, b.stats, bounds, out, b._chunk_scan,
-                       b._euler_scan),
+                       b.accumulator, loads, b.stats, bounds, out,
+                       *b.euler_scan_scratch()),
     }
     repeats = max(5, int(2e5 / st.n))
     for name, call in calls.items():

@@ -60,7 +60,7 @@ def profile(case: str, n: int, threads: int, repeats: int, rounds: int, steps: i
     def particle_pass(terms):
         return lambda: L.euler_pass(st.n, b.threads, kin, props, law, terms, walls_in, walls_out,
                                     sim.dt, b.accumulator, loads, b.stats, bounds, out,
-                                    b._chunk_scan, b._euler_scan)
+                                    *b.euler_scan_scratch())
 
     kernels = {
         "pair": lambda: L.pair_forces(pairs, kin, props, law, nl.history, nl.history_next,

@@ -237,6 +237,16 @@ class CpuBackend:
             self._mesh_pass(system, dt, kin)
         return self.stats
 
+    def euler_scan_scratch(self) -> tuple:
+        """The (per-chunk, reduced) scan arrays the Euler particle pass writes, for code that
+        launches it directly (benchmarks/step_profile.py, ab_compare.py)."""
+        return self._chunk_scan, self._euler_scan
+
+    def discard_pending_loads(self) -> None:
+        """Declare the accumulator's contents stale (pair passes launched directly, whose
+        loads no particle pass consumed): the next evaluation clears it first."""
+        self._loads_pending = True
+
     def _particle_stage_done(self) -> None:
         self._loads_pending = False
 
