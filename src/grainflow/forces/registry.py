@@ -20,6 +20,7 @@ import numpy as np
 from ..geometry.walls import WALL_ROW
 from ..jit import body
 from ..kernels.records import FORCE, TORQUE
+from ..kernels.update_body import write_loads
 from .fluid import FluidForceTerm, fluid_force
 from .gravity import GravityTerm, gravity_force
 from .walls import AnalyticWallsTerm, analytic_wall_forces
@@ -84,18 +85,11 @@ def particle_term_stage(lo, hi, kin, props, law, terms, wall_in, wall_out, dt, l
     if rows.shape[0] == 0:
         return contacts, max_ratio, energy
     reach = terms[WALL_REACH]
-    force = loads[FORCE]
-    torque = loads[TORQUE]
     for i in range(lo, hi):
         if reach[i] != 0:
             (fx, fy, fz, tx, ty, tz, nw, ratio,
              e) = analytic_wall_forces(i, kin, props, law, rows, reach, wall_in, wall_out, dt)
-            force[i, 0] = fx
-            force[i, 1] = fy
-            force[i, 2] = fz
-            torque[i, 0] = tx
-            torque[i, 1] = ty
-            torque[i, 2] = tz
+            write_loads(i, loads, fx, fy, fz, tx, ty, tz)
             contacts += nw
             if ratio > max_ratio:
                 max_ratio = ratio

@@ -15,6 +15,19 @@ from .records import (FORCE, HI, INERTIA, LO, MASS, PERIODIC, PLANES, POS, RADIU
 
 
 @body
+def write_loads(i, loads, fx, fy, fz, tx, ty, tz):
+    """Store particle i's force (fx, fy, fz [N]) and torque (tx, ty, tz [N m]) in ``loads``."""
+    force = loads[FORCE]
+    torque = loads[TORQUE]
+    force[i, 0] = fx
+    force[i, 1] = fy
+    force[i, 2] = fz
+    torque[i, 0] = tx
+    torque[i, 1] = ty
+    torque[i, 2] = tz
+
+
+@body
 def euler_update(i, fx, fy, fz, tx, ty, tz, kin, props, dt, out):
     """Symplectic Euler (MFiX; Garg et al. 2012, eq. 2.13) for particle i into ``out`` from
     the loads in registers (fx, fy, fz [N], tx, ty, tz [N m]):

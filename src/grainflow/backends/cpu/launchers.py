@@ -36,7 +36,8 @@ from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, C_BAD, C_DISP
                                 MASS, MODEL, PARTNERS, POS, PP, RADIUS, SHIFTS, SPIN, START,
                                 TORQUE, TYPE, VEL)
 from ...kernels.update_body import (euler_update, heun_correct_particle,
-                                    heun_predict_particle, scan_particle, scan_values)
+                                    heun_predict_particle, scan_particle, scan_values,
+                                    write_loads)
 
 RATIO_SLACK = 1.0 - 1e-12
 """Factor on the pair pass's test ``delta > max_ratio * size`` before it divides: the test then
@@ -170,14 +171,7 @@ def particle_loads(i, kin, props, terms, dt, acc, loads):
             row[5] = 0.0
     fx, fy, fz, tx, ty, tz = add_particle_terms(i, kin, props, terms, loads, dt, fx, fy, fz,
                                                 tx, ty, tz)
-    force = loads[FORCE]
-    torque = loads[TORQUE]
-    force[i, 0] = fx
-    force[i, 1] = fy
-    force[i, 2] = fz
-    torque[i, 0] = tx
-    torque[i, 1] = ty
-    torque[i, 2] = tz
+    write_loads(i, loads, fx, fy, fz, tx, ty, tz)
     return fx, fy, fz, tx, ty, tz
 
 
