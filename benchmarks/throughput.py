@@ -21,8 +21,10 @@ second ``run``). After the run both report contacts, wall contacts and kinetic e
 state. ``--background-load [K]`` repeats every run with K CPU-bound busy loops running for
 the whole run (default K = one per core) and reports loaded/idle and the ratio of ratios
 (grainflow loaded/idle over LAMMPS loaded/idle). The 1-minute load average before each run is
-recorded. Writes JSON (``--json``, rewritten after every run) and replaces the tables between
-the markers in docs/benchmarks.md (the gas table between ``throughput-table`` markers, the
+recorded. ``--repeats K`` runs each code K times per row and load, the codes taking turns (a
+slow minute of this shared VM then hits both), and keeps each code's fastest run (all rates
+in the JSON, ``repeats``). Writes JSON (``--json``, rewritten after every run) and replaces
+the tables between the markers in docs/benchmarks.md (the gas table between ``throughput-table`` markers, the
 full comparison between ``lammps-comparison`` markers).
 
     python benchmarks/throughput.py --cases gas bed builtin --background-load
@@ -473,6 +475,9 @@ def parse_args(argv):
                     default=0, metavar="K",
                     help="also measure every run with K busy-loop processes running "
                          "(default K: one per core)")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="runs per code, row and load, the codes taking turns; the table "
+                         "gives each code's best (all rates kept in the JSON)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--settle-tol", type=float, default=wl.BedParams.settle_tol,
                     help="bed: settled when (KE + KE_rot) / (N m g d) is below this")
@@ -532,27 +537,33 @@ def main(argv=None) -> int:
                 runs: dict[str, dict] = {}
                 for load in modes:
                     key = "loaded" if load else "idle"
-                    if use_lammps:
-                        r = run_lammps(case_dir, threads, args.warmup, steps, load,
-                                       args.timeout)
-                        runs.setdefault("lammps", {})[key] = r
-                        print(f"[{cfg['label']} N={n} T={threads} {key}] LAMMPS "
-                              f"{r['particle_steps_per_s']:.3g} p-steps/s", flush=True)
-                    for variant in args.variants:
-                        spec = {"workload": cfg["workload"], "phi": cfg["phi"],
-                                "seed": cfg["seed"], "state": cfg["state"],
-                                "bed": cfg.get("bed"), "threads": threads,
-                                "variant": variant, "best_ordering": args.best_ordering,
-                                "best_every": args.best_every, "warmup": args.warmup,
-                                "steps": steps}
-                        r = run_grainflow(spec, load, args.timeout)
-                        if r["initial_x_digest"] != x_digest:
-                            raise RuntimeError(f"{cfg['label']} N={n}: grainflow built a "
-                                               f"different initial state than LAMMPS got")
-                        runs.setdefault(variant, {})[key] = r
-                        print(f"[{cfg['label']} N={n} T={threads} {key}] grainflow "
-                              f"{variant}: {r['particle_steps_per_s']:.3g} p-steps/s",
-                              flush=True)
+                    trials: dict[str, list[dict]] = {}
+                    for _ in range(args.repeats):       # the codes take turns: a slow minute
+                        if use_lammps:                   # of the VM hits both
+                            r = run_lammps(case_dir, threads, args.warmup, steps, load,
+                                           args.timeout)
+                            trials.setdefault("lammps", []).append(r)
+                            print(f"[{cfg['label']} N={n} T={threads} {key}] LAMMPS "
+                                  f"{r['particle_steps_per_s']:.3g} p-steps/s", flush=True)
+                        for variant in args.variants:
+                            spec = {"workload": cfg["workload"], "phi": cfg["phi"],
+                                    "seed": cfg["seed"], "state": cfg["state"],
+                                    "bed": cfg.get("bed"), "threads": threads,
+                                    "variant": variant, "best_ordering": args.best_ordering,
+                                    "best_every": args.best_every, "warmup": args.warmup,
+                                    "steps": steps}
+                            r = run_grainflow(spec, load, args.timeout)
+                            if r["initial_x_digest"] != x_digest:
+                                raise RuntimeError(f"{cfg['label']} N={n}: grainflow built a "
+                                                   f"different initial state than LAMMPS got")
+                            trials.setdefault(variant, []).append(r)
+                            print(f"[{cfg['label']} N={n} T={threads} {key}] grainflow "
+                                  f"{variant}: {r['particle_steps_per_s']:.3g} p-steps/s",
+                                  flush=True)
+                    for code, results in trials.items():  # best of the repeats, all kept
+                        best = dict(max(results, key=lambda q: q["particle_steps_per_s"]))
+                        best["repeats"] = [q["particle_steps_per_s"] for q in results]
+                        runs.setdefault(code, {})[key] = best
                 lam = runs.get("lammps", {})
                 for code in (["lammps"] if use_lammps else []) + list(args.variants):
                     idle, ld = runs[code]["idle"], runs[code].get("loaded")
