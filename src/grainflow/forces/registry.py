@@ -76,8 +76,9 @@ def particle_term_stage(lo, hi, kin, props, law, terms, wall_in, wall_out, dt, l
     spring energy [J]).
 
     Kept out of the particle loop so that loop stays short enough to run from registers:
-    with the wall bodies inside it the pass ran 1.15x slower on the 1e4 gas, which has no
-    wall (docs/benchmarks.md, "Unsigned indices"; the same sums, bitwise)."""
+    with the wall bodies inside it the pass ran 1.25x slower on the 1e4 gas, which has no
+    wall (docs/benchmarks.md, "Tenth session of the engine issue"; the same sums,
+    bitwise)."""
     contacts = 0
     max_ratio = 0.0
     energy = 0.0

@@ -17,9 +17,9 @@ on every array access, and LLVM can drop it only where it proves the index non-n
 loop from 0, not a chunk's range ``c * step ..`` nor an index read from the pair list). The
 loops here therefore run over ``np.uint64`` ranges and convert partner indices to
 ``np.uint64``: the same arithmetic (bitwise the same results), 1.25x faster pair pass and
-1.1x faster particle pass on the 1e4 gas (docs/benchmarks.md, "Unsigned indices"). Mixing
-uint64 with a signed variable in arithmetic gives float64 in Numba: only literals (``i + 1``)
-are mixed with an index here.
+1.1x faster particle pass on the 1e4 gas (docs/benchmarks.md, "Tenth session of the engine
+issue"). Mixing uint64 with a signed variable in arithmetic gives float64 in Numba: only
+literals (``i + 1``) are mixed with an index here.
 
 Statistics layout, per chunk (``stats[c]``): :data:`STAT_CONTACTS`, :data:`STAT_MAX_OVERLAP`
 (overlap / diameter), :data:`STAT_ENERGY` [J], :data:`STAT_WALL_CONTACTS`.

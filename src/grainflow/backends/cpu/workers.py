@@ -25,16 +25,16 @@ is noticed within one run. Cost when nothing changes: ``probe`` steps at the oth
 A stalled setting costs milliseconds per step where the other takes tens of microseconds
 (the 2,000-particle built-in case on two workers beside two busy loops: about 12 ms against
 90 us), so the steps spent on it are what a loaded run loses: a probe whose first
-``probe_first`` steps have a median above the
-incumbent's (``abort`` times it) has lost at once; and a probe faster than the incumbent by
-``decisive`` (90 %: a stall, not the start-up of a run, which is 2-3x slower than its later
-steps) switches without the confirmation (docs/benchmarks.md, "Under load"). The first
-window stays ``window`` steps long: the start of a run (loading the compiled kernels, the
-first rebuilds: 74 ms, then a run of 10 steps at 1.5 ms each on the built-in case) must not
-set the score the first probe is compared with. The first step
-of a probe is not scored: after a change of the worker count the pool's first regions wake
-their threads (80 us against 47 us on the built-in case on an idle machine), and a run of
-steps taken in one call reports one mean, which a median cannot separate.
+``probe_first`` steps have a median above the incumbent's (``abort`` times it) has lost at
+once, and a probe faster than the incumbent by ``decisive`` (90 %: a stall; no noise of an
+idle machine moves the median of a full window that far) switches without the confirmation
+(docs/benchmarks.md, "Tenth session of the engine issue"). The first window stays ``window``
+steps long: the start of a run (loading the compiled kernels, the first rebuilds: 74 ms, then
+a run of 10 steps at 1.5 ms each on the built-in case) must not set the score the first probe
+is compared with. The first step of a probe is not scored: after a change of the worker count
+the pool's first regions wake their threads (80 us against 47 us on the built-in case on an
+idle machine), and a run of steps taken in one call reports one mean, which a median cannot
+separate.
 """
 
 from __future__ import annotations
