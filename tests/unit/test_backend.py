@@ -121,6 +121,47 @@ def test_wall_term_is_the_lsd_force_at_rest(backend_name):
     assert np.abs(sim.state.force[0] - twin).max() > tol
 
 
+def _touching_and_free(backend_name, integrator=None, delta=1e-5):
+    """Sphere 0 at rest overlapping a floor by delta, sphere 1 at rest far above it (its
+    reach mask clear), both under gravity."""
+    p = gf.LinearSpringDashpot(k_n=K_N, restitution=0.9, friction=0.3)
+    floor = gf.PlaneWall((0, 0, -0.5 - R + delta), (0, 0, 1.0))
+    sim = gf.Simulation(gf.Domain((-1, -1, -1), (1, 1, 1)), [gf.Material("m", 2500.0)],
+                        gf.ContactModel(p, p), gravity=G, walls=[floor], threads=2,
+                        backend=backend_name, integrator=integrator)
+    sim.add_particles([[0.0, 0.0, -0.5], [0.0, 0.0, 0.5]], R, velocities=[(0, 0, 0)] * 2)
+    return sim
+
+
+@pytest.mark.parametrize("scheme", ["euler", "heun"])
+def test_wall_loads_reach_only_their_particle_in_every_fused_pass(backend_name, scheme):
+    """The walls run in their own stage of each fused particle pass and hand their loads to
+    the particle loop: the Euler pass's loads, and the Heun corrector's (kept as the next
+    start force), are m g + k_n delta on the sphere in contact and m g on the other. Twin:
+    the free sphere's loads with the wall's added (what a stage writing the wrong row, or a
+    loop not reading back, would give) are far off."""
+    delta = 1e-5
+    integ = AdaptiveIntegrator(tol=1e-3) if scheme == "heun" else None
+    sim = _touching_and_free(backend_name, integ, delta)
+    m = sim.state.mass
+    wall = np.array([0.0, 0.0, K_N * delta])
+    # first step: no list yet, every reach mask set (both spheres go through the stage);
+    # second step: sphere 1's mask is clear (the particle loop adds nothing for it). Euler's
+    # first loads are at the start state (exact up to round-off); later ones, and Heun's at
+    # the corrector's state, see the sphere pushed up by the wall: k delta / m ~ 950 m/s^2
+    # over dt ~ 6e-6 s moves it by ~0.4 % of delta, and its dashpot adds as much (Heun's
+    # steps are longer: 2 % seen; the bound is 5 %, a hand-over test, not an accuracy one)
+    steps = ((1, 1e-9), (2, 1e-2)) if scheme == "euler" else ((1, 5e-2), (2, 5e-2))
+    for _, tol in steps:
+        sim.step()
+        tol *= K_N * delta
+        assert np.abs(sim.state.force[0] - (m[0] * G + wall)).max() <= tol
+        assert np.array_equal(sim.state.force[1], m[1] * G)
+        assert np.abs(sim.state.force[1] - (m[1] * G + wall)).max() > 10 * tol    # twin
+        reach = sim.backend.terms_record(sim.system, sim.terms)[2]
+        assert reach[1] == 0 and reach[0] != 0
+
+
 # -- integrators ----------------------------------------------------------------------------------
 def test_euler_step_is_the_symplectic_update_bitwise(backend_name):
     sim = free_particle(backend_name)
