@@ -43,13 +43,13 @@ import numpy as np
 
 from .backends import make_backend
 from .backends.cpu import MeshSlotOverflow
+from .errors import SimulationError
 from .forces import terms_for
 from .forces.mesh import MeshPosition
 from .forces.walls import advance_walls, sync_wall_motion
 from .geometry.domain import Domain
 from .geometry.mesh import MeshWall
 from .geometry.walls import WALL_ROW, PlaneWall, RevolvedWall, mark_joined_rims
-from .errors import SimulationError
 from .integrators.euler import EulerIntegrator
 from .kernels.mesh_body import MESH_SLOTS
 from .materials import ContactModel, Material

@@ -454,6 +454,28 @@ def test_adaptive_scheme_conserves_momentum_and_follows_the_terminal_ode():
     assert abs(slip_of(one) - ode[-1]) < 0.01 * ode[-1]
 
 
+def test_twin_adaptive_impulse_booked_at_the_start_velocity_breaks_momentum(monkeypatch):
+    """The same suspension with each accepted step booked as dt (C - B v^n) (the Euler
+    impulse, not the trapezoid Heun applies): the momentum gap is no longer closed."""
+    from grainflow.fluid.coupling import FluidCoupling
+    from grainflow.integrators.adaptive import AdaptiveIntegrator
+
+    def book_start_velocity(self, sim, result, released_kin):
+        if self.booking:
+            st = sim.state
+            v0 = released_kin[1][:st.n]
+            st.fluid_impulse[:] += result.dt * (st.fluid_force
+                                                - st.fluid_coefficient[:, None] * v0)
+    monkeypatch.setattr(FluidCoupling, "book_step", book_start_velocity)
+    sim = periodic_suspension()
+    sim.integrator = AdaptiveIntegrator(tol=1e-3, reuse_force=False)
+    scale = float(np.sum(sim.state.mass * np.linalg.norm(sim.state.v, axis=1)))
+    start = total_momentum(sim)
+    for _ in range(50):
+        sim.fluid.step(sim, math.inf)
+    assert np.abs(total_momentum(sim) - start).max() > 1e-10 * scale
+
+
 def test_twin_adaptive_scheme_with_a_reused_start_force_is_refused():
     from grainflow.integrators.adaptive import AdaptiveIntegrator
     sim = periodic_suspension()

@@ -126,8 +126,9 @@ class FluidCoupling:
         (eps, sources, filter), drag (interpolation and coefficients), gas (the gas step;
         its own phases in ``gas.timings``), interpolate (the frozen force), particles."""
         self.sub_steps = 0
-        self.collecting = False
-        """True while the particles sub-step through a fluid step (their impulse is summed)."""
+        self.booking = False
+        """True while the adaptive scheme sub-steps through a fluid step: each accepted step's
+        impulse is booked on commit (:meth:`book_step`)."""
         self.s_p = self.s_c = None
         """The last step's deposited drag coefficient S_p [kg/(m^3 s)] and source S_c [N/m^3]."""
         self.last = {"iterations": 0, "continuity_residual": 0.0, "outflow": 0.0}
@@ -283,12 +284,12 @@ class FluidCoupling:
         self.timings["interpolate"] += tick - tock
         steps_before = sim.step_count
         self.term.collect[0] = 1.0 if euler else 0.0       # the adaptive scheme books on commit
-        self.collecting = True
+        self.booking = not euler
         try:
             sim.advance_particles_to(t + dt_f if dt_f != remaining else t_end)
         finally:
             self.term.collect[0] = 0.0
-            self.collecting = False
+            self.booking = False
         self.timings["particles"] += clock() - tick
         self.sub_steps += sim.step_count - steps_before
         self.steps += 1
@@ -349,17 +350,15 @@ class FluidCoupling:
 
     def book_step(self, sim, result, released_kin) -> None:
         """After an accepted step (``Simulation._commit``) of the adaptive scheme inside a
-        fluid step (:attr:`collecting`): add its fluid impulse to ``fluid_impulse``. Heun's update applies
-        (F(v^n) + F(v*)) dt / 2 with F linear in v and v* the predicted velocity, so the
-        impulse is dt (C - B (v^n + v*) / 2) [N s], exactly. The Euler scheme collects in
-        the kernel instead (nothing to do here)."""
-        from ..integrators.adaptive import AdaptiveIntegrator
-        integ = sim.integrator
-        if not self.collecting or not isinstance(integ, AdaptiveIntegrator):
+        fluid step (:attr:`booking`): add its fluid impulse to ``fluid_impulse``. Heun's
+        update applies (F(v^n) + F(v*)) dt / 2 with F linear in v and v* the predicted
+        velocity (``result.extra["predicted"]``), so the impulse is dt (C - B (v^n + v*) / 2)
+        [N s], exactly. The Euler scheme collects in the kernel instead (nothing to do)."""
+        if not self.booking:
             return
         st = sim.state
         v0 = released_kin[1][:st.n]
-        v1 = integ.trial[1][:st.n]
+        v1 = result.extra["predicted"][1][:st.n]
         st.fluid_impulse[:] += result.dt * (st.fluid_force - st.fluid_coefficient[:, None]
                                             * (0.5 * (v0 + v1)))
 

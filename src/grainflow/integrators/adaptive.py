@@ -317,7 +317,8 @@ class AdaptiveIntegrator:
         result = StepResult(dt, self.out, self.trial_loads if self.reuse_force else None,
                             stats, float(red[C_DISP2]), bool(red[C_BAD] > 0),
                             bool(red[C_OUT] > 0), error=err,
-                            extra={"spring_step": s, "vmax2": float(red[C_VMAX2]),
+                            extra={"spring_step": s, "predicted": self.trial,
+                                   "vmax2": float(red[C_VMAX2]),
                                    "vsum2": float(red[C_VSUM2])})
         return True, err, result
 

@@ -41,7 +41,9 @@ class StepResult:
     list's reference positions; ``first_bad`` / ``first_outside``: whether a non-finite value
     or a particle outside the box was seen; ``error`` [-] the scheme's error estimate (nan for
     fixed-step schemes); ``tries`` and ``force_evaluations`` spent on it; ``spring_step`` [s]
-    the spring increment of the accepted evaluation. A result of ``steps`` > 1 (from a
+    the spring increment of the accepted evaluation; ``extra``: a scheme's own values (the
+    adaptive scheme's ``predicted``: the kinematics record of its predictor, x*, v*, w*). A
+    result of ``steps`` > 1 (from a
     scheme's ``advance_steps``) is that many steps of ``dt`` ending at ``end_time`` [s]; its
     statistics and scan are the last step's. ``in_place``: the new state, loads and springs
     were written over the committed ones (nothing to swap at the commit)."""
