@@ -23,8 +23,8 @@ is noticed within one run. Cost when nothing changes: ``probe`` steps at the oth
 ``max_exploit * window`` steps (0.4 % with the defaults).
 
 A stalled setting costs milliseconds per step where the other takes tens of microseconds
-(the 2,000-particle built-in case on two workers beside two busy loops: about 12 ms against
-90 us), so the steps spent on it are what a loaded run loses: a probe whose first
+(the 2,000-particle built-in case on two workers beside two busy loops: about 12 ms, inferred
+from a loaded run's time, against 88 us on one worker), so the steps spent on it are what a loaded run loses: a probe whose first
 ``probe_first`` steps have a median above the incumbent's (``abort`` times it) has lost at
 once, and a probe faster than the incumbent by ``decisive`` (90 %: a stall; no noise of an
 idle machine moves the median of a full window that far) switches without the confirmation
