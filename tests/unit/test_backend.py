@@ -29,6 +29,22 @@ def free_particle(backend_name, v0=(0.1, 0.2, 0.3), integrator=None, walls=()):
     return sim
 
 
+# -- the pair body's compile-time variant ---------------------------------------------------------
+@pytest.mark.parametrize("law, linear", [
+    (gf.LinearSpringDashpot(k_n=K_N, restitution=0.9, friction=0.3), True),
+    (gf.LinearSpringDashpot(k_n=K_N, restitution=0.9, friction=0.3, rolling_friction=0.05),
+     False),
+    (gf.HertzMindlin(restitution=0.9, friction=0.3), False)])
+def test_pair_variant_is_linear_sliding_only_for_the_plain_linear_law(backend_name, law, linear):
+    from grainflow.kernels.records import LINEAR_SLIDING, VARIANT
+    sim = gf.Simulation(gf.Domain((-1, -1, -1), (1, 1, 1)),
+                        [gf.Material("m", 2500.0, youngs_modulus=1e7, poisson_ratio=0.3)],
+                        gf.ContactModel(law, law), threads=1, backend=backend_name)
+    sim.add_particles([[0.0, 0.0, 0.0], [1.9 * R, 0.0, 0.0]], R)
+    variant = sim.backend.law(sim.system)[VARIANT]
+    assert (variant.ndim == LINEAR_SLIDING.ndim) is linear
+
+
 # -- records ------------------------------------------------------------------------------------
 FIRST, SECOND = 0, 1
 

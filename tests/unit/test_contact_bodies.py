@@ -14,6 +14,7 @@ import pytest
 
 from grainflow.geometry.walls import PlaneWall
 from grainflow.kernels.pair_body import particle_pair, plane_wall_contact, wall_contact
+from grainflow.kernels.records import ANY_LAW, LINEAR_SLIDING
 from grainflow.materials import ContactModel, LinearSpringDashpot, Material
 from grainflow.physics.lsd import lsd_coefficients
 from grainflow.physics.pair_parameters import P_DAMP, P_ETAT_RATIO, P_KN, P_KT_RATIO, P_MU
@@ -288,6 +289,35 @@ def test_pair_out_of_reach_is_zero():
     # twin: the same pair just touching has a force
     x, v, omega, radius, mass = _pair_state(**SLIP, delta=1.0e-6)
     assert np.linalg.norm(_pair(0, 1, x, v, omega, radius, mass, H_PAIR)["f"]) > 0.0
+
+
+def _pair_variants(mu_roll, seed):
+    """particle_pair of a random slipping, spinning contact with the general body and with
+    the body compiled for the linear law without rolling resistance."""
+    rng = np.random.default_rng(seed)
+    st = _pair_state(rng.normal(0, 0.3, 3), rng.normal(0, 0.3, 3), rng.normal(0, 20, 3),
+                     rng.normal(0, 20, 3), delta=DELTA * rng.uniform(0.1, 2.0))
+    model, row, _ = _row(mu_roll=mu_roll)
+    x = st[0]
+    d = x[1] - x[0]
+    h = rng.normal(0, 3e-5, 3)
+    args = (0, 1, d[0], d[1], d[2], float(d @ d), *st, row, model, h[0], h[1], h[2], DT)
+    return particle_pair(*args, ANY_LAW), particle_pair(*args, LINEAR_SLIDING)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_linear_sliding_variant_is_the_general_body_bitwise(seed):
+    general, linear = _pair_variants(0.0, seed)
+    assert general == linear            # every value, bit for bit (the backend relies on it)
+
+
+def test_linear_sliding_variant_twin_drops_rolling_resistance():
+    # with mu_roll > 0 the variant would lose the rolling torque: the torques differ by far
+    # more than round-off, which is why the backend selects it only where every mu_roll = 0
+    general, linear = _pair_variants(0.1, 0)
+    ti_general, ti_linear = np.array(general[4:7]), np.array(linear[4:7])
+    assert np.linalg.norm(ti_general - ti_linear) > 1e-3 * np.linalg.norm(ti_general)
+    assert general[1:4] == linear[1:4]                   # the forces are the same
 
 
 # ---------------------------------------------------------------------------------------------

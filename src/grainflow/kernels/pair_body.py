@@ -17,6 +17,7 @@ from ..physics.pair_parameters import (
 from ..geometry.walls import (COL_DIRECTION, COL_KIND, COL_POINT, COL_R0, COL_RIM_FLAGS,
                               COL_T0, COL_T1, COL_R1, COL_VELOCITY, KIND_REVOLVED)
 from ..physics.rolling import rolling_torque
+from .records import ANY_LAW
 from ..physics.spring_dashpot import contact_force
 
 
@@ -54,11 +55,15 @@ def pair_separation(i, j, x, sx, sy, sz):
 
 @body
 def particle_pair(i, j, dx, dy, dz, dist2, x, v, omega, radius, mass, params, model,
-                  hx, hy, hz, dt):
+                  hx, hy, hz, dt, variant=ANY_LAW):
     """Contact of particles i and j (indices into the state arrays).
 
     ``params`` is the table row for (type_i, type_j); (dx, dy, dz) [m] is the separation from i
-    to j's image and dist2 its square (:func:`pair_separation`). Returns
+    to j's image and dist2 its square (:func:`pair_separation`). ``variant``
+    (:mod:`grainflow.kernels.records`): :data:`LINEAR_SLIDING` compiles the body for the
+    linear spring-dashpot without rolling resistance (``model`` and the row's mu_roll are then
+    not read: the caller guarantees MODEL_LSD and mu_roll = 0 in every row), :data:`ANY_LAW`
+    dispatches on ``model`` (the same arithmetic: bitwise the same results). Returns
     (delta, fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, hx', hy', hz', energy):
     force on i (j gets the opposite), torques on i and on j, the new tangential spring and the
     stored elastic energy. delta <= 0 means no contact: forces are 0 and the spring is reset.
@@ -85,7 +90,12 @@ def particle_pair(i, j, dx, dy, dz, dist2, x, v, omega, radius, mass, params, mo
     m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
     # R* = R_i R_j / (R_i + R_j) is written out where it is used (the Hertz branch, the
     # rolling limiter), so a linear law without rolling resistance divides by nothing else
-    k_n, eta_n, k_t, eta_t = law_coefficients(model, params, delta, ri * rj / reach, m_eff)
+    if variant.ndim == 1:                   # LINEAR_SLIDING, fixed at compile time
+        k_n, eta_n, k_t, eta_t = lsd_coefficients(m_eff, params[P_KN], params[P_DAMP],
+                                                  params[P_KT_RATIO], params[P_ETAT_RATIO])
+    else:
+        k_n, eta_n, k_t, eta_t = law_coefficients(model, params, delta, ri * rj / reach,
+                                                  m_eff)
     fx, fy, fz, fn_mag, hx, hy, hz = contact_force(delta, nx, ny, nz, vrx, vry, vrz,
                                                    hx, hy, hz, dt, k_n, eta_n, k_t, eta_t,
                                                    params[P_MU])
@@ -96,6 +106,13 @@ def particle_pair(i, j, dx, dy, dz, dist2, x, v, omega, radius, mass, params, mo
     cx = ny * ftz - nz * fty
     cy = nz * ftx - nx * ftz
     cz = nx * fty - ny * ftx
+    if variant.ndim == 1:
+        # no rolling torque: the sums below are those of rolling_torque's (0, 0, 0) (adding
+        # or subtracting +0.0 changes no value but the sign of a zero, which the load sums
+        # starting at +0.0 cannot see)
+        energy = 0.5 * k_n * delta * delta + 0.5 * k_t * (hx * hx + hy * hy + hz * hz)
+        return (delta, fx, fy, fz, ri * cx, ri * cy, ri * cz, rj * cx, rj * cy, rj * cz,
+                hx, hy, hz, energy)
     # rolling limiter inertia: solid spheres, I = (2/5) m R^2 (physics/rolling.py)
     ii = 0.4 * mass[i] * ri * ri
     ij = 0.4 * mass[j] * rj * rj

@@ -12,8 +12,9 @@ tests/unit/test_backend.py.)
 - kinematics (POS x [m], VEL v [m/s], SPIN omega [rad/s]): the state a force evaluation is
   done at (the committed state or an integrator's trial state);
 - properties (RADIUS [m], MASS [kg], INERTIA [kg m^2], TYPE): per-particle constants;
-- contact law (MODEL id, PP table, PW table): the pair parameter tables of
-  :mod:`grainflow.materials`;
+- contact law (MODEL id, PP table, PW table, VARIANT): the pair parameter tables of
+  :mod:`grainflow.materials`, and the compile-time variant of the pair body
+  (:data:`LINEAR_SLIDING` or :data:`ANY_LAW`);
 - pair list (CHUNKS bounds, PARTNERS, IMAGES, START, SHIFTS [m]): the half neighbour list of
   the CPU backend, packed by owner (owner i's pairs are the slots START[i] .. START[i+1]-1),
   cut into chunks balanced by pair count;
@@ -32,9 +33,20 @@ tests/unit/test_backend.py.)
 - the Heun corrector's reduced scan (C_*): what every backend's corrector returns.
 """
 
+import numpy as np
+
 POS, VEL, SPIN = 0, 1, 2
 RADIUS, MASS, INERTIA, TYPE = 0, 1, 2, 3
-MODEL, PP, PW = 0, 1, 2
+MODEL, PP, PW, VARIANT = 0, 1, 2, 3
+LINEAR_SLIDING = np.zeros(0)
+"""``law[VARIANT]`` when every pair row is the linear spring-dashpot without rolling resistance:
+the pair pass is compiled without the law dispatch and the rolling torque. The variant is an
+empty array whose number of dimensions (1 here, 2 for :data:`ANY_LAW`) names it: Numba
+compiles a launcher per argument type, knows ``ndim`` when it compiles, and folds the branch on
+it away (a tuple, whose length would do the same, cannot be passed into a parallel region).
+1.13x faster pair pass on the 1e4 bed (docs/benchmarks.md, "Eleventh session")."""
+ANY_LAW = np.zeros((0, 0))
+"""``law[VARIANT]`` otherwise: the law read from ``law[MODEL]``, rolling where mu_roll > 0."""
 CHUNKS, PARTNERS, IMAGES, START, SHIFTS = 0, 1, 2, 3, 4
 FORCE, TORQUE = 0, 1
 ACC_BUFFER, ACC_BLOCKS, ACC_SHIFT = 0, 1, 2

@@ -18,7 +18,8 @@ from ...forces.registry import particle_record
 from ...forces.walls import walls_within_reach
 from ...kernels.mesh_body import MESH_SLOTS
 from ...neighbors.verlet import NeighborList, balanced_bounds
-from ...kernels.records import POS, SPIN, VEL, block_shift
+from ...kernels.records import ANY_LAW, LINEAR_SLIDING, POS, SPIN, VEL, block_shift
+from ...physics.pair_parameters import MODEL_LSD, P_MU_ROLL
 from . import launchers as L
 from .workers import WorkerChooser
 from .mesh_launchers import (MESH_N_STATS, MESH_STAT_CONTACTS, MESH_STAT_ENERGY,
@@ -62,6 +63,8 @@ class CpuBackend:
         self.wall_history_next = np.zeros((0, 0, 3))
         self.mesh_history_next = np.zeros((0, 0, 4))
         self._terms_key = None
+        self._law_key = None
+        self._law = None
         self._terms_record = None
         self._reach_key = None
         self._mesh_stats = np.zeros((self.threads, MESH_N_STATS))
@@ -151,9 +154,20 @@ class CpuBackend:
         a = system.state.arrays
         return (a["radius"], a["mass"], a["inertia"], a["type"])
 
-    @staticmethod
-    def law(system) -> tuple:
-        return (system.contacts.model, system.pp_table, system.pw_table)
+    def law(self, system) -> tuple:
+        """(model, pp table, pw table, variant): the variant
+        (:data:`~grainflow.kernels.records.LINEAR_SLIDING` when every pp row is the linear
+        law without rolling resistance, else :data:`~grainflow.kernels.records.ANY_LAW`)
+        selects the pair body compiled for it. Cached on the tables' identity: the System
+        builds its tables once and replaces, never edits, them."""
+        key = (system.contacts.model, id(system.pp_table), id(system.pw_table))
+        if key != self._law_key:
+            linear = (system.contacts.model == MODEL_LSD
+                      and not np.any(system.pp_table[..., P_MU_ROLL] > 0.0))
+            self._law = (system.contacts.model, system.pp_table, system.pw_table,
+                         LINEAR_SLIDING if linear else ANY_LAW)
+            self._law_key = key
+        return self._law
 
     @staticmethod
     def pairs(system) -> tuple:

@@ -34,7 +34,7 @@ from ...kernels.pair_body import pair_separation, particle_pair
 from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, C_BAD, C_DISP2,
                                 C_ERR, C_OUT, C_OVERLAP, C_VMAX2, C_VSUM2, CHUNKS, FORCE, IMAGES,
                                 MASS, MODEL, PARTNERS, POS, PP, RADIUS, SHIFTS, SPIN, START,
-                                TORQUE, TYPE, VEL)
+                                TORQUE, TYPE, VARIANT, VEL)
 from ...kernels.update_body import (euler_update, heun_correct_particle,
                                     heun_predict_particle, scan_particle, scan_values,
                                     write_loads)
@@ -100,7 +100,8 @@ def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, acc, stats):
                 (delta, fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, hx, hy, hz,
                  e) = particle_pair(i, j, dx, dy, dz, dist2, x, kin[VEL], kin[SPIN], radius,
                                     props[MASS], table[ti, ptype[j]], law[MODEL],
-                                    hist_in[s, 0], hist_in[s, 1], hist_in[s, 2], dt)
+                                    hist_in[s, 0], hist_in[s, 1], hist_in[s, 2], dt,
+                                    law[VARIANT])
                 hist_out[s, 0] = hx
                 hist_out[s, 1] = hy
                 hist_out[s, 2] = hz
