@@ -484,8 +484,10 @@ def validate(
     out: Path = typer.Option(Path("grainflow-validation"), "--out", "-o",
                              help="Directory for validation.md, validation.json and the plots."),
     scheme: str = typer.Option("euler", "--scheme", help="Time-integration scheme: 'euler' "
-                               "(symplectic Euler, dt = t_c / 50) or 'adaptive' (embedded "
-                               "Euler/Heun at its default tolerance 1e-3)."),
+                               "(symplectic Euler, dt = t_c / 50), 'euler-free' (the same "
+                               "inside contacts, exact free flight between them) or "
+                               "'adaptive' (embedded Euler/Heun at its default tolerance "
+                               "3e-4)."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="List every metric, not only "
                                  "the failing ones."),
 ) -> None:

@@ -474,7 +474,18 @@ class Simulation:
                                  "time to derive dt from: add particles or give dt") from None
             self.system.t_collision = None
         self.system.dt_default = self.dt
+        self.system.step_horizon = self._step_horizon()
         self.ensure_neighbors(known_valid=self._list_still_valid)
+
+    def _step_horizon(self) -> float:
+        """How far [s] the coming step may end ahead of the current time before a hook must
+        act (``system.step_horizon``): 0 when a hook must see every step (no trigger known
+        in advance), else the time to the earliest hook due (inf if none)."""
+        for h in self.hooks:
+            if (h.every_steps is None and h.every_time is None and not h.only_at_rebuilds
+                    and h.watch_planes is None):
+                return 0.0
+        return max(self._hook_stop_time() - self.time, 0.0)
 
     def step(self, dt: float | None = None, dt_limit: float | None = None,
              land_on: float | None = None) -> float:
@@ -510,6 +521,8 @@ class Simulation:
         results of as many :meth:`step` calls, bitwise."""
         started = time.perf_counter()
         self._prepare_step()
+        # no step longer than the fixed one may pass the landing time
+        self.system.step_horizon = min(self.system.step_horizon, t_end - eps_end - self.time)
         t_stop = self._hook_stop_time()
         k_max = self._steps_in_one_call(max_steps, t_stop)
         if k_max <= 1:

@@ -25,8 +25,11 @@ class System:
     moving this step), ``walls_moving`` (any wall or mesh moving this step), ``state``,
     ``neighbors``, ``version``; ``watch_planes`` ((k, 7): the hooks' watch planes as the
     post-step scan reads them, :class:`~grainflow.simulation.Hook`); ``t_collision`` [s] (shortest
-    collision time of the pairs present) and ``dt_default`` [s] (the default fixed step), kept
-    current by the Simulation."""
+    collision time of the pairs present), ``dt_default`` [s] (the default fixed step) and
+    ``step_horizon`` [s] (how far ahead of the current time the coming step may end before a
+    hook must act: inf when no hook waits, 0 when a hook must see every step; steps longer
+    than the fixed step, :mod:`grainflow.integrators.free_flight`, respect it), kept current
+    by the Simulation."""
 
     def __init__(self, domain, materials, contacts, gravity, walls, meshes, wall_rows, state,
                  neighbors):
@@ -49,6 +52,7 @@ class System:
         self.version = 0
         self.t_collision: float | None = None
         self.dt_default: float | None = None
+        self.step_horizon: float = 0.0
 
     def touch(self) -> None:
         """Record that particle data changed (bumps :attr:`version`)."""

@@ -1,6 +1,8 @@
 """The time-integration schemes the validation cases can run with.
 
-``euler``: the MFiX symplectic Euler step at dt = t_c / tcoll_ratio. ``adaptive``: the embedded
+``euler``: the MFiX symplectic Euler step at dt = t_c / tcoll_ratio. ``euler-free``: the same
+step inside contacts and one exact free-flight step between them
+(:mod:`grainflow.integrators.free_flight`). ``adaptive``: the embedded
 Euler/Heun integrator (:mod:`grainflow.integrators.adaptive`) at its default tolerance, set as
 ``sim.integrator`` so that ``sim.step()`` / ``sim.run()`` take its steps.
 """
@@ -9,15 +11,20 @@ from __future__ import annotations
 
 from ..integrators.adaptive import DEFAULT_TOLERANCE
 
-SCHEMES = ("euler", "adaptive")
+SCHEMES = ("euler", "euler-free", "adaptive")
 
 
 def apply_scheme(sim, scheme: str, norm: str = "absolute"):
-    """Configure ``sim`` for ``scheme``; returns the adaptive integrator or None."""
+    """Configure ``sim`` for ``scheme``; returns the adaptive integrator or None (the fixed
+    step of the other schemes is the Simulation's dt)."""
     if scheme not in SCHEMES:
         raise ValueError(f"scheme: expected one of {', '.join(SCHEMES)}, got {scheme!r}")
     if scheme == "euler":
         sim.integrator = None
+        return None
+    if scheme == "euler-free":
+        from ..integrators.free_flight import EulerFreeIntegrator
+        sim.integrator = EulerFreeIntegrator()
         return None
     from ..integrators.adaptive import AdaptiveIntegrator
     sim.integrator = AdaptiveIntegrator(tol=DEFAULT_TOLERANCE, norm=norm)

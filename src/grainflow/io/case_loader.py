@@ -510,6 +510,13 @@ def build_simulation(case: Case, threads: int | None = None, particles: bool = T
         sim.integrator = AdaptiveIntegrator(tol=t.tolerance or DEFAULT_TOLERANCE,
                                         norm=t.norm or "absolute", dt_min=t.dt_min,
                                         dt_max=t.dt_max, reuse_force=case.fluid is None)
+    elif t.scheme == "euler-free":
+        if case.fluid is not None:
+            raise CaseError([f"{name}: [time] scheme: 'euler-free' does not take a [fluid] "
+                             f"yet (the gas's force on a free particle is not constant, so "
+                             f"its free flight is not exact); use 'euler' or 'adaptive'"])
+        from ..integrators.free_flight import EulerFreeIntegrator
+        sim.integrator = EulerFreeIntegrator()
     _inlets_and_outlets(sim, case)
     if not particles:
         return sim

@@ -540,11 +540,13 @@ class OutletSpec(_Model):
 class TimeSpec(_Model):
     """[time]: time integration."""
 
-    scheme: Literal["euler", "adaptive"] = Field(
+    scheme: Literal["euler", "euler-free", "adaptive"] = Field(
         default="euler", description="Time integrator: 'euler' (symplectic Euler, the MFiX "
-                                     "default) or 'adaptive' (embedded Euler/Heun with error "
-                                     "control, docs/adaptive.md; a restart continues it "
-                                     "bitwise, as the Euler scheme). Default: 'euler'.")
+                                     "default), 'euler-free' (symplectic Euler inside "
+                                     "contacts, one exact free-flight step between them, "
+                                     "docs/adaptive.md) or 'adaptive' (embedded Euler/Heun "
+                                     "with error control, docs/adaptive.md); a restart "
+                                     "continues each bitwise. Default: 'euler'.")
     tolerance: Positive | None = Field(default=None, description="Adaptive scheme: error "
                                        "tolerance on max |v_Heun - v_Euler| [m/s] (norm "
                                        "'absolute': scaled by the initial largest speed, so "

@@ -64,6 +64,37 @@ def euler_update(i, fx, fy, fz, tx, ty, tz, kin, props, dt, out):
 
 
 @body
+def ballistic_update(i, gx, gy, gz, kin, dt, out):
+    """The exact free flight of particle i over dt [s] under the constant acceleration
+    (gx, gy, gz) [m/s^2], into ``out``:
+
+        x' = x + v dt + g dt^2 / 2,   v' = v + g dt,   w' = w
+
+    (exact for a particle that touches nothing and feels gravity alone). Returns (x', v')
+    (six values) for :func:`scan_values`."""
+    x = kin[POS]
+    v = kin[VEL]
+    w = kin[SPIN]
+    h = 0.5 * dt * dt
+    px = x[i, 0] + v[i, 0] * dt + gx * h
+    py = x[i, 1] + v[i, 1] * dt + gy * h
+    pz = x[i, 2] + v[i, 2] * dt + gz * h
+    vx = v[i, 0] + gx * dt
+    vy = v[i, 1] + gy * dt
+    vz = v[i, 2] + gz * dt
+    out[POS][i, 0] = px
+    out[POS][i, 1] = py
+    out[POS][i, 2] = pz
+    out[VEL][i, 0] = vx
+    out[VEL][i, 1] = vy
+    out[VEL][i, 2] = vz
+    out[SPIN][i, 0] = w[i, 0]
+    out[SPIN][i, 1] = w[i, 1]
+    out[SPIN][i, 2] = w[i, 2]
+    return px, py, pz, vx, vy, vz
+
+
+@body
 def euler_particle(i, kin, loads, props, dt, out):
     """:func:`euler_update` of particle i with its loads read from ``loads``."""
     f = loads[FORCE]

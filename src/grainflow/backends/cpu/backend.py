@@ -65,6 +65,9 @@ class CpuBackend:
         self._terms_key = None
         self._law_key = None
         self._law = None
+        self._free_scan = np.zeros(4)
+        self._free_res = np.zeros((0, 4))
+        self._empty_stats = np.zeros((0, 0))
         self._terms_record = None
         self._reach_key = None
         self._mesh_stats = np.zeros((self.threads, MESH_N_STATS))
@@ -304,11 +307,12 @@ class CpuBackend:
         return stats, scan
 
     def euler_steps(self, system, terms, dt, k_max, t, t_stop, t_end, eps_end, disp2_limit,
-                    overlap_limit):
+                    overlap_limit, stop_when_free=False):
         """Up to ``k_max`` :meth:`euler_step` s and commits in one call
         (:func:`~grainflow.backends.cpu.launchers.euler_steps`: it stops where the caller must
-        act). Not for systems with meshes (their pass runs from Python). Returns (steps, new
-        time [s], last step's stats, last step's scan).
+        act; with ``stop_when_free`` also after a step whose force evaluation found no
+        contact). Not for systems with meshes (their pass runs from Python). Returns (steps,
+        new time [s], last step's stats, last step's scan).
 
         In place: the new state, loads and springs are written over the committed ones (the
         compiled loop takes one array set), which is exact because a particle's update reads
@@ -328,8 +332,51 @@ class CpuBackend:
             k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, st.n,
             self.threads, self.pairs(system), kin, self.properties(system), self.law(system),
             self.terms_record(system, terms), nl.history, st.arrays["wall_history"],
-            self.accumulator, loads, self.stats, self.bounds(system), self._chunk_scan, scan)
+            self.accumulator, loads, self.stats, self.bounds(system), self._chunk_scan, scan,
+            bool(stop_when_free))
         return int(k), float(t_new), self.stats, scan
+
+    def free_flight_scan(self, system, terms, kin=None) -> tuple[int, float, float, float]:
+        """At ``kin`` (default the committed state), with the neighbour list valid there:
+        (pairs and walls touching, earliest predicted contact onset in free flight [s] (0 if
+        something touches, inf if nothing can; listed pairs and the analytic walls within
+        reach, :func:`~grainflow.backends.cpu.launchers.free_flight_scan`), largest speed
+        [m/s], largest displacement from the list's reference positions [m])."""
+        kin = self.kinematics(system) if kin is None else kin
+        red = self._free_scan
+        L.free_flight_scan(self.pairs(system), kin, self.properties(system),
+                           self.terms_record(system, terms), system.neighbors.x_ref,
+                           self._free_chunks(system), red)
+        return int(red[0]), float(red[1]), float(np.sqrt(red[2])), float(np.sqrt(red[3]))
+
+    def _free_chunks(self, system) -> np.ndarray:
+        rows = system.neighbors.chunk_bounds.shape[0] - 1
+        if self._free_res.shape[0] != rows:
+            self._free_res = np.zeros((rows, 4))
+        return self._free_res
+
+    def empty_stats(self) -> np.ndarray:
+        """Statistics of a step without any contact (a free-flight step): zeros."""
+        if self._empty_stats.shape != self.stats.shape:
+            self._empty_stats = np.zeros_like(self.stats)
+        return self._empty_stats
+
+    @staticmethod
+    def contact_count(stats: np.ndarray) -> int:
+        """Pair and wall contacts of a statistics array (mesh contacts included, merged)."""
+        return int(stats[:, L.STAT_CONTACTS].sum() + stats[:, L.STAT_WALL_CONTACTS].sum())
+
+    def ballistic_step(self, system, terms, dt, out: tuple, loads: tuple) -> np.ndarray:
+        """The exact free flight of every particle over dt [s] under gravity from the
+        committed state into ``out`` (loads m g into ``loads``); the caller has established
+        that nothing touches within dt (:meth:`free_flight_scan`). Returns the scan (as
+        :meth:`euler_step`'s)."""
+        st = system.state
+        scan = self._euler_scan
+        L.ballistic_pass(st.n, self.threads, self.kinematics(system), self.properties(system),
+                         self.terms_record(system, terms), dt, loads, self.bounds(system), out,
+                         self._chunk_scan, scan)
+        return scan
 
     def heun_predict(self, system, dt, out, pair_prev, pair_out, wall_prev, wall_out, c):
         """Euler predictor from the committed state and loads into ``out``, and the

@@ -28,14 +28,17 @@ Statistics layout, per chunk (``stats[c]``): :data:`STAT_CONTACTS`, :data:`STAT_
 import numpy as np
 from numba import prange
 
-from ...forces.registry import add_particle_terms, particle_term_stage
+from ...forces.registry import (GRAVITY, WALL_REACH, WALL_ROWS, add_particle_terms,
+                                particle_term_stage)
+from ...forces.walls import MASKED_WALLS
+from ...kernels.onset_body import pair_onset, wall_onset
 from ...jit import body, cpu_step_launcher, cpu_step_sequence
 from ...kernels.pair_body import pair_separation, particle_pair
 from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, C_BAD, C_DISP2,
                                 C_ERR, C_OUT, C_OVERLAP, C_VMAX2, C_VSUM2, CHUNKS, FORCE, IMAGES,
                                 MASS, MODEL, PARTNERS, POS, PP, RADIUS, SHIFTS, SPIN, START,
                                 TORQUE, TYPE, VARIANT, VEL)
-from ...kernels.update_body import (euler_update, heun_correct_particle,
+from ...kernels.update_body import (ballistic_update, euler_update, heun_correct_particle,
                                     heun_predict_particle, scan_particle, scan_values,
                                     write_loads)
 
@@ -260,7 +263,7 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc, l
 @cpu_step_sequence
 def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, n, nchunks,
                 pairs, kin, props, law, terms, hist, wall_hist, acc, loads, stats, bounds, res,
-                red):
+                red, stop_when_free):
     """Up to ``k_max`` symplectic Euler steps of dt [s] from time ``t`` [s] in one call, in
     place: each step is :func:`pair_forces` then :func:`euler_pass`, exactly as one step from
     Python, with the new state, loads and springs written over the current ones (``kin``,
@@ -274,7 +277,9 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
     ``bounds`` (a hook acts there) and no overlap / diameter above ``overlap_limit``; the
     time is below ``t_stop`` [s] (the earliest hook due) and a full step still fits before
     ``t_end`` [s] (the landing rule of ``Simulation.advance_to``: ``t < t_end - eps_end`` and
-    ``t_end - t > dt (1 + 1e-9)``). The caller has checked the first step. Returns (steps
+    ``t_end - t > dt (1 + 1e-9)``); with ``stop_when_free``, the previous step's force
+    evaluation found some contact (pair or wall; the contact-aware scheme looks for free
+    flight after a step without any). The caller has checked the first step. Returns (steps
     taken, new time [s]); ``stats`` and ``red`` hold the last step's statistics and scan."""
     k = 0
     full = dt * (1.0 + 1e-9)
@@ -287,6 +292,12 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
                 worst = max(worst, stats[c, STAT_MAX_OVERLAP])
             if worst > overlap_limit:
                 break
+            if stop_when_free:
+                contacts = 0.0
+                for c in range(nchunks):
+                    contacts += stats[c, STAT_CONTACTS] + stats[c, STAT_WALL_CONTACTS]
+                if contacts == 0.0:
+                    break
             if t >= t_stop or not (t < t_end - eps_end and t_end - t > full):
                 break
         pair_forces(pairs, kin, props, law, hist, hist, dt, acc, stats)
@@ -295,6 +306,126 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
         t = t + dt
         k += 1
     return k, t
+
+
+@cpu_step_launcher
+def free_flight_scan(pairs, kin, props, terms, x_ref, res, red):
+    """What a free-flight step needs to know about the state ``kin``, in one pass over the
+    listed pairs and the particles: pairs and walls touching now, the earliest predicted
+    contact onset in free flight (:mod:`grainflow.kernels.onset_body`: listed pairs, and the
+    analytic walls in each particle's reach mask), the largest speed and the largest
+    displacement from the list's reference positions ``x_ref``.
+
+    Writes into ``red`` (length 4), reduced over the chunks of the pair list (per-chunk
+    scratch ``res``, (nchunks, 4)): the number of touching pairs and walls, the earliest
+    onset [s] (0 if something touches, inf if nothing can), the largest |v|^2 [m^2/s^2], the
+    largest squared displacement [m^2]."""
+    chunk_bounds = pairs[CHUNKS]
+    partners = pairs[PARTNERS]
+    images = pairs[IMAGES]
+    start = pairs[START]
+    shifts = pairs[SHIFTS]
+    x = kin[POS]
+    v = kin[VEL]
+    radius = props[RADIUS]
+    rows = terms[WALL_ROWS]
+    reach_mask = terms[WALL_REACH]
+    g = terms[GRAVITY]
+    nw = rows.shape[0]
+    nchunks = chunk_bounds.shape[0] - 1
+    for c in prange(nchunks):
+        touching = 0
+        earliest = np.inf
+        vmax2 = 0.0
+        dmax2 = 0.0
+        for i in range(np.uint64(chunk_bounds[c]), np.uint64(chunk_bounds[c + 1])):
+            for s in range(np.uint64(start[i]), np.uint64(start[i + 1])):
+                j = np.uint64(partners[s])
+                code = np.uint64(images[s])
+                dx, dy, dz, dist2 = pair_separation(i, j, x, shifts[code, 0], shifts[code, 1],
+                                                    shifts[code, 2])
+                t = pair_onset(dx, dy, dz, dist2, radius[i] + radius[j], v[j, 0] - v[i, 0],
+                               v[j, 1] - v[i, 1], v[j, 2] - v[i, 2])
+                if t == 0.0:
+                    touching += 1
+                earliest = min(earliest, t)
+            v2 = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
+            vmax2 = max(vmax2, v2)
+            d2 = 0.0
+            for a in range(3):
+                d = x[i, a] - x_ref[i, a]
+                d2 += d * d
+            dmax2 = max(dmax2, d2)
+            if nw != 0 and reach_mask[i] != 0:
+                for w in range(nw):
+                    if w < MASKED_WALLS and (reach_mask[i] >> w) & 1 == 0:
+                        continue
+                    t = wall_onset(x[i, 0], x[i, 1], x[i, 2], v[i, 0], v[i, 1], v[i, 2],
+                                   radius[i], g[0], g[1], g[2], rows[w])
+                    if t == 0.0:
+                        touching += 1
+                    earliest = min(earliest, t)
+        res[c, 0] = touching
+        res[c, 1] = earliest
+        res[c, 2] = vmax2
+        res[c, 3] = dmax2
+    red[0] = 0.0
+    red[1] = np.inf
+    red[2] = 0.0
+    red[3] = 0.0
+    for c in range(nchunks):
+        red[0] += res[c, 0]
+        red[1] = min(red[1], res[c, 1])
+        red[2] = max(red[2], res[c, 2])
+        red[3] = max(red[3], res[c, 3])
+
+
+@cpu_step_launcher
+def ballistic_pass(n, nchunks, kin, props, terms, dt, loads, bounds, out, res, red):
+    """The exact free flight of every particle over dt [s] under gravity alone
+    (:func:`~grainflow.kernels.update_body.ballistic_update`, ``kin`` -> ``out``; loads m g and
+    no torque into ``loads``) fused with the post-step scan: ``red`` (length 4) as in
+    :func:`euler_pass`. The caller has established that nothing touches within dt
+    (:func:`free_flight_scan`)."""
+    g = terms[GRAVITY]
+    mass = props[MASS]
+    step = (n + nchunks - 1) // nchunks
+    for c in prange(nchunks):
+        lo = np.uint64(c * step)
+        hi = np.uint64(min(n, (c + 1) * step))
+        worst = 0.0
+        first_bad = -1
+        first_out = -1
+        crossings = 0
+        for i in range(lo, hi):
+            write_loads(i, loads, mass[i] * g[0], mass[i] * g[1], mass[i] * g[2], 0.0, 0.0,
+                        0.0)
+            px, py, pz, vx, vy, vz = ballistic_update(i, g[0], g[1], g[2], kin, dt, out)
+            d2, bad, outside, crossed = scan_values(i, px, py, pz, vx, vy, vz, bounds)
+            if bad and first_bad < 0:
+                first_bad = i
+            if outside and first_out < 0:
+                first_out = i
+            if crossed:
+                crossings += 1
+            if d2 > worst:
+                worst = d2
+        res[c, 0] = worst
+        res[c, 1] = first_bad
+        res[c, 2] = first_out
+        res[c, 3] = crossings
+    red[0] = 0.0
+    red[1] = 0.0
+    red[2] = 0.0
+    red[3] = 0.0
+    for c in range(nchunks):
+        red[0] = max(red[0], res[c, 0])
+        if res[c, 1] >= 0:
+            red[1] = 1.0
+        if res[c, 2] >= 0:
+            red[2] = 1.0
+        if res[c, 3] > 0:
+            red[3] = 1.0
 
 
 @cpu_step_launcher

@@ -1,0 +1,214 @@
+"""Contact-aware fixed stepping (``scheme = "euler-free"``, issue 14): MFiX's symplectic Euler
+at the fixed step dt (t_c / tcoll_ratio) while any contact is active or can start within the
+next two steps, and one exact free-flight step otherwise.
+
+While nothing touches, every particle feels gravity alone, so its motion is known in closed form,
+x(t) = x + v t + g t^2 / 2 (:func:`~grainflow.kernels.update_body.ballistic_update`), and the
+earliest moment any listed pair or plane wall can start to touch is a root of a quadratic
+(:mod:`grainflow.kernels.onset_body`). The scheme then replaces the k Euler steps that would
+carry the system up to that moment by one exact step of k dt, with
+
+    k = floor(min(t_onset, t_skin, t_hook) / dt),   taken when k >= 2,
+
+t_onset the earliest predicted onset (listed pairs and analytic plane walls within reach),
+t_skin the time in which the fastest particle could leave the neighbour list's skin (so the
+list stays valid: |x - x_ref| <= skin / 2), and t_hook the time until a hook must act or
+the run lands (``system.step_horizon``; the fixed step that follows then ends where a
+fixed-step run would call the hook: output and checkpoints see the same times). The step
+stays on the fixed-step grid t_0 + m dt, so a contact starts at the same phase within a step
+as with fixed Euler, and inside contacts the solution is MFiX's own.
+
+When a free-flight step is possible: the last force evaluation found no contact at all (pair
+or wall: then every tangential spring is zero, so nothing needs to be committed for them), no
+fluid force acts (its force depends on v and is not constant), no mesh wall is present (its
+onsets are not predicted), no wall moves, and every hook has a trigger known in advance (a
+hook that must see every step, such as a particle source, rules free-flight steps out). A
+free-flight step counts as one step of ``step_count`` and as no force evaluation.
+
+When the skin alone stops a free-flight step, the scheme rebuilds the neighbour list at the
+present positions (no particle data changes) and predicts again, so free flight is not broken
+into short pieces by fixed steps.
+
+The counters (``fine_steps``, ``free_steps``, ``free_steps_skipped``: the fixed steps the
+free-flight steps replaced, ``scans``, ``rebuilds``: those of the scheme) are in :meth:`diagnostics` and the checkpoint, with the
+flag that says whether the last evaluation was contact-free, so a restart continues bitwise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .base import StepResult
+from .euler import EulerIntegrator
+
+SKIN_MARGIN = 0.999
+"""Fraction of the skin budget (skin / 2 minus the displacement since the build) that a
+free-flight step may use: round-off in the bound must not let a particle leave the skin."""
+ONSET_MARGIN = 1.0 - 1e-9
+"""Factor on the predicted onset time: a free-flight step ends before the contact starts even
+with the rounding of the root."""
+MIN_FREE_STEPS = 2
+"""Fewest fixed steps a free-flight step must replace (one would cost as much as the step)."""
+
+
+def skin_time(budget: float, vmax: float, gmag: float) -> float:
+    """Longest time [s] in which a particle at speed <= vmax [m/s] accelerated by |g| = gmag
+    [m/s^2] moves less than ``budget`` [m]: the positive root of
+    budget - vmax t - gmag t^2 / 2 = 0 (0 if budget <= 0; inf if nothing moves)."""
+    if budget <= 0.0:
+        return 0.0
+    if gmag == 0.0:
+        return budget / vmax if vmax > 0.0 else math.inf
+    # t = 2 budget / (vmax + sqrt(vmax^2 + 2 gmag budget)), the cancellation-free root
+    return 2.0 * budget / (vmax + math.sqrt(vmax * vmax + 2.0 * gmag * budget))
+
+
+class EulerFreeIntegrator(EulerIntegrator):
+    """Symplectic Euler at a fixed dt inside contacts, exact free flight between them (module
+    docstring). ``dt`` [s]: the fixed step (default the system's, t_c / tcoll_ratio)."""
+
+    name = "euler-free"
+
+    def __init__(self, dt: float | None = None):
+        super().__init__(dt)
+        self.fine_steps = 0
+        self.free_steps = 0
+        self.free_steps_skipped = 0
+        self.scans = 0
+        self.rebuilds = 0
+        self._contact_free = False
+        """Whether the last force evaluation found no contact (every spring is then zero)."""
+
+    # -- when a free-flight step may be taken ----------------------------------------------------
+    @staticmethod
+    def _allows_free_flight(system, terms) -> bool:
+        """No mesh, no moving or movable wall, no fluid force (module docstring)."""
+        if system.meshes or system.walls_moving:
+            return False
+        if any(getattr(t, "name", "") == "fluid" for t in terms):
+            return False
+        return not any(any(getattr(w, "velocity", (0.0,))) for w in system.walls)
+
+    def free_steps_possible(self, system, backend, terms, step: float,
+                            remaining: float = math.inf) -> int:
+        """How many fixed steps of ``step`` [s] one free-flight step may replace now (0:
+        take a fixed step), ending before ``system.step_horizon`` and a landing time
+        ``remaining`` [s] ahead."""
+        if not self._contact_free or not self._allows_free_flight(system, terms):
+            return 0
+        horizon = system.step_horizon
+        if not horizon > step:
+            return 0
+        nl = system.neighbors
+        if system.state.n == 0 or not (nl.valid and nl.x_ref.shape[0] == system.state.n):
+            return 0
+        gmag = float(np.linalg.norm(system.gravity))
+        full = step * (1.0 + 1e-9)
+        for attempt in range(2):
+            touching, onset, vmax, disp = backend.free_flight_scan(system, terms)
+            self.scans += 1
+            if touching or not onset > MIN_FREE_STEPS * step:
+                return 0
+            # the hook or landing time is not passed (the fixed step after the free-flight
+            # step ends where a fixed-step run would call the hook, or lands)
+            other = min(onset * ONSET_MARGIN, horizon, remaining)
+            if not other > MIN_FREE_STEPS * full:
+                return 0
+            limit = min(other, skin_time(SKIN_MARGIN * (0.5 * nl.skin - disp), vmax, gmag))
+            k = int(limit / full) if math.isfinite(limit) else 1 << 40
+            if k >= MIN_FREE_STEPS:
+                return k
+            if attempt == 0:
+                # the skin is used up, nothing else stops the flight: rebuild the list at
+                # the present positions (no particle data changes) and predict again
+                backend.rebuild(system)
+                self.rebuilds += 1
+        return 0
+
+    def _free_step(self, system, backend, terms, step: float, k: int) -> StepResult:
+        """One exact free-flight step of k fixed steps, written in place (the springs are all
+        zero and stay so)."""
+        kin = backend.kinematics(system)
+        loads = backend.loads(system)
+        scan = backend.ballistic_step(system, terms, k * step, kin, loads)
+        self.free_steps += 1
+        self.free_steps_skipped += k
+        self._contact_free = True
+        return StepResult(k * step, kin, loads, backend.empty_stats(), float(scan[0]),
+                          bool(scan[1] > 0), bool(scan[2] > 0), force_evaluations=0,
+                          extra={"free_steps": k}, in_place=True)
+
+    def _note_contacts(self, backend, stats) -> None:
+        self._contact_free = backend.contact_count(stats) == 0
+
+    # -- protocol --------------------------------------------------------------------------------
+    def advance(self, system, backend, terms, dt_limit: float | None = None,
+                dt: float | None = None) -> StepResult:
+        step = float(dt) if dt is not None else self.next_dt(system)
+        if dt_limit is None and dt is None:
+            k = self.free_steps_possible(system, backend, terms, step)
+            if k:
+                return self._free_step(system, backend, terms, step, k)
+        result = super().advance(system, backend, terms, dt_limit=dt_limit, dt=dt)
+        self.fine_steps += 1
+        self._note_contacts(backend, result.stats)
+        return result
+
+    def advance_steps(self, system, backend, terms, k_max: int, t: float, t_stop: float,
+                      t_end: float, eps_end: float, disp2_limit: float, overlap_limit: float,
+                      dt: float | None = None) -> StepResult:
+        """A free-flight step if one is possible, else up to ``k_max`` fixed steps in one
+        backend call that stops after the first step without a contact."""
+        step = float(dt) if dt is not None else self.next_dt(system)
+        if dt is None:
+            k = self.free_steps_possible(system, backend, terms, step,
+                                         t_end - t - eps_end)
+            if k:
+                return self._free_step(system, backend, terms, step, k)
+        k, t_new, stats, scan = backend.euler_steps(
+            system, terms, step, k_max, t, t_stop, t_end, eps_end, disp2_limit,
+            overlap_limit, stop_when_free=True)
+        self.fine_steps += k
+        self._note_contacts(backend, stats)
+        return StepResult(step, backend.kinematics(system), backend.loads(system), stats,
+                          float(scan[0]), bool(scan[1] > 0), bool(scan[2] > 0),
+                          force_evaluations=k, steps=k, end_time=t_new, in_place=True)
+
+    def invalidate(self) -> None:
+        """After an edit of the state: take a fixed step before the next free-flight step
+        (its force evaluation tells whether anything touches)."""
+        self._contact_free = False
+
+    def reset(self) -> None:
+        self.invalidate()
+
+    def state_dict(self, system=None) -> dict:
+        return {"scheme": self.name, "fine_steps": self.fine_steps,
+                "free_steps": self.free_steps, "free_steps_skipped": self.free_steps_skipped,
+                "scans": self.scans, "rebuilds": self.rebuilds,
+                "contact_free": self._contact_free}
+
+    def check_state_dict(self, d: dict, system) -> str | None:
+        if d.get("scheme") != self.name:
+            return f"integrator state of scheme {d.get('scheme')!r}, expected {self.name!r}"
+        missing = [k for k in ("fine_steps", "free_steps", "free_steps_skipped", "scans",
+                               "rebuilds", "contact_free") if k not in d]
+        return f"integrator values {missing} missing" if missing else None
+
+    def load_state_dict(self, d: dict, system, backend=None) -> None:
+        why = self.check_state_dict(d, system)
+        if why is not None:
+            raise ValueError(why)
+        for k in ("fine_steps", "free_steps", "free_steps_skipped", "scans", "rebuilds"):
+            setattr(self, k, int(d[k]))
+        self._contact_free = bool(d["contact_free"])
+
+    def diagnostics(self) -> dict:
+        """Monitor columns: fixed steps, free-flight steps, the fixed steps they replaced, and
+        the fraction of simulated fixed steps that were free flight."""
+        total = self.fine_steps + self.free_steps_skipped
+        return {"fine_steps": self.fine_steps, "free_steps": self.free_steps,
+                "free_steps_skipped": self.free_steps_skipped,
+                "free_fraction": self.free_steps_skipped / total if total else 0.0}
