@@ -1,20 +1,22 @@
-"""Time-to-solution of the adaptive Euler/Heun integrator against fixed-step symplectic Euler.
+"""Work-precision of the time-stepping schemes against fixed-step symplectic Euler.
 
     python benchmarks/adaptive.py --case binary|hcs|bed [--quick] [--json] [--plots DIR]
 
-For each case the fixed scheme is swept over tcoll_ratio 10..400 and the adaptive scheme over
-several tolerances; every run is compared with a reference, and cost is counted as force
-evaluations and wall seconds of the time loop (set-up excluded, JIT warmed up first).
-Prints one JSON object (``--json``) with speedup_at_equal_error (wall time of the fixed scheme
-at tcoll_ratio 50 over the adaptive wall time interpolated, log-log, at the same error),
-force_evaluation_ratio (same, in force evaluations), error_fixed, error_adaptive and the sweeps;
-writes PNG plots (error vs force evaluations, error vs wall time, fixed error vs tcoll_ratio).
+binary follows issue 14's protocol (benchmarks/work_precision.py): every scheme over its
+parameter (fixed Euler and euler-free over tcoll_ratio 10 .. 400, the adaptive scheme with and
+without its free-flight limit over tolerances 1e-2 .. 1e-5), pp LSD e = 0.5 and 0.9, gaps 0,
+0.1 d and 1 d between the surfaces at t = 0, 16 onset phases (8 with --quick); error the mean
+|e' - e| over the phases against the exact restitution; cost the force evaluations and the
+wall seconds of the time loops (best of 5, 1 with --quick; set-up excluded, JIT warmed);
+epsilon* = the fixed t_c / 50 error of the same (e, gap), fixed before the other runs; cost at
+epsilon* from a monotone (isotonic, log-log) fit, not extrapolated. The gap-0 rows are the
+control (the collision starts in contact: no free flight, no gain expected). Prints one JSON
+object (``--json``) with scheme (the best at the 1 d gap, worst e), speedup_wall_at_eps,
+speedup_evals_at_eps, epsilon_star, noise_floor (0: exact reference), resolved,
+discriminating, control_gap0_speedup_wall and every row's sweeps.
 
-Cases:
-- binary: head-on pp LSD e = 0.9 (cases/binary.py set-up): error |e' - e| against the exact
-  restitution; plus "oblique": MFiX DEM05 sphere on a wall at 15 deg (e = 1, mu = 0.092,
-  cases/oblique.py), error max(|vt' - vt_ref| / v0, |w' - w_ref| R / v0) against Heun at a
-  fixed t_c / 20000.
+hcs and bed still follow the earlier protocol (fixed t_c / 50 against the adaptive scheme;
+docs/adaptive.md):
 - hcs: frictionless e = 0.8, phi = 0.1 (cases/hcs.py build); the gas is equilibrated
   elastically once, then every run cools from the same state; error max_t |T/T_ref - 1| over
   the samples against Heun at a fixed t_c / 400 (the flow is chaotic: see ``noise_floor``,
@@ -34,35 +36,147 @@ import time
 
 import numpy as np
 
-import grainflow as gf
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import grainflow as gf  # noqa: E402
 from grainflow.geometry.fill import random_fill
 from grainflow.integrators.adaptive import AdaptiveIntegrator
 
 FIXED_RATIOS = (10, 14, 20, 28, 40, 50, 70, 100, 140, 200, 280, 400)
+PROTOCOL_RATIOS = (10, 14, 20, 28, 40, 50, 70, 100, 140, 200, 400)
+"""The fixed steps t_c / ratio of issue 14's work-precision curves."""
 
 
-# -- binary ---------------------------------------------------------------------------------------
-def binary_pp(scheme, param, restitution=0.9):
+# -- binary (issue 14's protocol) -------------------------------------------------------------------
+BINARY_RADIUS, BINARY_K, BINARY_SPEED, BINARY_DENSITY = 0.5e-3, 1.0e4, 1.0, 2500.0
+BINARY_GAPS = (0.0, 0.1, 1.0)           # [diameters] between the surfaces at t = 0
+BINARY_RESTITUTIONS = (0.5, 0.9)
+TOLERANCES = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5)
+
+
+def _binary_sim(restitution, gap_m, ratio, integrator):
+    r = BINARY_RADIUS
+    p = gf.LinearSpringDashpot(k_n=BINARY_K, restitution=restitution)
+    sim = gf.Simulation(gf.Domain((-0.02,) * 3, (0.02,) * 3), [gf.Material("g", BINARY_DENSITY)],
+                        gf.ContactModel(p, p), tcoll_ratio=ratio, threads=1, ordering=None,
+                        integrator=integrator)
+    half = r + 0.5 * gap_m
+    sim.add_particles([[-half, 0, 0], [half, 0, 0]], r,
+                      velocities=[[0.5 * BINARY_SPEED, 0, 0], [-0.5 * BINARY_SPEED, 0, 0]])
+    return sim
+
+
+def _binary_integrator(scheme, param):
+    from grainflow.integrators.free_flight import EulerFreeIntegrator
+    if scheme == "fixed":
+        return None, float(param)
+    if scheme == "euler-free":
+        return EulerFreeIntegrator(), float(param)
+    if scheme == "adaptive":
+        return AdaptiveIntegrator(tol=param), 50.0
+    if scheme == "adaptive-capped":           # the t_c / 5 cap always (before issue 14)
+        return AdaptiveIntegrator(tol=param, free_flight=False), 50.0
+    raise ValueError(scheme)
+
+
+def binary_phases(scheme, param, restitution, gap, phases):
+    """One (scheme, parameter) point of the binary case: ``phases`` head-on collisions whose
+    initial gap is ``gap`` diameters plus (k + 1/2) / phases of the distance covered in
+    t_c / 10 (so the onset falls at every phase of the fixed step, for every tcoll_ratio
+    >= 10); gap 0 starts touching (the control: no free flight). Error: mean and max over
+    the phases of |e' - e| (e' from the separation velocity, e the exact LSD restitution);
+    cost: force evaluations and wall seconds of the time loops (set-up excluded)."""
     from grainflow.cases import analytic
-    r, k, speed = 0.5e-3, 1.0e4, 1.0
-    p = gf.LinearSpringDashpot(k_n=k, restitution=restitution)
-    ratio = param if scheme == "fixed" else 50.0
-    sim = gf.Simulation(gf.Domain((-0.01,) * 3, (0.01,) * 3), [gf.Material("g", 2500.0)],
-                        gf.ContactModel(p, p), tcoll_ratio=ratio, threads=1)
-    sim.add_particles([[-r, 0, 0], [r, 0, 0]], r, velocities=[[0.5, 0, 0], [-0.5, 0, 0]])
-    m_eff = 0.5 * sim.state.mass[0]
-    e_exact = float(analytic.lsd_restitution(k, m_eff, analytic.lsd_damping_from_restitution(
-        k, m_eff, restitution)))
-    integ = install(sim, AdaptiveIntegrator(tol=param)) if scheme == "adaptive" else None
-    step = sim.step
-    n0 = sim.force_evaluations
-    t0 = time.perf_counter()
-    while 2 * r - (sim.state.x[1, 0] - sim.state.x[0, 0]) >= 0.0:
-        step()
-    wall = time.perf_counter() - t0
-    e = abs(sim.state.v[0, 0] - sim.state.v[1, 0]) / speed
-    return {"error": abs(e - e_exact), "evals": sim.force_evaluations - n0, "wall": wall,
-            "steps": sim.step_count, "rejected": integ.rejected if integ else 0}
+    m = BINARY_DENSITY * 4.0 / 3.0 * math.pi * BINARY_RADIUS ** 3
+    m_eff = 0.5 * m
+    eta = analytic.lsd_damping_from_restitution(BINARY_K, m_eff, restitution)
+    e_exact = float(analytic.lsd_restitution(BINARY_K, m_eff, eta))
+    t_c = float(analytic.lsd_collision_time(BINARY_K, m_eff, eta))
+    d = 2.0 * BINARY_RADIUS
+    errors, evals, wall, steps = [], 0, 0.0, 0
+    shifts = [0.0] if gap == 0.0 else [(k + 0.5) / phases * BINARY_SPEED * t_c / 10.0
+                                        for k in range(phases)]
+    for shift in shifts:
+        gap_m = gap * d + shift
+        integ, ratio = _binary_integrator(scheme, param)
+        sim = _binary_sim(restitution, gap_m, ratio, integ)
+        t_end = gap_m / BINARY_SPEED + 2.0 * t_c
+        n0 = sim.force_evaluations
+        t0 = time.perf_counter()
+        sim.run(time=t_end)
+        wall += time.perf_counter() - t0
+        evals += sim.force_evaluations - n0
+        steps += sim.step_count
+        separation = sim.state.x[1, 0] - sim.state.x[0, 0]
+        if not separation > d:
+            raise RuntimeError(f"binary {scheme} {param}: still in contact at t_end")
+        e = abs(sim.state.v[1, 0] - sim.state.v[0, 0]) / BINARY_SPEED
+        errors.append(abs(e - e_exact))
+    return {"param": param, "error": float(np.mean(errors)), "error_max": float(np.max(errors)),
+            "evals": evals, "wall": wall, "steps": steps}
+
+
+def _best_of(repeats, fn, *args):
+    runs = [fn(*args) for _ in range(repeats)]
+    out = runs[0]
+    out["wall"] = min(r["wall"] for r in runs)
+    out["wall_all"] = [r["wall"] for r in runs]
+    return out
+
+
+def case_binary(quick):
+    """Work-precision of every scheme on the binary collision, per restitution and gap; the
+    equal-error target epsilon* is the fixed t_c / 50 mean error of the same (e, gap),
+    fixed before the other runs."""
+    from work_precision import compare
+    ratios = (10, 20, 50, 100, 200) if quick else PROTOCOL_RATIOS
+    tols = (1e-2, 1e-3, 1e-4) if quick else TOLERANCES
+    phases = 8 if quick else 16
+    repeats = 1 if quick else 5
+    for scheme, param in (("fixed", 50), ("euler-free", 50), ("adaptive", 1e-3),
+                          ("adaptive-capped", 1e-3)):
+        binary_phases(scheme, param, 0.9, 1.0, 2)                 # JIT warm-up
+    rows = {}
+    for e in BINARY_RESTITUTIONS:
+        for gap in BINARY_GAPS:
+            fixed50 = _best_of(repeats, binary_phases, "fixed", 50, e, gap, phases)
+            eps = fixed50["error"]
+            sweeps = {"fixed": [fixed50 if q == 50 else
+                                _best_of(repeats, binary_phases, "fixed", q, e, gap, phases)
+                                for q in ratios]}
+            sweeps["euler-free"] = [_best_of(repeats, binary_phases, "euler-free", q, e, gap,
+                                             phases) for q in ratios]
+            for scheme in ("adaptive", "adaptive-capped"):
+                sweeps[scheme] = [_best_of(repeats, binary_phases, scheme, t, e, gap, phases)
+                                  for t in tols]
+            cmp = compare(sweeps["fixed"], {k: v for k, v in sweeps.items() if k != "fixed"},
+                          eps)
+            fixed_errors = [p["error"] for p in sweeps["fixed"]]
+            rows[f"e={e} gap={gap}"] = {
+                "restitution": e, "gap_d": gap, "epsilon_star": eps, "noise_floor": 0.0,
+                "discriminating": bool(min(fixed_errors) < eps < max(fixed_errors)),
+                "schemes": cmp, "sweeps": sweeps}
+    # headline: the 1 d gap, the worse restitution, the best scheme there
+    head = {}
+    for name in ("euler-free", "adaptive", "adaptive-capped"):
+        vals = [rows[f"e={e} gap=1.0"]["schemes"][name]["speedup_wall_at_eps"]
+                for e in BINARY_RESTITUTIONS]
+        head[name] = None if any(v is None for v in vals) else min(vals)
+    best = max((k for k in head if head[k] is not None), key=lambda k: head[k], default=None)
+    r1 = [rows[f"e={e} gap=1.0"] for e in BINARY_RESTITUTIONS]
+    worst = min(r1, key=lambda r: r["schemes"][best]["speedup_wall_at_eps"] or 0) if best \
+        else r1[0]
+    control = [rows[f"e={e} gap=0.0"]["schemes"][best]["speedup_wall_at_eps"]
+               for e in BINARY_RESTITUTIONS] if best else [None]
+    return {"scheme": best, "speedup_wall_at_eps": head.get(best),
+            "speedup_evals_at_eps": worst["schemes"][best]["speedup_evals_at_eps"]
+            if best else None,
+            "epsilon_star": worst["epsilon_star"], "noise_floor": 0.0,
+            "resolved": all(r["schemes"][best]["resolved"] for r in r1) if best else False,
+            "discriminating": all(r["discriminating"] for r in r1),
+            "control_gap0_speedup_wall": (max(c for c in control if c is not None)
+                                          if any(c is not None for c in control) else None),
+            "headline_by_scheme": head, "rows": rows}
 
 
 def install(sim, integrator):
@@ -104,41 +218,6 @@ def oblique_wall(scheme, param, theta=15.0):
             "evals": sim.force_evaluations - n0, "wall": wall, "steps": sim.step_count,
             "rejected": integ.rejected if integ and scheme == "adaptive" else 0,
             "scale": speed, "radius": d / 2}
-
-
-def case_binary(quick):
-    tols = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5)
-    repeat = 3
-
-    def best(fn, *a):
-        runs = [fn(*a) for _ in range(repeat)]
-        out = runs[0]
-        out["wall"] = min(r["wall"] for r in runs)
-        return out
-
-    binary_pp("fixed", 50), binary_pp("adaptive", 1e-3)            # JIT warm-up
-    fixed = {q: best(binary_pp, "fixed", q) for q in FIXED_RATIOS}
-    adaptive = {t: best(binary_pp, "adaptive", t) for t in tols}
-    dense = np.unique(np.round(np.geomspace(10, 400, 25 if quick else 80)))
-    nonmono = [(float(q), binary_pp("fixed", float(q))["error"]) for q in dense]
-    main = summarize(fixed, adaptive)
-    # oblique frictional impact on a wall
-    ref = oblique_wall("heun_fixed", 20000)
-
-    def obl_err(o):
-        return max(abs(o["vt"] - ref["vt"]) / o["scale"], abs(o["w"] - ref["w"]) * o["radius"]
-                   / o["scale"])
-
-    def obl(scheme, p):
-        o = best(oblique_wall, scheme, p)
-        o["error"] = obl_err(o)
-        return o
-
-    ofixed = {q: obl("fixed", q) for q in FIXED_RATIOS}
-    oadapt = {t: obl("adaptive", t) for t in tols}
-    main["oblique"] = summarize(ofixed, oadapt)
-    main["nonmonotonic_fixed"] = nonmono
-    return main
 
 
 # -- hcs --------------------------------------------------------------------------------------------
@@ -192,7 +271,7 @@ def case_hcs(quick):
     def err(o):
         return float(np.max(np.abs(o["T"] / ref["T"] - 1.0)))
 
-    ratios = (10, 20, 50, 100, 200) if quick else FIXED_RATIOS
+    ratios = (10, 20, 50, 100, 200) if quick else PROTOCOL_RATIOS
     tols = (1e-2, 3e-3, 1e-3, 3e-4) if quick else (1e-2, 3e-3, 1e-3, 3e-4, 1e-4)
     fixed = {}
     for q in ratios:
@@ -317,6 +396,35 @@ def summarize(fixed, adaptive):
     }
 
 
+def plots_binary(out, directory):
+    """Work-precision plots of the binary case: error against wall time and against force
+    evaluations, one panel per (e, gap), every scheme, epsilon* marked."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    os.makedirs(directory, exist_ok=True)
+    rows = out["rows"]
+    fig, axes = plt.subplots(2, len(rows), figsize=(3.6 * len(rows), 7), squeeze=False)
+    marks = {"fixed": "o-", "euler-free": "^-", "adaptive": "s-", "adaptive-capped": "x--"}
+    for col, (label, row) in enumerate(rows.items()):
+        for k, key in enumerate(("wall", "evals")):
+            ax = axes[k][col]
+            for scheme, pts in row["sweeps"].items():
+                pts = [p for p in pts if p["error"] > 0]
+                if pts:
+                    ax.loglog([p[key] for p in pts], [p["error"] for p in pts],
+                              marks.get(scheme, ".-"), label=scheme, ms=4)
+            ax.axhline(row["epsilon_star"], color="grey", lw=0.6)
+            ax.set_title(label, fontsize=9)
+            ax.set_xlabel("wall time [s]" if key == "wall" else "force evaluations")
+            ax.set_ylabel("mean |e' - e|")
+            ax.legend(fontsize=6)
+    fig.tight_layout()
+    path = os.path.join(directory, "adaptive_binary.png")
+    fig.savefig(path, dpi=100)
+    return path
+
+
 def plots(name, out, directory):
     import matplotlib
     matplotlib.use("Agg")
@@ -367,13 +475,19 @@ def main(argv=None):
     out["quick"] = a.quick
     out["command"] = " ".join(["python", "benchmarks/adaptive.py"] + (argv or sys.argv[1:]))
     out["threads"] = __import__("numba").get_num_threads()
-    out["plot"] = plots(a.case, out, a.plots) if a.plots else None
+    if a.plots:
+        out["plot"] = plots_binary(out, a.plots) if a.case == "binary" else \
+            plots(a.case, out, a.plots)
     out["total_wall_s"] = time.perf_counter() - t0
     if a.json:
         print(json.dumps(out, default=float))
     else:
-        for k in ("speedup_at_equal_error", "force_evaluation_ratio", "error_fixed",
-                  "error_adaptive", "tol_at_equal_error"):
+        keys = (("scheme", "speedup_wall_at_eps", "speedup_evals_at_eps", "epsilon_star",
+                 "resolved", "discriminating", "control_gap0_speedup_wall")
+                if a.case == "binary" else
+                ("speedup_at_equal_error", "force_evaluation_ratio", "error_fixed",
+                 "error_adaptive", "tol_at_equal_error"))
+        for k in keys:
             print(f"{k}: {out[k]}")
 
 

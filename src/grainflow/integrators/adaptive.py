@@ -59,7 +59,14 @@ skin / 2 the step is halved. dt_max also keeps every particle's free flight with
 Limits. dt_max = min(t_c / ``dt_max_tcoll``, ``skin_fraction`` skin / v_max) [s] (the first
 stops a step from jumping over a whole contact: at dt <= t_c / 5 a pair moves less than the
 largest overlap of its collision), dt_min = t_c / ``dt_min_tcoll`` [s], t_c the shortest
-collision time of the pairs present (``system.t_collision``).
+collision time of the pairs present (``system.t_collision``). Free flight (issue 14;
+``free_flight=True``, the default): after a step whose corrector evaluation found no contact,
+the earliest contact onset t_on is predicted from the committed state in closed form
+(:mod:`grainflow.kernels.onset_body`: listed pairs and plane walls, gravity only); when
+nothing touches and t_on > t_c / dt_max_tcoll, dt_max = min(``skin_fraction`` skin / v_max,
+t_on): the contact cap is lifted and the step lands on the onset instead of being rejected
+after it, the next trial step starting from the last in-contact step, or the default fixed
+step t_c / tcoll_ratio before the first contact (``onset_landings`` counts them). Not with a fluid force, mesh walls or moving walls.
 
 Norms. ``norm="absolute"`` (default): U is fixed (``velocity_scale``; default the largest
 particle speed at construction, at least sqrt(|g| d_max) and 1e-6 m/s), so tol bounds the
@@ -80,6 +87,7 @@ from ..geometry.walls import COL_POINT, COL_VELOCITY
 from ..kernels.records import C_BAD, C_DISP2, C_ERR, C_OUT, C_VMAX2, C_VSUM2
 from .base import StepResult
 from .controller import StepController
+from .free_flight import ONSET_MARGIN, SKIN_MARGIN, skin_time
 
 NORMS = ("absolute", "relative")
 DEFAULT_TOLERANCE = 3.0e-4
@@ -101,7 +109,8 @@ class AdaptiveIntegrator:
     (False: fixed dt, every step accepted, for order studies), ``dt_min`` / ``dt_max`` [s]
     (override the defaults t_c / ``dt_min_tcoll`` and min(t_c / ``dt_max_tcoll``,
     ``skin_fraction`` skin / v_max)), ``reuse_force`` (default True), ``spring_order`` (2:
-    trapezoidal spring, 1: backward-Euler spring).
+    trapezoidal spring, 1: backward-Euler spring), ``free_flight`` (default True: the
+    free-flight limit of the module docstring; False: the t_c / dt_max_tcoll cap always).
 
     Counters (also in :meth:`diagnostics`): ``accepted``, ``rejected``, ``forced`` (accepted at
     dt_min above the tolerance), ``force_evaluations`` (by this integrator), ``skin_rebuilds``
@@ -120,7 +129,7 @@ class AdaptiveIntegrator:
                  dt: float | None = None, adaptive: bool = True, dt_min: float | None = None,
                  dt_max: float | None = None, dt_min_tcoll: float = 1.0e4,
                  dt_max_tcoll: float = 5.0, skin_fraction: float = 0.25,
-                 reuse_force: bool = True, spring_order: int = 2):
+                 reuse_force: bool = True, spring_order: int = 2, free_flight: bool = True):
         if norm not in NORMS:
             raise ValueError(f"norm: expected one of {NORMS}, got {norm!r}")
         if spring_order not in (1, 2):
@@ -138,6 +147,7 @@ class AdaptiveIntegrator:
             self.controller.enabled = False
         self.norm = norm
         self.reuse_force = bool(reuse_force)
+        self.free_flight = bool(free_flight)
         self.spring_order = int(spring_order)
         self.skin_fraction = float(skin_fraction)
         self.user_dt_min, self.user_dt_max = dt_min, dt_max
@@ -151,6 +161,12 @@ class AdaptiveIntegrator:
         self.forced = 0
         self.force_evaluations = 0
         self.skin_rebuilds = 0
+        self.scans = 0
+        self.onset_landings = 0
+        self._onset = None            # free-flight horizon [s] ahead (None: not free)
+        self._onset_is_contact = False  # the horizon is a predicted contact onset
+        self._contact_free = False    # the last accepted corrector evaluation had no contact
+        self._contact_dt = None       # last accepted step while a contact was active [s]
         self.last_error = math.nan
         self.last_dt = math.nan
         self._vmax = math.nan
@@ -189,6 +205,7 @@ class AdaptiveIntegrator:
         """Forget the stored start force and spring rate (call after editing the state)."""
         self._force_version = None
         self._spring_version = None
+        self._contact_free = False
 
     def _spring_key(self, system):
         return (system.version, system.neighbors.rebuilds)
@@ -202,13 +219,60 @@ class AdaptiveIntegrator:
 
     def dt_max_now(self, system) -> float:
         """Largest step [s] at the present state: the user's dt_max, else
-        min(t_c / dt_max_tcoll, skin_fraction skin / v_max)."""
+        min(t_c / dt_max_tcoll, skin_fraction skin / v_max), and in free flight
+        (:meth:`free_flight_limit`) the skin term and the predicted onset alone."""
         if self.user_dt_max is not None:
             return self.user_dt_max
-        cap = self._tc / self.dt_max_tcoll
+        skin_cap = math.inf
         if math.isfinite(self._vmax) and self._vmax > 0:
-            cap = min(cap, self.skin_fraction * system.neighbors.skin / self._vmax)
-        return max(cap, self.dt_min)
+            skin_cap = self.skin_fraction * system.neighbors.skin / self._vmax
+        contact_cap = self._tc / self.dt_max_tcoll
+        if self._onset is not None and self._onset > contact_cap:
+            # nothing touches and nothing can before the onset: land on it
+            return max(min(skin_cap, self._onset), self.dt_min)
+        return max(min(contact_cap, skin_cap), self.dt_min)
+
+    def free_flight_limit(self, system, backend, terms) -> None:
+        """Free-flight limit (issue 14): after a step whose corrector evaluation found no
+        contact, predict the earliest contact onset from the committed state
+        (``backend.free_flight_scan``: listed pairs and plane walls in free flight under
+        gravity); while nothing touches, the t_c / dt_max_tcoll cap is lifted and the step
+        ends at the onset instead of being rejected after it. The horizon is also capped by
+        the time in which the fastest particle could leave the skin (until then the listed
+        pairs are all that can touch); when that is shorter than the contact cap, the list is
+        rebuilt first. Not with a fluid force (not constant in free flight), mesh walls or
+        moving walls (no onset is predicted)."""
+        self._onset = None
+        if not self.free_flight or not self._contact_free:
+            return
+        if system.meshes or system.walls_moving or any(
+                getattr(t, "name", "") == "fluid" for t in terms) or any(
+                any(getattr(w, "velocity", (0.0,))) for w in system.walls):
+            return
+        nl = system.neighbors
+        if not (nl.valid and nl.x_ref.shape[0] == system.state.n):
+            return
+        gmag = float(np.linalg.norm(system.gravity))
+        contact_cap = self._tc / self.dt_max_tcoll
+        for attempt in range(2):
+            touching, onset, vmax, disp = backend.free_flight_scan(system, terms)
+            self.scans += 1
+            if touching:
+                return
+            # the prediction covers the listed pairs only: the step must also keep every
+            # particle within skin / 2 of the list's reference positions
+            t_skin = skin_time(SKIN_MARGIN * (0.5 * nl.skin - disp), vmax, gmag)
+            if t_skin > contact_cap or onset <= t_skin or attempt == 1:
+                break
+            # the skin is nearly used up: rebuild at x^n (no particle data changes) and
+            # predict again, so the onset of a pair that enters the list is seen
+            backend.rebuild(system)
+            self.skin_rebuilds += 1
+            if system.neighbors.history.shape != self.h_in.shape:
+                self._alloc_pairs(system)
+            self._spring_version = None
+        self._onset_is_contact = onset * ONSET_MARGIN <= t_skin
+        self._onset = min(onset * ONSET_MARGIN, t_skin)
 
     def velocity_scale(self, system) -> float:
         """U [m/s] of the norm: the user's, else (fixed at the first step) the largest particle
@@ -331,8 +395,10 @@ class AdaptiveIntegrator:
                              "scheme (sim.integrator = EulerIntegrator()) for a given dt")
         evaluations0 = self.force_evaluations
         self.prepare(system, backend, terms)
+        self.free_flight_limit(system, backend, terms)
         ctrl = self.controller
         step = min(self.dt, self.dt_max_now(system))
+        on_onset = self._onset is not None and step == max(self._onset, self.dt_min)
         if dt_limit is not None:
             step = min(step, dt_limit)
         step = max(step, min(self.dt_min, dt_limit if dt_limit is not None else math.inf))
@@ -350,6 +416,10 @@ class AdaptiveIntegrator:
         result.force_evaluations = self.force_evaluations - evaluations0
         self.last_error = err
         self.last_dt = step
+        contacts = backend.contact_count(result.stats)
+        self._contact_free = contacts == 0
+        if contacts:
+            self._contact_dt = step
         n = max(system.state.n, 1)
         self._vmax = math.sqrt(result.extra["vmax2"])
         self._vrms = math.sqrt(result.extra["vsum2"] / n)
@@ -361,6 +431,13 @@ class AdaptiveIntegrator:
             if dt_limit is not None and (not ctrl.enabled or err <= ctrl.tol):
                 self.dt = max(self.dt, self._landing_trial)
             self._landing_trial = None
+        if on_onset and self._onset_is_contact and ctrl.enabled:
+            # landed on a contact's start: begin it at the last in-contact step (or the
+            # contact cap) rather than at the free-flight step grown meanwhile
+            self.onset_landings += 1
+            start = self._contact_dt if self._contact_dt is not None else \
+                float(system.dt_default)
+            self.dt = min(self.dt, start)
         return result
 
     def committed(self, system, result: StepResult, released_kin, released_loads) -> None:
@@ -392,7 +469,10 @@ class AdaptiveIntegrator:
              "skin_rebuilds": self.skin_rebuilds, "last_error": self.last_error,
              "last_dt": self.last_dt, "velocity_scale": self._velocity_scale,
              "s_prev": self._s_prev, "vmax": self._vmax, "vrms": self._vrms,
-             "force_valid": False, "spring_valid": False}
+             "force_valid": False, "spring_valid": False,
+             "contact_free": self._contact_free, "scans": self.scans,
+             "onset_landings": self.onset_landings,
+             "contact_dt": math.nan if self._contact_dt is None else self._contact_dt}
         if system is not None and self.h_prev is not None and self._n == system.state.n:
             st = system.state
             d["force_valid"] = self._force_version == system.version
@@ -442,6 +522,11 @@ class AdaptiveIntegrator:
             self._velocity_scale = d["velocity_scale"]
         self._s_prev = d["s_prev"]
         self._vmax, self._vrms = d["vmax"], d["vrms"]
+        self._contact_free = bool(d.get("contact_free", False))
+        self.scans = int(d.get("scans", 0))
+        self.onset_landings = int(d.get("onset_landings", 0))
+        contact_dt = d.get("contact_dt", math.nan)
+        self._contact_dt = None if not math.isfinite(contact_dt) else float(contact_dt)
         arrays = {k: d[k] for k in self.ARRAYS if k in d}
         self._force_version = None
         self._spring_version = None
@@ -470,4 +555,5 @@ class AdaptiveIntegrator:
                 "adaptive_error": self.last_error, "steps_accepted": self.accepted,
                 "steps_rejected": self.rejected, "steps_forced": self.forced,
                 "integrator_force_evaluations": self.force_evaluations,
+                "onset_landings": self.onset_landings,
                 "evaluations_per_step": self.force_evaluations / max(self.accepted, 1)}
