@@ -100,7 +100,9 @@ def binary_phases(scheme, param, restitution, gap, phases):
         gap_m = gap * d + shift
         integ, ratio = _binary_integrator(scheme, param)
         sim = _binary_sim(restitution, gap_m, ratio, integ)
-        t_end = gap_m / BINARY_SPEED + 2.0 * t_c
+        # the contact lasts t_c (LSD); 0.2 t_c more covers a fixed step's lag at ratio 10
+        # and leaves little free flight after it (the gap-0 control must not gain from that)
+        t_end = gap_m / BINARY_SPEED + 1.2 * t_c
         n0 = sim.force_evaluations
         t0 = time.perf_counter()
         sim.run(time=t_end)

@@ -26,8 +26,9 @@ hook that must see every step, such as a particle source, rules free-flight step
 free-flight step counts as one step of ``step_count`` and as no force evaluation.
 
 When the skin alone stops a free-flight step, the scheme rebuilds the neighbour list at the
-present positions (no particle data changes) and predicts again, so free flight is not broken
-into short pieces by fixed steps.
+present positions (no particle data changes) with a skin wide enough for the flight (at most
+:data:`FREE_SKIN_DIAMETERS` diameters) and predicts again, so free flight is not broken into
+short pieces; the list's own skin is restored at the next fixed step.
 
 The counters (``fine_steps``, ``free_steps``, ``free_steps_skipped``: the fixed steps the
 free-flight steps replaced, ``scans``, ``rebuilds``: those of the scheme) are in :meth:`diagnostics` and the checkpoint, with the
@@ -49,6 +50,11 @@ free-flight step may use: round-off in the bound must not let a particle leave t
 ONSET_MARGIN = 1.0 - 1e-9
 """Factor on the predicted onset time: a free-flight step ends before the contact starts even
 with the rounding of the root."""
+FREE_SKIN_DIAMETERS = 2.0
+"""Largest neighbour skin of a free flight, in largest diameters: with the default skin (0.1
+diameter) a free-flight step is cut at every twentieth of a diameter of travel, each cut a
+rebuild and a scan; the wider list exists only between contacts (restored at the next fixed
+step)."""
 MIN_FREE_STEPS = 2
 """Fewest fixed steps a free-flight step must replace (one would cost as much as the step)."""
 
@@ -78,6 +84,9 @@ class EulerFreeIntegrator(EulerIntegrator):
         self.free_steps_skipped = 0
         self.scans = 0
         self.rebuilds = 0
+        self._base_skin = None
+        """The list's skin before a free flight widened it [m] (None: not widened)."""
+        self._base_pairs = 0
         self._contact_free = False
         """Whether the last force evaluation found no contact (every spring is then zero)."""
 
@@ -122,10 +131,45 @@ class EulerFreeIntegrator(EulerIntegrator):
                 return k
             if attempt == 0:
                 # the skin is used up, nothing else stops the flight: rebuild the list at
-                # the present positions (no particle data changes) and predict again
-                backend.rebuild(system)
+                # the present positions (no particle data changes) with a skin that covers
+                # the flight up to the other limits (at most FREE_SKIN_DIAMETERS diameters),
+                # and predict again
+                backend.rebuild(system, skin=self._free_skin(system, other, vmax, gmag))
                 self.rebuilds += 1
         return 0
+
+    def _free_skin(self, system, span: float, vmax: float, gmag: float) -> float:
+        """Skin [m] for a free flight of ``span`` [s]: twice the farthest a particle can
+        move in it, at least the list's present skin, at most FREE_SKIN_DIAMETERS largest
+        diameters and what the periodic box admits (box >= 2 cutoff); the list's skin before
+        the first enlargement is remembered and restored when contacts resume."""
+        nl = system.neighbors
+        if self._base_skin is None:
+            self._base_skin = nl.skin
+            self._base_pairs = nl.n_pairs
+        st = system.state
+        d_max = 2.0 * float(st.radius[: st.n].max())
+        reach = vmax * span + 0.5 * gmag * span * span if math.isfinite(span) else math.inf
+        want = min(2.0 * reach / SKIN_MARGIN, FREE_SKIN_DIAMETERS * d_max)
+        dom = system.domain
+        periodic = [float(length) for length, p in zip(dom.length, dom.periodic_array) if p]
+        if periodic:
+            want = min(want, 0.45 * min(periodic) - d_max)
+        return max(nl.skin, self._base_skin, want)
+
+    def _restore_skin(self, system, backend) -> None:
+        """Back to the list's own skin once contacts resume, where the wide list holds many
+        more pairs (they cost pair-pass time in contact): more than twice the pairs of the
+        list at its own skin, plus one per particle."""
+        if self._base_skin is None:
+            return
+        nl = system.neighbors
+        if nl.n_pairs > 2 * self._base_pairs + system.state.n:
+            backend.rebuild(system, skin=self._base_skin)
+            self.rebuilds += 1
+        else:
+            nl.skin = self._base_skin      # the next rebuild uses it; the list stays valid
+        self._base_skin = None
 
     def _free_step(self, system, backend, terms, step: float, k: int) -> StepResult:
         """One exact free-flight step of k fixed steps, written in place (the springs are all
@@ -151,6 +195,8 @@ class EulerFreeIntegrator(EulerIntegrator):
             k = self.free_steps_possible(system, backend, terms, step)
             if k:
                 return self._free_step(system, backend, terms, step, k)
+        if self._base_skin is not None:
+            self._restore_skin(system, backend)
         result = super().advance(system, backend, terms, dt_limit=dt_limit, dt=dt)
         self.fine_steps += 1
         self._note_contacts(backend, result.stats)
@@ -167,6 +213,8 @@ class EulerFreeIntegrator(EulerIntegrator):
                                          t_end - t - eps_end)
             if k:
                 return self._free_step(system, backend, terms, step, k)
+        if self._base_skin is not None:
+            self._restore_skin(system, backend)
         k, t_new, stats, scan = backend.euler_steps(
             system, terms, step, k_max, t, t_stop, t_end, eps_end, disp2_limit,
             overlap_limit, stop_when_free=True)
@@ -188,7 +236,8 @@ class EulerFreeIntegrator(EulerIntegrator):
         return {"scheme": self.name, "fine_steps": self.fine_steps,
                 "free_steps": self.free_steps, "free_steps_skipped": self.free_steps_skipped,
                 "scans": self.scans, "rebuilds": self.rebuilds,
-                "contact_free": self._contact_free}
+                "contact_free": self._contact_free,
+                "base_skin": math.nan if self._base_skin is None else self._base_skin}
 
     def check_state_dict(self, d: dict, system) -> str | None:
         if d.get("scheme") != self.name:
@@ -204,6 +253,8 @@ class EulerFreeIntegrator(EulerIntegrator):
         for k in ("fine_steps", "free_steps", "free_steps_skipped", "scans", "rebuilds"):
             setattr(self, k, int(d[k]))
         self._contact_free = bool(d["contact_free"])
+        base = float(d.get("base_skin", math.nan))
+        self._base_skin = base if math.isfinite(base) else None
 
     def diagnostics(self) -> dict:
         """Monitor columns: fixed steps, free-flight steps, the fixed steps they replaced, and

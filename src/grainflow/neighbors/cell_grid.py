@@ -11,11 +11,13 @@ def grid_shape(box_len: np.ndarray, cutoff: float, n: int) -> np.ndarray:
     """Number of cells per axis [-]: as many as fit with cell size >= cutoff [m], at least 1,
     coarsened so that there are at most max(4 n, 64) cells (a dilute system in a large box
     would otherwise allocate a cell array far larger than its particle arrays)."""
-    ncell = np.maximum(1, np.floor(box_len / cutoff)).astype(np.int64)
+    cells = [max(1, int(math.floor(float(b) / cutoff))) for b in box_len]
     limit = max(4 * n, 64)
-    while int(np.prod(ncell)) > limit:
-        ncell = np.maximum(1, (ncell * 0.8).astype(np.int64))
-    return ncell
+    # in Python integers (the same truncations as NumPy's): the loop runs about 15 times
+    # for a few particles in a large box, which with arrays cost 0.1 ms per rebuild
+    while cells[0] * cells[1] * cells[2] > limit:
+        cells = [max(1, int(c * 0.8)) for c in cells]
+    return np.array(cells, dtype=np.int64)
 
 
 @cpu_serial

@@ -188,10 +188,8 @@ def _nearest_image(d, length, periodic):
 
 def image_shifts(box_len: np.ndarray) -> np.ndarray:
     """(27, 3) table of the periodic shifts [m] that image code (sx+1)+3(sy+1)+9(sz+1) adds."""
-    out = np.zeros((27, 3))
-    for code in range(27):
-        out[code] = (np.array([code % 3, (code // 3) % 3, code // 9]) - 1) * box_len
-    return out
+    code = np.arange(27)
+    return (np.stack([code % 3, (code // 3) % 3, code // 9], axis=1) - 1) * box_len
 
 
 @cpu_launcher
