@@ -15,9 +15,10 @@ tests/unit/test_backend.py.)
 - contact law (MODEL id, PP table, PW table, VARIANT): the pair parameter tables of
   :mod:`grainflow.materials`, and the compile-time variant of the pair body
   (:data:`LINEAR_SLIDING` or :data:`ANY_LAW`);
-- pair list (CHUNKS bounds, PARTNERS, IMAGES, START, SHIFTS [m]): the half neighbour list of
-  the CPU backend, packed by owner (owner i's pairs are the slots START[i] .. START[i+1]-1),
-  cut into chunks balanced by pair count;
+- pair list (CHUNKS bounds, PARTNERS, IMAGES, START, SHIFTS [m], ACTIVE): the half
+  neighbour list of the CPU backend, packed by owner (owner i's pairs are the slots START[i]
+  .. START[i+1]-1), cut into chunks balanced by pair count, and the particles whose pairs an
+  evaluation covers (:data:`EVERY_PARTICLE`, or a multirate scheme's active mask);
 - loads (FORCE [N], TORQUE [N m]): where a particle pass writes the total loads;
 - pair-load accumulator (ACC_BUFFER, ACC_BLOCKS, ACC_SHIFT): the per-chunk contact loads a
   pair pass adds into ``buffer[c]`` ((chunks, n, 6): force [N], torque [N m] per particle)
@@ -34,6 +35,7 @@ tests/unit/test_backend.py.)
 """
 
 import numpy as np
+from numba.extending import overload
 
 POS, VEL, SPIN = 0, 1, 2
 RADIUS, MASS, INERTIA, TYPE = 0, 1, 2, 3
@@ -47,7 +49,26 @@ it away (a tuple, whose length would do the same, cannot be passed into a parall
 1.13x faster pair pass on the 1e4 bed (docs/benchmarks.md, "Eleventh session")."""
 ANY_LAW = np.zeros((0, 0))
 """``law[VARIANT]`` otherwise: the law read from ``law[MODEL]``, rolling where mu_roll > 0."""
-CHUNKS, PARTNERS, IMAGES, START, SHIFTS = 0, 1, 2, 3, 4
+CHUNKS, PARTNERS, IMAGES, START, SHIFTS, ACTIVE = 0, 1, 2, 3, 4, 5
+EVERY_PARTICLE = np.zeros((0, 0), dtype=np.int8)
+"""``pairs[ACTIVE]`` of a force evaluation over every particle (the default). A multirate
+sub-step passes instead a 1-D int8 mask (n,) of the active particles: the pair pass then skips
+every pair with an inactive end (:func:`inactive`). As with the law's variant, the number of
+dimensions names the case when Numba compiles, so the default pair pass carries no test."""
+
+
+def inactive(active, i):
+    """True when particle i is inactive in the mask ``active`` (1-D int8, 0 = inactive);
+    always False for :data:`EVERY_PARTICLE`. Compiled per type (the overload below), so the
+    test exists only in the pair pass of a multirate sub-step."""
+    return active.ndim == 1 and active[i] == 0
+
+
+@overload(inactive, inline="always")
+def _inactive_overload(active, i):
+    if active.ndim == 1:
+        return lambda active, i: active[i] == 0
+    return lambda active, i: False
 FORCE, TORQUE = 0, 1
 ACC_BUFFER, ACC_BLOCKS, ACC_SHIFT = 0, 1, 2
 ACC_MAX_BLOCKS = 63

@@ -18,7 +18,8 @@ from ...forces.registry import particle_record
 from ...forces.walls import walls_within_reach
 from ...kernels.mesh_body import MESH_SLOTS
 from ...neighbors.verlet import NeighborList, balanced_bounds
-from ...kernels.records import ANY_LAW, LINEAR_SLIDING, POS, SPIN, VEL, block_shift
+from ...kernels.records import (ANY_LAW, EVERY_PARTICLE, LINEAR_SLIDING, POS, SPIN, VEL,
+                                block_shift)
 from ...physics.pair_parameters import MODEL_LSD, P_MU_ROLL
 from . import launchers as L
 from .workers import WorkerChooser
@@ -68,6 +69,9 @@ class CpuBackend:
         self._free_scan = np.zeros(4)
         self._free_res = np.zeros((0, 4))
         self._empty_stats = np.zeros((0, 0))
+        self._all_index = np.zeros(0, dtype=np.int64)
+        self._active = np.zeros(0, dtype=np.int8)
+        self._multirate_totals = np.zeros(5)
         self._terms_record = None
         self._reach_key = None
         self._mesh_stats = np.zeros((self.threads, MESH_N_STATS))
@@ -173,9 +177,11 @@ class CpuBackend:
         return self._law
 
     @staticmethod
-    def pairs(system) -> tuple:
+    def pairs(system, active=EVERY_PARTICLE) -> tuple:
+        """The pair-list record; ``active``: every particle, or an int8 mask (n,) of the
+        particles whose pairs a multirate sub-step evaluates."""
         nl = system.neighbors
-        return (nl.chunk_bounds, nl.partners, nl.images, nl.start, nl.shifts)
+        return (nl.chunk_bounds, nl.partners, nl.images, nl.start, nl.shifts, active)
 
     @staticmethod
     def bounds(system) -> tuple:
@@ -366,17 +372,62 @@ class CpuBackend:
         """Pair and wall contacts of a statistics array (mesh contacts included, merged)."""
         return int(stats[:, L.STAT_CONTACTS].sum() + stats[:, L.STAT_WALL_CONTACTS].sum())
 
-    def ballistic_step(self, system, terms, dt, out: tuple, loads: tuple) -> np.ndarray:
-        """The exact free flight of every particle over dt [s] under gravity from the
-        committed state into ``out`` (loads m g into ``loads``); the caller has established
-        that nothing touches within dt (:meth:`free_flight_scan`). Returns the scan (as
-        :meth:`euler_step`'s)."""
+    def ballistic_step(self, system, terms, dt, out: tuple, loads: tuple,
+                       idx: np.ndarray | None = None) -> np.ndarray:
+        """The exact free flight over dt [s] under gravity of every particle (or of the
+        indices ``idx``) from the committed state into ``out`` (loads m g into ``loads``);
+        the caller has established that they touch nothing within dt
+        (:meth:`free_flight_scan`, :meth:`mark_active`). Returns the scan (as
+        :meth:`euler_step`'s, over those particles)."""
         st = system.state
+        if idx is None:
+            if self._all_index.shape[0] != st.n:
+                self._all_index = np.arange(st.n, dtype=np.int64)
+            idx = self._all_index
         scan = self._euler_scan
-        L.ballistic_pass(st.n, self.threads, self.kinematics(system), self.properties(system),
+        L.ballistic_pass(idx, self.threads, self.kinematics(system), self.properties(system),
                          self.terms_record(system, terms), dt, loads, self.bounds(system), out,
                          self._chunk_scan, scan)
         return scan
+
+    def mark_active(self, system, terms, horizon: float, grow: float) -> np.ndarray:
+        """The active set of a multirate coarse step (:func:`~grainflow.backends.cpu.
+        launchers.mark_active`) at the committed state: an int8 mask (n,) (backend scratch,
+        valid until the next call) of the particles that touch something now or can come
+        within ``grow`` times the contact distance of a listed partner or a wall within
+        ``horizon`` [s] in free flight, and both ends of every such pair; the springs of
+        pairs and plane walls not touching now are reset (as any evaluation would)."""
+        n = system.state.n
+        if self._active.shape[0] != n:
+            self._active = np.zeros(n, dtype=np.int8)
+        flags = self._active
+        flags[:] = 0
+        L.mark_active(self.pairs(system), self.kinematics(system), self.properties(system),
+                      self.terms_record(system, terms), float(horizon), float(grow), flags,
+                      system.neighbors.history, system.state.arrays["wall_history"])
+        return flags
+
+    def multirate_substeps(self, system, terms, dt, n_sub, active, idx):
+        """``n_sub`` Euler sub-steps of dt [s] of the active particles (mask ``active``,
+        indices ``idx``), in place, springs of active pairs and of active particles' walls
+        advanced in place (:func:`~grainflow.backends.cpu.launchers.multirate_substeps`).
+        Not for systems with meshes. Returns (last sub-step's stats, totals: largest squared
+        displacement [m^2], non-finite, outside, watch-plane flags, largest overlap /
+        diameter)."""
+        if system.meshes:
+            raise ValueError("multirate_substeps: mesh walls need their pass from Python")
+        st = system.state
+        self._clear_pending_loads()
+        self._loads_pending = True
+        L.multirate_substeps(int(n_sub), dt, self.threads, self.pairs(system, active),
+                             self.kinematics(system), self.properties(system),
+                             self.law(system), self.terms_record(system, terms),
+                             system.neighbors.history, st.arrays["wall_history"],
+                             self.accumulator, self.loads(system), self.stats,
+                             self.bounds(system), idx, self._chunk_scan, self._euler_scan,
+                             self._multirate_totals)
+        self._particle_stage_done()
+        return self.stats, self._multirate_totals
 
     def heun_predict(self, system, dt, out, pair_prev, pair_out, wall_prev, wall_out, c):
         """Euler predictor from the committed state and loads into ``out``, and the

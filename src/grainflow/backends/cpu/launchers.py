@@ -34,10 +34,10 @@ from ...forces.walls import MASKED_WALLS
 from ...kernels.onset_body import pair_onset, wall_onset
 from ...jit import body, cpu_step_launcher, cpu_step_sequence
 from ...kernels.pair_body import pair_separation, particle_pair
-from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, C_BAD, C_DISP2,
+from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, ACTIVE, C_BAD, C_DISP2,
                                 C_ERR, C_OUT, C_OVERLAP, C_VMAX2, C_VSUM2, CHUNKS, FORCE, IMAGES,
                                 MASS, MODEL, PARTNERS, POS, PP, RADIUS, SHIFTS, SPIN, START,
-                                TORQUE, TYPE, VARIANT, VEL)
+                                TORQUE, TYPE, VARIANT, VEL, inactive)
 from ...kernels.update_body import (ballistic_update, euler_update, heun_correct_particle,
                                     heun_predict_particle, scan_particle, scan_values,
                                     write_loads)
@@ -67,13 +67,15 @@ def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, acc, stats):
     each pass was work that does not shrink with more threads.
     Writes the new springs to ``hist_out`` (one per pair slot, (m, 3)) (``hist_in`` is not
     modified) and per-chunk statistics (contacts, max overlap / diameter, elastic energy [J])
-    to ``stats[c]``.
+    to ``stats[c]``. With an active mask in ``pairs[ACTIVE]`` (a multirate sub-step), only
+    pairs of two active particles are evaluated; the other slots are left as they are.
     """
     chunk_bounds = pairs[CHUNKS]
     partners = pairs[PARTNERS]
     images = pairs[IMAGES]
     start = pairs[START]
     shifts = pairs[SHIFTS]
+    active = pairs[ACTIVE]
     x = kin[POS]
     radius = props[RADIUS]
     ptype = props[TYPE]
@@ -88,9 +90,13 @@ def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, acc, stats):
         max_ratio = 0.0
         energy = 0.0
         for i in range(np.uint64(chunk_bounds[c]), np.uint64(chunk_bounds[c + 1])):
+            if inactive(active, i):          # no test at all for EVERY_PARTICLE
+                continue
             ti = ptype[i]
             for s in range(np.uint64(start[i]), np.uint64(start[i + 1])):
                 j = np.uint64(partners[s])
+                if inactive(active, j):
+                    continue
                 code = np.uint64(images[s])
                 dx, dy, dz, dist2 = pair_separation(i, j, x, shifts[code, 0], shifts[code, 1],
                                                     shifts[code, 2])
@@ -381,14 +387,16 @@ def free_flight_scan(pairs, kin, props, terms, x_ref, res, red):
 
 
 @cpu_step_launcher
-def ballistic_pass(n, nchunks, kin, props, terms, dt, loads, bounds, out, res, red):
-    """The exact free flight of every particle over dt [s] under gravity alone
-    (:func:`~grainflow.kernels.update_body.ballistic_update`, ``kin`` -> ``out``; loads m g and
-    no torque into ``loads``) fused with the post-step scan: ``red`` (length 4) as in
-    :func:`euler_pass`. The caller has established that nothing touches within dt
-    (:func:`free_flight_scan`)."""
+def ballistic_pass(idx, nchunks, kin, props, terms, dt, loads, bounds, out, res, red):
+    """The exact free flight over dt [s] under gravity alone of the particles ``idx``
+    (int64 indices; :func:`~grainflow.kernels.update_body.ballistic_update`, ``kin`` ->
+    ``out``; loads m g and no torque into ``loads``) fused with the post-step scan: ``red``
+    (length 4) as in :func:`euler_pass`, over these particles. The caller has established
+    that none of them touches anything within dt (:func:`free_flight_scan`,
+    :func:`mark_active`)."""
     g = terms[GRAVITY]
     mass = props[MASS]
+    n = idx.shape[0]
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
         lo = np.uint64(c * step)
@@ -397,7 +405,8 @@ def ballistic_pass(n, nchunks, kin, props, terms, dt, loads, bounds, out, res, r
         first_bad = -1
         first_out = -1
         crossings = 0
-        for i in range(lo, hi):
+        for k in range(lo, hi):
+            i = np.uint64(idx[k])
             write_loads(i, loads, mass[i] * g[0], mass[i] * g[1], mass[i] * g[2], 0.0, 0.0,
                         0.0)
             px, py, pz, vx, vy, vz = ballistic_update(i, g[0], g[1], g[2], kin, dt, out)
@@ -426,6 +435,148 @@ def ballistic_pass(n, nchunks, kin, props, terms, dt, loads, bounds, out, res, r
             red[2] = 1.0
         if res[c, 3] > 0:
             red[3] = 1.0
+
+
+@cpu_step_launcher
+def mark_active(pairs, kin, props, terms, horizon, grow, flags, hist, wall_hist):
+    """The active set of a multirate coarse step into ``flags`` (n,) int8 (1: active; the
+    caller zeroes it): both ends of every listed pair that touches now or can come within
+    ``grow`` (R_i + R_j) of each other within ``horizon`` [s] in free flight (onset <=
+    horizon: 0 marks the pairs touching now), and every particle that touches, or can come
+    within ``grow`` R of, an analytic wall within reach (:mod:`grainflow.kernels.onset_body`;
+    a surface of revolution within reach always marks). ``grow`` >= 1 is the scheme's
+    margin. Two chunks may set the same flag to 1 at once: the same value, so the result does
+    not depend on the order.
+
+    Also resets to zero the spring of every listed pair (``hist``) and every plane wall
+    (``wall_hist``) that does not touch now, as the next force evaluation would: the
+    sub-steps evaluate only active pairs, and a spring left from a contact that ended must
+    not come back when the pair touches again. (A spring is read only while its pair
+    touches, so this changes no result of a full evaluation.)"""
+    chunk_bounds = pairs[CHUNKS]
+    partners = pairs[PARTNERS]
+    images = pairs[IMAGES]
+    start = pairs[START]
+    shifts = pairs[SHIFTS]
+    x = kin[POS]
+    v = kin[VEL]
+    radius = props[RADIUS]
+    rows = terms[WALL_ROWS]
+    reach_mask = terms[WALL_REACH]
+    g = terms[GRAVITY]
+    nw = rows.shape[0]
+    nchunks = chunk_bounds.shape[0] - 1
+    for c in prange(nchunks):
+        for i in range(np.uint64(chunk_bounds[c]), np.uint64(chunk_bounds[c + 1])):
+            for s in range(np.uint64(start[i]), np.uint64(start[i + 1])):
+                j = np.uint64(partners[s])
+                code = np.uint64(images[s])
+                dx, dy, dz, dist2 = pair_separation(i, j, x, shifts[code, 0], shifts[code, 1],
+                                                    shifts[code, 2])
+                reach = radius[i] + radius[j]
+                if dist2 >= reach * reach:
+                    hist[s, 0] = 0.0
+                    hist[s, 1] = 0.0
+                    hist[s, 2] = 0.0
+                t = pair_onset(dx, dy, dz, dist2, grow * reach, v[j, 0] - v[i, 0],
+                               v[j, 1] - v[i, 1], v[j, 2] - v[i, 2])
+                if t <= horizon:
+                    flags[i] = 1
+                    flags[j] = 1
+            if nw != 0 and reach_mask[i] != 0:
+                for w in range(nw):
+                    if w < MASKED_WALLS and (reach_mask[i] >> w) & 1 == 0:
+                        continue
+                    if wall_onset(x[i, 0], x[i, 1], x[i, 2], 0.0, 0.0, 0.0, radius[i], 0.0,
+                                  0.0, 0.0, rows[w]) == np.inf:
+                        # a plane it does not touch (revolved walls give 0: evaluated)
+                        wall_hist[i, w, 0] = 0.0
+                        wall_hist[i, w, 1] = 0.0
+                        wall_hist[i, w, 2] = 0.0
+                    t = wall_onset(x[i, 0], x[i, 1], x[i, 2], v[i, 0], v[i, 1], v[i, 2],
+                                   grow * radius[i], g[0], g[1], g[2], rows[w])
+                    if t <= horizon:
+                        flags[i] = 1
+
+
+@cpu_step_launcher
+def euler_pass_subset(idx, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc,
+                      loads, stats, bounds, out, res, red):
+    """:func:`euler_pass` over the particles ``idx`` (int64 indices: a multirate scheme's
+    active set) only, the others untouched: the same bodies (the walls' term stage per
+    particle, :func:`particle_loads`, the Euler update, the scan), the same arithmetic per
+    particle, so with every particle in ``idx`` (in order) the state it writes is
+    :func:`euler_pass`'s bitwise. ``red`` (length 4) as there, over these particles."""
+    n = idx.shape[0]
+    step = (n + nchunks - 1) // nchunks
+    for c in prange(nchunks):
+        wall_contacts = 0
+        max_ratio = 0.0
+        energy = 0.0
+        worst = 0.0
+        first_bad = -1
+        first_out = -1
+        crossings = 0
+        for k in range(np.uint64(c * step), np.uint64(min(n, (c + 1) * step))):
+            i = np.uint64(idx[k])
+            nw, ratio, e = particle_term_stage(i, i + 1, kin, props, law, terms, wall_in,
+                                               wall_out, dt, loads)
+            wall_contacts += nw
+            max_ratio = max(max_ratio, ratio)
+            energy += e
+            fx, fy, fz, tx, ty, tz = particle_loads(i, kin, props, terms, dt, acc, loads)
+            px, py, pz, vx, vy, vz = euler_update(i, fx, fy, fz, tx, ty, tz, kin, props, dt,
+                                                  out)
+            d2, bad, outside, crossed = scan_values(i, px, py, pz, vx, vy, vz, bounds)
+            if bad and first_bad < 0:
+                first_bad = i
+            if outside and first_out < 0:
+                first_out = i
+            if crossed:
+                crossings += 1
+            if d2 > worst:
+                worst = d2
+        _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
+        res[c, 0] = worst
+        res[c, 1] = first_bad
+        res[c, 2] = first_out
+        res[c, 3] = crossings
+    red[0] = 0.0
+    red[1] = 0.0
+    red[2] = 0.0
+    red[3] = 0.0
+    for c in range(nchunks):
+        red[0] = max(red[0], res[c, 0])
+        if res[c, 1] >= 0:
+            red[1] = 1.0
+        if res[c, 2] >= 0:
+            red[2] = 1.0
+        if res[c, 3] > 0:
+            red[3] = 1.0
+
+
+@cpu_step_sequence
+def multirate_substeps(n_sub, dt, nchunks, pairs, kin, props, law, terms, hist, wall_hist,
+                       acc, loads, stats, bounds, idx, res, red, total):
+    """``n_sub`` symplectic Euler sub-steps of dt [s] of the active set (``pairs[ACTIVE]``
+    the mask, ``idx`` its indices), in place: each is :func:`pair_forces` over the pairs of
+    two active particles, then :func:`euler_pass_subset`; the inactive particles do not
+    move here. Writes into ``total`` (length 5): the largest squared displacement from the
+    list reference [m^2], non-finite, outside and watch-plane flags (any sub-step), the
+    largest overlap / diameter of any sub-step; ``stats`` and ``red`` hold the last
+    sub-step's."""
+    for k in range(5):
+        total[k] = 0.0
+    for s in range(n_sub):
+        pair_forces(pairs, kin, props, law, hist, hist, dt, acc, stats)
+        euler_pass_subset(idx, nchunks, kin, props, law, terms, wall_hist, wall_hist, dt,
+                          acc, loads, stats, bounds, kin, res, red)
+        total[0] = max(total[0], red[0])
+        for k in range(1, 4):
+            if red[k] > 0.0:
+                total[k] = 1.0
+        for c in range(nchunks):
+            total[4] = max(total[4], stats[c, STAT_MAX_OVERLAP])
 
 
 @cpu_step_launcher

@@ -1,0 +1,271 @@
+"""Multirate (local) time stepping (``scheme = "multirate"``, issue 14): symplectic Euler
+sub-steps for the particles in or near a contact, one exact free-flight step for the rest.
+
+Each coarse step of dt_C = ``substeps`` x dt (dt the fixed step t_c / tcoll_ratio):
+
+1. **Active set** (``backend.mark_active``): every particle that touches something now, or
+   that in free flight could come within ``1 + margin`` times the contact distance of a
+   listed partner or a plane wall within ``(1 + margin) dt_C``, and both ends of every such
+   pair (:mod:`grainflow.kernels.onset_body`; a surface of revolution within reach always
+   marks). Springs of pairs and walls not touching are reset, as any force evaluation would.
+2. **Sub-steps** (``backend.multirate_substeps``): ``substeps`` symplectic Euler steps of dt of
+   the active particles, forces from the pairs of two active particles, the walls, gravity;
+   the inactive particles wait.
+3. **Free flight** of the inactive particles over dt_C, exact under gravity:
+   x' = x + v dt_C + g dt_C^2 / 2, v' = v + g dt_C.
+4. **Check**: no inactive particle may touch anything at the end, and no particle may have left
+   the skin; otherwise the coarse step is undone (state and springs restored) and redone as
+   ``substeps`` fixed Euler steps of every particle (``redos`` counts them).
+
+A pair is always evaluated from both sides or not at all, so its forces are equal and
+opposite: momentum is conserved to round-off. With every particle active, the coarse step is
+``substeps`` fixed Euler steps (``backend.euler_steps``): bitwise fixed Euler. Before the
+coarse step the list is rebuilt when a coarse step could carry a particle out of the skin,
+with a skin sized for dt_C (at most ``FREE_SKIN_DIAMETERS`` diameters, as the free-flight
+scheme). A coarse step never passes the time a hook must act at or the landing time (then
+fixed steps fill the rest, on the same grid).
+
+Not yet with a fluid force (not constant over dt_C), mesh walls (their onsets are not
+predicted) or moving walls: :meth:`attach` and the case loader refuse them with a clear
+error.
+
+Counters (:meth:`diagnostics`, checkpoint): coarse steps, fixed steps, redos, the mean
+active fraction, force evaluations of the active set, particle updates.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .base import StepResult
+from .euler import EulerIntegrator
+from .free_flight import FREE_SKIN_DIAMETERS, SKIN_MARGIN, skin_time
+
+DEFAULT_SUBSTEPS = 10
+"""Default sub-steps per coarse step: dt_C = t_c / 5 at tcoll_ratio 50 (docs/adaptive.md)."""
+DEFAULT_MARGIN = 0.25
+"""Default margin: a pair is active if it can come within 1.25 contact distances of each other
+within 1.25 dt_C in free flight."""
+
+
+class MultirateIntegrator(EulerIntegrator):
+    """Two-level multirate stepping (module docstring). ``dt`` [s]: the fine step (default the
+    system's, t_c / tcoll_ratio); ``substeps``: fine steps per coarse step; ``margin`` [-]:
+    the active-set margin on distance and time."""
+
+    name = "multirate"
+
+    def __init__(self, dt: float | None = None, substeps: int = DEFAULT_SUBSTEPS,
+                 margin: float = DEFAULT_MARGIN):
+        super().__init__(dt)
+        if int(substeps) != substeps or substeps < 2:
+            raise ValueError(f"substeps: must be an integer >= 2, got {substeps!r}")
+        if not (math.isfinite(margin) and margin >= 0.0):
+            raise ValueError(f"margin: must be >= 0, got {margin!r}")
+        self.substeps = int(substeps)
+        self.margin = float(margin)
+        self.coarse_steps = 0
+        self.fine_steps = 0
+        self.redos = 0
+        self.active_sum = 0.0
+        self.force_evaluations = 0
+        self.particle_updates = 0
+        self.last_active_fraction = math.nan
+        self._base_skin = None
+
+    def attach(self, system) -> None:
+        if system.meshes:
+            raise ValueError("scheme 'multirate' does not support triangle-mesh walls yet "
+                             "(their contact onsets are not predicted); use 'euler' or "
+                             "'euler-free', or analytic walls")
+        if any(any(getattr(w, "velocity", (0.0,))) for w in system.walls):
+            raise ValueError("scheme 'multirate' does not support moving walls yet; use "
+                             "'euler' or 'adaptive'")
+
+    # -- one coarse step ----------------------------------------------------------------------
+    def _coarse_ready(self, system, terms, step: float, remaining: float) -> bool:
+        coarse = self.substeps * step
+        if any(getattr(t, "name", "") == "fluid" for t in terms):
+            raise ValueError("scheme 'multirate' does not take a fluid force yet (it is not "
+                             "constant over a coarse step); use 'euler' or 'adaptive'")
+        if system.meshes or system.walls_moving:
+            return False
+        nl = system.neighbors
+        if system.state.n == 0 or not (nl.valid and nl.x_ref.shape[0] == system.state.n):
+            return False
+        full = coarse * (1.0 + 1e-9)
+        return system.step_horizon >= full and remaining >= full
+
+    def _skin_for(self, system, backend, terms, coarse: float) -> None:
+        """Rebuild the list first if a coarse step could carry a particle out of the skin,
+        with a skin wide enough for two coarse steps (at most FREE_SKIN_DIAMETERS
+        diameters)."""
+        nl = system.neighbors
+        st = system.state
+        _, _, vmax, disp = backend.free_flight_scan(system, terms)
+        gmag = float(np.linalg.norm(system.gravity))
+        # speeds may grow in contacts: twice the largest speed now
+        travel = 2.0 * vmax * coarse + 0.5 * gmag * coarse * coarse
+        if travel <= SKIN_MARGIN * (0.5 * nl.skin - disp):
+            return
+        if self._base_skin is None:
+            self._base_skin = nl.skin
+        d_max = 2.0 * float(st.radius[: st.n].max())
+        want = min(4.0 * travel / SKIN_MARGIN, FREE_SKIN_DIAMETERS * d_max)
+        dom = system.domain
+        periodic = [float(length) for length, p in zip(dom.length, dom.periodic_array) if p]
+        if periodic:
+            want = min(want, 0.45 * min(periodic) - d_max)
+        backend.rebuild(system, skin=max(self._base_skin, want))
+
+    def _save(self, system):
+        st = system.state
+        a = st.arrays
+        return ({k: a[k][: st.n].copy() for k in ("x", "v", "omega", "force", "torque",
+                                                   "wall_history")},
+                system.neighbors.history.copy())
+
+    @staticmethod
+    def _restore(system, saved) -> None:
+        arrays, hist = saved
+        st = system.state
+        for k, val in arrays.items():
+            st.arrays[k][: st.n] = val
+        system.neighbors.history[...] = hist
+
+    def _coarse_step(self, system, backend, terms, step: float, fixed) -> StepResult:
+        """One coarse step; ``fixed()`` gives the fixed Euler step(s) of every particle that
+        replace it where every particle is active or the check fails."""
+        coarse = self.substeps * step
+        self._skin_for(system, backend, terms, coarse)
+        n = system.state.n
+        flags = backend.mark_active(system, terms, (1.0 + self.margin) * coarse,
+                                    1.0 + self.margin)
+        active = np.flatnonzero(flags)
+        self.last_active_fraction = active.size / n
+        if active.size == n:
+            return fixed()
+        mask = flags.copy()
+        idx = active.astype(np.int64)
+        rest = np.flatnonzero(mask == 0).astype(np.int64)
+        saved = self._save(system)
+        stats, totals = backend.multirate_substeps(system, terms, step, self.substeps, mask,
+                                                   idx)
+        stats = stats.copy()
+        kin, loads = backend.kinematics(system), backend.loads(system)
+        scan = backend.ballistic_step(system, terms, coarse, kin, loads, idx=rest)
+        disp2 = max(float(totals[0]), float(scan[0]))
+        bad = bool(totals[1] > 0 or scan[1] > 0)
+        outside = bool(totals[2] > 0 or scan[2] > 0)
+        # the check: nothing inactive touches, nothing left the skin
+        touching = backend.mark_active(system, terms, 0.0, 1.0)
+        split = bool(np.any(touching[rest])) if rest.size else False
+        if (split or not disp2 <= (0.5 * system.neighbors.skin) ** 2) and not bad:
+            self._restore(system, saved)
+            self.redos += 1
+            return fixed()
+        self.coarse_steps += 1
+        self.active_sum += active.size / n
+        self.force_evaluations += self.substeps
+        self.particle_updates += self.substeps * active.size + rest.size
+        return StepResult(coarse, kin, loads, stats, disp2, bad, outside,
+                          force_evaluations=self.substeps,
+                          extra={"active_fraction": active.size / n}, in_place=True)
+
+    def _fixed_steps(self, system, backend, terms, step, k_max, t, t_stop, t_end, eps_end,
+                     disp2_limit, overlap_limit) -> StepResult:
+        """Up to ``k_max`` fixed Euler steps of every particle in one backend call."""
+        self._unwiden(system)
+        k, t_new, stats, scan = backend.euler_steps(
+            system, terms, step, k_max, t, t_stop, t_end, eps_end, disp2_limit,
+            overlap_limit)
+        self.fine_steps += k
+        self.force_evaluations += k
+        self.particle_updates += k * system.state.n
+        return StepResult(step, backend.kinematics(system), backend.loads(system), stats,
+                          float(scan[0]), bool(scan[1] > 0), bool(scan[2] > 0),
+                          force_evaluations=k, steps=k, end_time=t_new, in_place=True)
+
+    # -- protocol --------------------------------------------------------------------------------
+    def advance(self, system, backend, terms, dt_limit: float | None = None,
+                dt: float | None = None) -> StepResult:
+        step = float(dt) if dt is not None else self.next_dt(system)
+        def fixed():
+            self._unwiden(system)
+            result = super(MultirateIntegrator, self).advance(system, backend, terms,
+                                                              dt_limit=dt_limit, dt=dt)
+            self.fine_steps += 1
+            self.force_evaluations += 1
+            self.particle_updates += system.state.n
+            return result
+
+        if dt_limit is None and dt is None and self._coarse_ready(system, terms, step,
+                                                                 math.inf):
+            return self._coarse_step(system, backend, terms, step, fixed)
+        return fixed()
+
+    def _unwiden(self, system) -> None:
+        """Back to the list's own skin for fixed steps (the next rebuild uses it)."""
+        if self._base_skin is not None:
+            system.neighbors.skin = self._base_skin
+            self._base_skin = None
+
+    def advance_steps(self, system, backend, terms, k_max: int, t: float, t_stop: float,
+                      t_end: float, eps_end: float, disp2_limit: float, overlap_limit: float,
+                      dt: float | None = None) -> StepResult:
+        """One coarse step where one fits before the next hook and the landing time, else
+        fixed Euler steps of every particle in one backend call."""
+        step = float(dt) if dt is not None else self.next_dt(system)
+
+        def fixed(k=None):
+            return self._fixed_steps(system, backend, terms, step, k or self.substeps, t,
+                                     t_stop, t_end, eps_end, disp2_limit, overlap_limit)
+
+        if dt is None and self._coarse_ready(system, terms, step, t_end - t - eps_end):
+            return self._coarse_step(system, backend, terms, step, fixed)
+        return fixed(k_max)
+
+    def invalidate(self) -> None:
+        """Nothing is cached across coarse steps."""
+
+    def reset(self) -> None:
+        """Nothing to forget."""
+
+    COUNTERS = ("coarse_steps", "fine_steps", "redos", "force_evaluations",
+                "particle_updates")
+
+    def state_dict(self, system=None) -> dict:
+        d = {"scheme": self.name, "substeps": self.substeps, "margin": self.margin,
+             "active_sum": self.active_sum,
+             "base_skin": math.nan if self._base_skin is None else self._base_skin}
+        d.update({k: getattr(self, k) for k in self.COUNTERS})
+        return d
+
+    def check_state_dict(self, d: dict, system) -> str | None:
+        if d.get("scheme") != self.name:
+            return f"integrator state of scheme {d.get('scheme')!r}, expected {self.name!r}"
+        missing = [k for k in self.COUNTERS + ("active_sum", "base_skin") if k not in d]
+        return f"integrator values {missing} missing" if missing else None
+
+    def load_state_dict(self, d: dict, system, backend=None) -> None:
+        why = self.check_state_dict(d, system)
+        if why is not None:
+            raise ValueError(why)
+        for k in self.COUNTERS:
+            setattr(self, k, int(d[k]))
+        self.active_sum = float(d["active_sum"])
+        base = float(d["base_skin"])
+        self._base_skin = base if math.isfinite(base) else None
+
+    def diagnostics(self) -> dict:
+        """Monitor columns: coarse steps, fixed steps, redos, the mean and last active
+        fraction, force evaluations (of the active set, per sub-step) and particle updates."""
+        return {"coarse_steps": self.coarse_steps, "fine_steps": self.fine_steps,
+                "redos": self.redos,
+                "active_fraction": (self.active_sum / self.coarse_steps
+                                    if self.coarse_steps else math.nan),
+                "last_active_fraction": self.last_active_fraction,
+                "multirate_force_evaluations": self.force_evaluations,
+                "particle_updates": self.particle_updates}
