@@ -485,9 +485,10 @@ def validate(
                              help="Directory for validation.md, validation.json and the plots."),
     scheme: str = typer.Option("euler", "--scheme", help="Time-integration scheme: 'euler' "
                                "(symplectic Euler, dt = t_c / 50), 'euler-free' (the same "
-                               "inside contacts, exact free flight between them) or "
-                               "'adaptive' (embedded Euler/Heun at its default tolerance "
-                               "3e-4)."),
+                               "inside contacts, exact free flight between them), "
+                               "'multirate' (Euler sub-steps near contacts, free flight "
+                               "elsewhere) or 'adaptive' (embedded Euler/Heun at its "
+                               "default tolerance 3e-4)."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="List every metric, not only "
                                  "the failing ones."),
 ) -> None:

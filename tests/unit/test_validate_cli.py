@@ -49,7 +49,7 @@ def test_registry_order_and_checks():
     assert registry.check_names(["hertz", "binary", "hertz"]) == ["hertz", "binary"]
     with pytest.raises(ValueError, match="valid: binary, hertz, oblique, hcs, hopper, muller"):
         registry.run_cases(["binary", "nope"])
-    with pytest.raises(ValueError, match="supported: euler, euler-free, adaptive"):
+    with pytest.raises(ValueError, match="supported: euler, euler-free, multirate, adaptive"):
         registry.run_cases(["hertz"], scheme="rk4")
 
 
@@ -148,7 +148,7 @@ def test_validate_bad_scheme(tmp_path):
     result = runner.invoke(app, ["validate", "hertz", "--scheme", "rk4", "--json",
                                  "--out", str(tmp_path)])
     assert result.exit_code == 2
-    assert "rk4" in result.stderr and "euler, euler-free, adaptive" in result.stderr
+    assert "rk4" in result.stderr and "euler, euler-free, multirate, adaptive" in result.stderr
     assert "Traceback" not in result.output and result.stdout == ""
 
 

@@ -120,9 +120,9 @@ def run(quick: bool = True, perturb: float = 0.0, scheme: str = "euler") -> Case
     ``perturb`` scales the reference e by (1 + perturb): the must-fail twin.
     """
     res = CaseResult("binary")
-    if scheme not in ("euler", "euler-free"):
-        # a fixed-step scheme runs the convergence checks; euler-free is symplectic Euler
-        # inside the contact, and these collisions start in contact
+    if scheme not in ("euler", "euler-free", "multirate"):
+        # a fixed-step scheme runs the convergence checks; euler-free and multirate are
+        # symplectic Euler inside the contact, and these collisions start in contact
         return _run_other_scheme(res, perturb, scheme)
     table = []
     conv = {}

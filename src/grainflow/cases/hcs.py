@@ -79,9 +79,10 @@ def cool(n: int, phi: float, restitution: float, t_over_tau: float = 3.0, seed: 
     temps = [sim.diagnostics()["granular_temperature"]]
     adaptive = apply_scheme(sim, scheme, norm="relative")
     for t in times[1:]:
-        if adaptive is None:
+        if adaptive is None and scheme == "euler":
             sim.run(steps=max(0, int(round((t - sim.time) / dt))), dt=dt)
         else:
+            # the schemes that choose their own steps land on each sample time
             sim.run(time=t - sim.time)
         temps.append(sim.diagnostics()["granular_temperature"])
     return {"t": times, "T": np.array(temps),

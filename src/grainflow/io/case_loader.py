@@ -510,13 +510,20 @@ def build_simulation(case: Case, threads: int | None = None, particles: bool = T
         sim.integrator = AdaptiveIntegrator(tol=t.tolerance or DEFAULT_TOLERANCE,
                                         norm=t.norm or "absolute", dt_min=t.dt_min,
                                         dt_max=t.dt_max, reuse_force=case.fluid is None)
-    elif t.scheme == "euler-free":
+    elif t.scheme in ("euler-free", "multirate"):
         if case.fluid is not None:
-            raise CaseError([f"{name}: [time] scheme: 'euler-free' does not take a [fluid] "
+            raise CaseError([f"{name}: time.scheme: {t.scheme!r} does not take a [fluid] "
                              f"yet (the gas's force on a free particle is not constant, so "
                              f"its free flight is not exact); use 'euler' or 'adaptive'"])
-        from ..integrators.free_flight import EulerFreeIntegrator
-        sim.integrator = EulerFreeIntegrator()
+        if t.scheme == "euler-free":
+            from ..integrators.free_flight import EulerFreeIntegrator
+            sim.integrator = EulerFreeIntegrator()
+        else:
+            from ..integrators.multirate import DEFAULT_SUBSTEPS, MultirateIntegrator
+            try:
+                sim.integrator = MultirateIntegrator(substeps=t.substeps or DEFAULT_SUBSTEPS)
+            except ValueError as exc:
+                raise CaseError([f"{name}: time.scheme: {exc}"]) from None
     _inlets_and_outlets(sim, case)
     if not particles:
         return sim

@@ -540,13 +540,18 @@ class OutletSpec(_Model):
 class TimeSpec(_Model):
     """[time]: time integration."""
 
-    scheme: Literal["euler", "euler-free", "adaptive"] = Field(
+    scheme: Literal["euler", "euler-free", "multirate", "adaptive"] = Field(
         default="euler", description="Time integrator: 'euler' (symplectic Euler, the MFiX "
                                      "default), 'euler-free' (symplectic Euler inside "
-                                     "contacts, one exact free-flight step between them, "
-                                     "docs/adaptive.md) or 'adaptive' (embedded Euler/Heun "
-                                     "with error control, docs/adaptive.md); a restart "
-                                     "continues each bitwise. Default: 'euler'.")
+                                     "contacts, one exact free-flight step between them), "
+                                     "'multirate' (Euler sub-steps for the particles in or "
+                                     "near a contact, exact free flight for the rest) or "
+                                     "'adaptive' (embedded Euler/Heun with error control); "
+                                     "docs/adaptive.md says which when. A restart continues "
+                                     "each bitwise. Default: 'euler'.")
+    substeps: int | None = Field(default=None, ge=2, description="Multirate scheme: fine "
+                                 "steps per coarse step (integer >= 2). Only with scheme = "
+                                 "'multirate'. Default: 10.")
     tolerance: Positive | None = Field(default=None, description="Adaptive scheme: error "
                                        "tolerance on max |v_Heun - v_Euler| [m/s] (norm "
                                        "'absolute': scaled by the initial largest speed, so "
@@ -572,6 +577,8 @@ class TimeSpec(_Model):
 
     @model_validator(mode="after")
     def _adaptive_keys(self):
+        if self.scheme != "multirate" and "substeps" in self.model_fields_set:
+            raise case_check(("substeps",), "only used with scheme = 'multirate'")
         if self.scheme != "adaptive":
             for key in ("tolerance", "norm", "dt_min", "dt_max"):
                 if key in self.model_fields_set:

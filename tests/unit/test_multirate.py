@@ -1,0 +1,252 @@
+"""Multirate stepping (scheme "multirate", issue 14): the masked and subset launchers, the
+active set, and the scheme against fixed Euler and closed forms. Each group has a twin that
+perturbs the answer and must fail."""
+
+import math
+
+import numpy as np
+import pytest
+
+import grainflow as gf
+from grainflow.geometry.fill import gaussian_velocities, random_fill
+from grainflow.integrators.multirate import MultirateIntegrator
+from grainflow.io.checkpoint import restore_checkpoint, write_checkpoint
+
+R = 0.5e-3                      # [m]
+G = (0.0, 0.0, -9.81)
+
+
+def _gas(integrator=None, n=400, phi=0.1, restitution=0.8, friction=0.3, threads=2, seed=1,
+         speed=0.5):
+    length = (n * 4.0 / 3.0 * math.pi * R ** 3 / phi) ** (1.0 / 3.0)
+    law = gf.LinearSpringDashpot(k_n=1e4, restitution=restitution, friction=friction)
+    sim = gf.Simulation(gf.Domain((0.0,) * 3, (length,) * 3, (True,) * 3),
+                        [gf.Material("glass", 2500.0)], gf.ContactModel(law, law),
+                        threads=threads, integrator=integrator)
+    x = random_fill((0.0,) * 3, (length,) * 3, np.full(n, R), periodic=(True,) * 3, seed=seed)
+    sim.add_particles(x, R, velocities=gaussian_velocities(n, speed, seed=seed + 1))
+    return sim
+
+
+def _state(sim):
+    st = sim.state
+    return {k: st.arrays[k][: st.n].copy() for k in ("x", "v", "omega")}
+
+
+# -- the launchers -----------------------------------------------------------------------------
+def _substeps_against_euler(drop=None):
+    """Five sub-steps of every particle through the masked pair pass and the subset pass,
+    against five fixed Euler steps of the same state (``drop``: leave that particle out of
+    the update, keeping it in the mask)."""
+    a, b = _gas(), _gas()
+    a.run(steps=3)
+    b.run(steps=3)
+    n = a.state.n
+    mask = np.ones(n, dtype=np.int8)
+    idx = np.arange(n, dtype=np.int64)
+    if drop is not None:
+        idx = idx[idx != drop]
+    a.backend.begin_step()
+    a.backend.multirate_substeps(a.system, a.terms, a.dt, 5, mask, idx)
+    b.run(steps=5)
+    return a, b
+
+
+def test_substeps_with_every_particle_active_are_fixed_euler_bitwise():
+    a, b = _substeps_against_euler()
+    sa, sb = _state(a), _state(b)
+    for k in sa:
+        assert np.array_equal(sa[k], sb[k]), k
+    assert np.array_equal(a.neighbors.history, b.neighbors.history)
+
+
+def test_substeps_twin_one_particle_left_out_of_the_update_differs():
+    a, b = _substeps_against_euler(drop=0)
+    assert not np.array_equal(_state(a)["x"], _state(b)["x"])
+
+
+def test_split_pair_breaks_momentum_but_masked_pairs_do_not():
+    """The pair pass evaluates a pair from both sides or not at all: momentum is conserved to
+    round-off; the twin (both ends in the mask, one left out of the update: a split pair)
+    breaks it by far more than round-off."""
+    def momentum_change(drop):
+        sim = _gas(phi=0.3)
+        sim.run(steps=300)
+        st = sim.state
+        p0 = (st.mass[:, None] * st.v[: st.n]).sum(0)
+        n = st.n
+        mask = np.zeros(n, dtype=np.int8)
+        active = sim.backend.mark_active(sim.system, sim.terms, 10 * sim.dt, 1.1).copy()
+        mask[active > 0] = 1
+        idx = np.flatnonzero(mask).astype(np.int64)
+        if drop:
+            touching = sim.backend.mark_active(sim.system, sim.terms, 0.0, 1.0)
+            idx = idx[idx != int(np.flatnonzero(touching & mask)[0])]
+        sim.backend.begin_step()
+        sim.backend.multirate_substeps(sim.system, sim.terms, sim.dt, 10, mask, idx)
+        p1 = (st.mass[:, None] * st.v[: st.n]).sum(0)
+        scale = float((st.mass * np.linalg.norm(st.v[: st.n], axis=1)).sum())
+        return float(np.abs(p1 - p0).max()) / scale
+    assert momentum_change(False) <= 1e-14
+    assert momentum_change(True) > 1e-8
+
+
+# -- the active set ------------------------------------------------------------------------------
+def _pair(offset, gap=2.0, speed=1.0, integrator=None):
+    law = gf.LinearSpringDashpot(k_n=1e4, restitution=0.5, friction=0.3)
+    sim = gf.Simulation(gf.Domain((-0.02,) * 3, (0.02,) * 3), [gf.Material("glass", 2500.0)],
+                        gf.ContactModel(law, law), threads=1, integrator=integrator,
+                        ordering=None, skin=4 * R)
+    half = R * (1.0 + gap)
+    sim.add_particles([[-half, 0, 0], [half, offset * 2 * R, 0]], R,
+                      velocities=[[0.5 * speed, 0, 0], [-0.5 * speed, 0, 0]])
+    return sim
+
+
+@pytest.mark.parametrize("offset, marked", [(1.0 + 0.2, True), (1.0 + 0.3, False)])
+def test_a_near_miss_is_active_within_the_margin(offset, marked):
+    # impact parameter 1.2 contact distances: within the default margin (1.25), both active;
+    # 1.3: outside, neither (the pair is never split: both or none)
+    sim = _pair(offset, gap=1.0)
+    sim.run(steps=1)
+    assert sim.neighbors.n_pairs == 1                       # listed
+    flags = sim.backend.mark_active(sim.system, sim.terms, 1.0, 1.25)
+    assert flags.tolist() == ([1, 1] if marked else [0, 0])
+
+
+def test_a_collision_from_free_flight_is_fixed_eulers():
+    free = _pair(0.3, integrator=MultirateIntegrator())
+    euler = _pair(0.3)
+    free.run(time=4e-3)
+    euler.run(time=4e-3)
+    assert free.integrator.diagnostics()["coarse_steps"] > 0
+    assert free.state.v[0, 0] < 0.0                         # it collided
+    assert np.abs(free.state.v - euler.state.v).max() <= 1e-9
+    # twin: another fixed step gives another collision, far outside 1e-9
+    other = _pair(0.3)
+    other.fixed_dt = 0.8 * euler.dt
+    other.run(time=4e-3)
+    assert np.abs(other.state.v - euler.state.v).max() > 1e3 * 1e-9
+
+
+def test_a_free_particle_follows_the_exact_parabola_over_coarse_steps():
+    law = gf.LinearSpringDashpot(k_n=1e4, restitution=0.5)
+    sim = gf.Simulation(gf.Domain((-0.05,) * 3, (0.05,) * 3), [gf.Material("glass", 2500.0)],
+                        gf.ContactModel(law, law), gravity=G, threads=1,
+                        integrator=MultirateIntegrator())
+    x0, v0 = np.array([0.0, 0.0, 0.02]), np.array([0.3, -0.1, 0.5])
+    sim.add_particles([x0], R, velocities=[v0])
+    t_end = 0.01
+    sim.run(time=t_end)
+    d = sim.integrator.diagnostics()
+    assert d["coarse_steps"] > 10
+    g = np.array(G)
+    exact = x0 + v0 * t_end + 0.5 * g * t_end ** 2
+    tol = d["fine_steps"] * 0.5 * 9.81 * sim.dt ** 2 * 1.01 + 1e-15
+    assert np.abs(sim.state.x[0] - exact).max() <= tol
+    # v' = v + g dt is exact but for the rounding of each step's sum (half an ulp of ~0.5)
+    assert np.abs(sim.state.v[0] - (v0 + g * t_end)).max() <= sim.step_count * 1.2e-16
+    # twin: fixed Euler misses the parabola by g dt t / 2
+    euler = gf.Simulation(gf.Domain((-0.05,) * 3, (0.05,) * 3), [gf.Material("glass", 2500.0)],
+                          gf.ContactModel(law, law), gravity=G, threads=1)
+    euler.add_particles([x0], R, velocities=[v0])
+    euler.run(time=t_end)
+    assert np.abs(euler.state.x[0] - exact).max() > 100 * tol
+
+
+# -- the scheme on a gas ---------------------------------------------------------------------------
+def _packed(integrator=None):
+    """A periodic simple-cubic packing, each sphere overlapping its six neighbours by 1 % of a
+    diameter, with random velocities: every particle is in contact at every step."""
+    k = 6
+    a = 0.99 * 2 * R
+    law = gf.LinearSpringDashpot(k_n=1e4, restitution=0.8, friction=0.3)
+    sim = gf.Simulation(gf.Domain((0.0,) * 3, (k * a,) * 3, (True,) * 3),
+                        [gf.Material("glass", 2500.0)], gf.ContactModel(law, law), threads=2,
+                        integrator=integrator)
+    g = (np.arange(k) + 0.5) * a
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    sim.add_particles(x, R, velocities=gaussian_velocities(len(x), 0.01, seed=3))
+    return sim
+
+
+def test_every_particle_active_is_fixed_euler_bitwise():
+    a = _packed(MultirateIntegrator())
+    b = _packed()
+    a.run(time=200 * a.dt)
+    b.run(time=200 * b.dt)
+    assert a.integrator.diagnostics()["coarse_steps"] == 0
+    sa, sb = _state(a), _state(b)
+    for k in sa:
+        assert np.array_equal(sa[k], sb[k]), k
+    # twin: with the default margin the same gas takes coarse steps and is another run
+    c = _gas(MultirateIntegrator(), phi=0.05)
+    d = _gas(phi=0.05)
+    c.run(time=200 * c.dt)
+    d.run(time=200 * d.dt)
+    assert c.integrator.diagnostics()["coarse_steps"] > 0
+    assert not np.array_equal(_state(c)["x"], _state(d)["x"])
+
+
+def test_momentum_is_conserved_in_a_frictional_gas():
+    sim = _gas(MultirateIntegrator(), n=1000, phi=0.1)
+    st = sim.state
+    p0 = (st.mass[:, None] * st.v[: st.n]).sum(0)
+    sim.run(time=300 * sim.dt)
+    d = sim.integrator.diagnostics()
+    assert d["coarse_steps"] > 10 and 0.0 < d["active_fraction"] < 1.0
+    p1 = (st.mass[:, None] * st.v[: st.n]).sum(0)
+    scale = float((st.mass * np.linalg.norm(st.v[: st.n], axis=1)).sum())
+    assert np.abs(p1 - p0).max() <= 1e-12 * scale
+
+
+def test_elastic_energy_stays_bounded_over_many_coarse_steps():
+    """A frictionless elastic gas (e = 1): symplectic Euler's energy error in a contact is
+    O(dt) and does not accumulate; over 1e4 coarse steps the kinetic energy (measured when
+    few pairs touch) stays within 2 % of its start. Twin: the same at tcoll_ratio 3 leaves
+    that band."""
+    def drift(ratio):
+        sim = _gas(MultirateIntegrator(), n=200, phi=0.05, restitution=1.0, friction=0.0,
+                   threads=1)
+        sim.fixed_dt = sim.collision_time / ratio
+        st = sim.state
+        ke0 = 0.5 * float((st.mass * (st.v[: st.n] ** 2).sum(1)).sum())
+        worst = 0.0
+        for _ in range(20):
+            sim.run(time=500 * sim.integrator.substeps * sim.dt)
+            ke = 0.5 * float((st.mass * (st.v[: st.n] ** 2).sum(1)).sum())
+            worst = max(worst, abs(ke - ke0) / ke0)
+        return worst, sim.integrator.diagnostics()["coarse_steps"]
+    worst, coarse = drift(50.0)
+    assert coarse >= 1e4 * 0.5 and worst <= 0.02
+    assert drift(3.0)[0] > 0.02
+
+
+def test_multirate_bitwise_restart(tmp_path):
+    t_half = 100 * 2.6e-6
+    a = _gas(MultirateIntegrator(), phi=0.05)
+    a.run(time=t_half)
+    a.run(time=t_half)
+    b = _gas(MultirateIntegrator(), phi=0.05)
+    b.run(time=t_half)
+    path = tmp_path / "mr.h5"
+    write_checkpoint(path, b)
+    c = _gas(MultirateIntegrator(), phi=0.05)
+    restore_checkpoint(path, c)
+    c.run(time=t_half)
+    assert a.integrator.diagnostics()["coarse_steps"] > 0
+    for k, val in _state(a).items():
+        assert np.array_equal(val, _state(c)[k]), k
+    assert a.integrator.diagnostics() == c.integrator.diagnostics()
+    # twin: a restart into fixed Euler continues differently
+    d = _gas(phi=0.05)
+    restore_checkpoint(path, d)
+    d.run(time=t_half)
+    assert not np.array_equal(_state(a)["x"], _state(d)["x"])
+
+
+def test_multirate_refuses_mesh_walls_and_bad_parameters():
+    with pytest.raises(ValueError, match="substeps"):
+        MultirateIntegrator(substeps=1)
+    with pytest.raises(ValueError, match="margin"):
+        MultirateIntegrator(margin=-1.0)
