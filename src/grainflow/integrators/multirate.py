@@ -41,10 +41,11 @@ import numpy as np
 
 from .base import StepResult
 from .euler import EulerIntegrator
-from .free_flight import FREE_SKIN_DIAMETERS, SKIN_MARGIN, skin_time
+from .free_flight import FREE_SKIN_DIAMETERS, SKIN_MARGIN
 
-DEFAULT_SUBSTEPS = 10
-"""Default sub-steps per coarse step: dt_C = t_c / 5 at tcoll_ratio 50 (docs/adaptive.md)."""
+DEFAULT_SUBSTEPS = 25
+"""Default sub-steps per coarse step: dt_C = t_c / 2 at tcoll_ratio 50; 1.13-1.27x faster than 10
+sub-steps on the 1e4 gas (benchmarks/multirate_cost.py, docs/adaptive.md)."""
 DEFAULT_MARGIN = 0.25
 """Default margin: a pair is active if it can come within 1.25 contact distances of each other
 within 1.25 dt_C in free flight."""
@@ -98,18 +99,18 @@ class MultirateIntegrator(EulerIntegrator):
         full = coarse * (1.0 + 1e-9)
         return system.step_horizon >= full and remaining >= full
 
-    def _skin_for(self, system, backend, terms, coarse: float) -> None:
-        """Rebuild the list first if a coarse step could carry a particle out of the skin,
-        with a skin wide enough for two coarse steps (at most FREE_SKIN_DIAMETERS
-        diameters)."""
+    def _skin_for(self, system, backend, coarse: float) -> bool:
+        """After :meth:`mark_active`: rebuild the list if a coarse step could carry a
+        particle out of the skin, with a skin wide enough for two coarse steps (at most
+        FREE_SKIN_DIAMETERS diameters). Returns whether it rebuilt."""
         nl = system.neighbors
         st = system.state
-        _, _, vmax, disp = backend.free_flight_scan(system, terms)
+        vmax, disp = backend.last_mark_motion()
         gmag = float(np.linalg.norm(system.gravity))
         # speeds may grow in contacts: twice the largest speed now
         travel = 2.0 * vmax * coarse + 0.5 * gmag * coarse * coarse
         if travel <= SKIN_MARGIN * (0.5 * nl.skin - disp):
-            return
+            return False
         if self._base_skin is None:
             self._base_skin = nl.skin
         d_max = 2.0 * float(st.radius[: st.n].max())
@@ -119,13 +120,15 @@ class MultirateIntegrator(EulerIntegrator):
         if periodic:
             want = min(want, 0.45 * min(periodic) - d_max)
         backend.rebuild(system, skin=max(self._base_skin, want))
+        return True
 
     def _save(self, system):
+        """What a redo needs: the kinematics and the springs (the loads are outputs of the
+        steps that redo it)."""
         st = system.state
         a = st.arrays
-        return ({k: a[k][: st.n].copy() for k in ("x", "v", "omega", "force", "torque",
-                                                   "wall_history")},
-                system.neighbors.history.copy())
+        keys = ("x", "v", "omega") + (("wall_history",) if len(system.walls) else ())
+        return ({k: a[k][: st.n].copy() for k in keys}, system.neighbors.history.copy())
 
     @staticmethod
     def _restore(system, saved) -> None:
@@ -139,10 +142,11 @@ class MultirateIntegrator(EulerIntegrator):
         """One coarse step; ``fixed()`` gives the fixed Euler step(s) of every particle that
         replace it where every particle is active or the check fails."""
         coarse = self.substeps * step
-        self._skin_for(system, backend, terms, coarse)
         n = system.state.n
-        flags = backend.mark_active(system, terms, (1.0 + self.margin) * coarse,
-                                    1.0 + self.margin)
+        horizon, grow = (1.0 + self.margin) * coarse, 1.0 + self.margin
+        flags = backend.mark_active(system, terms, horizon, grow)
+        if self._skin_for(system, backend, coarse):
+            flags = backend.mark_active(system, terms, horizon, grow)
         active = np.flatnonzero(flags)
         self.last_active_fraction = active.size / n
         if active.size == n:

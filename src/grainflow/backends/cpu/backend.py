@@ -72,6 +72,7 @@ class CpuBackend:
         self._all_index = np.zeros(0, dtype=np.int64)
         self._active = np.zeros(0, dtype=np.int8)
         self._multirate_totals = np.zeros(5)
+        self._mark_red = np.zeros(2)
         self._terms_record = None
         self._reach_key = None
         self._mesh_stats = np.zeros((self.threads, MESH_N_STATS))
@@ -404,8 +405,14 @@ class CpuBackend:
         flags[:] = 0
         L.mark_active(self.pairs(system), self.kinematics(system), self.properties(system),
                       self.terms_record(system, terms), float(horizon), float(grow), flags,
-                      system.neighbors.history, system.state.arrays["wall_history"])
+                      system.neighbors.history, system.state.arrays["wall_history"],
+                      system.neighbors.x_ref, self._free_chunks(system), self._mark_red)
         return flags
+
+    def last_mark_motion(self) -> tuple[float, float]:
+        """(largest speed [m/s], largest displacement from the list reference [m]) that the
+        last :meth:`mark_active` saw."""
+        return float(np.sqrt(self._mark_red[0])), float(np.sqrt(self._mark_red[1]))
 
     def multirate_substeps(self, system, terms, dt, n_sub, active, idx):
         """``n_sub`` Euler sub-steps of dt [s] of the active particles (mask ``active``,

@@ -438,7 +438,8 @@ def ballistic_pass(idx, nchunks, kin, props, terms, dt, loads, bounds, out, res,
 
 
 @cpu_step_launcher
-def mark_active(pairs, kin, props, terms, horizon, grow, flags, hist, wall_hist):
+def mark_active(pairs, kin, props, terms, horizon, grow, flags, hist, wall_hist, x_ref, res,
+                red):
     """The active set of a multirate coarse step into ``flags`` (n,) int8 (1: active; the
     caller zeroes it): both ends of every listed pair that touches now or can come within
     ``grow`` (R_i + R_j) of each other within ``horizon`` [s] in free flight (onset <=
@@ -452,7 +453,9 @@ def mark_active(pairs, kin, props, terms, horizon, grow, flags, hist, wall_hist)
     (``wall_hist``) that does not touch now, as the next force evaluation would: the
     sub-steps evaluate only active pairs, and a spring left from a contact that ended must
     not come back when the pair touches again. (A spring is read only while its pair
-    touches, so this changes no result of a full evaluation.)"""
+    touches, so this changes no result of a full evaluation.) Writes into ``red`` (length
+    2; per-chunk scratch ``res`` (nchunks, 2)) the largest |v|^2 [m^2/s^2] and the largest
+    squared displacement from ``x_ref`` [m^2]."""
     chunk_bounds = pairs[CHUNKS]
     partners = pairs[PARTNERS]
     images = pairs[IMAGES]
@@ -467,7 +470,15 @@ def mark_active(pairs, kin, props, terms, horizon, grow, flags, hist, wall_hist)
     nw = rows.shape[0]
     nchunks = chunk_bounds.shape[0] - 1
     for c in prange(nchunks):
+        vmax2 = 0.0
+        dmax2 = 0.0
         for i in range(np.uint64(chunk_bounds[c]), np.uint64(chunk_bounds[c + 1])):
+            vmax2 = max(vmax2, v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
+            d2 = 0.0
+            for a in range(3):
+                d = x[i, a] - x_ref[i, a]
+                d2 += d * d
+            dmax2 = max(dmax2, d2)
             for s in range(np.uint64(start[i]), np.uint64(start[i + 1])):
                 j = np.uint64(partners[s])
                 code = np.uint64(images[s])
@@ -497,6 +508,13 @@ def mark_active(pairs, kin, props, terms, horizon, grow, flags, hist, wall_hist)
                                    grow * radius[i], g[0], g[1], g[2], rows[w])
                     if t <= horizon:
                         flags[i] = 1
+        res[c, 0] = vmax2
+        res[c, 1] = dmax2
+    red[0] = 0.0
+    red[1] = 0.0
+    for c in range(nchunks):
+        red[0] = max(red[0], res[c, 0])
+        red[1] = max(red[1], res[c, 1])
 
 
 @cpu_step_launcher
