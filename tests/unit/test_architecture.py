@@ -80,7 +80,8 @@ def test_bodies_and_terms_do_not_import_upper_layers():
 
 
 STEP_LAUNCHERS = ("pair_forces", "particle_forces", "euler_pass", "heun_predict",
-                  "heun_correct", "scan_state", "free_flight_scan", "ballistic_pass")
+                  "heun_correct", "scan_state", "free_flight_scan", "ballistic_pass",
+                  "mark_active", "euler_pass_subset")
 
 
 def _compiled_without_refcounting(dispatcher) -> bool:
