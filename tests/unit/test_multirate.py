@@ -76,11 +76,11 @@ def test_split_pair_breaks_momentum_but_masked_pairs_do_not():
         p0 = (st.mass[:, None] * st.v[: st.n]).sum(0)
         n = st.n
         mask = np.zeros(n, dtype=np.int8)
-        active = sim.backend.mark_active(sim.system, sim.terms, 10 * sim.dt, 1.1).copy()
+        active = sim.backend.mark_active(sim.system, sim.terms, 10 * sim.dt, 0.2 * R).copy()
         mask[active > 0] = 1
         idx = np.flatnonzero(mask).astype(np.int64)
         if drop:
-            touching = sim.backend.mark_active(sim.system, sim.terms, 0.0, 1.0)
+            touching = sim.backend.mark_active(sim.system, sim.terms, 0.0, 0.0)
             idx = idx[idx != int(np.flatnonzero(touching & mask)[0])]
         sim.backend.begin_step()
         sim.backend.multirate_substeps(sim.system, sim.terms, sim.dt, 10, mask, idx)
@@ -105,12 +105,12 @@ def _pair(offset, gap=2.0, speed=1.0, integrator=None):
 
 @pytest.mark.parametrize("offset, marked", [(1.0 + 0.2, True), (1.0 + 0.3, False)])
 def test_a_near_miss_is_active_within_the_margin(offset, marked):
-    # impact parameter 1.2 contact distances: within the default margin (1.25), both active;
-    # 1.3: outside, neither (the pair is never split: both or none)
+    # impact parameter 1.2 contact distances: within a gap of a quarter contact distance,
+    # both active; 1.3: outside, neither (the pair is never split: both or none)
     sim = _pair(offset, gap=1.0)
     sim.run(steps=1)
     assert sim.neighbors.n_pairs == 1                       # listed
-    flags = sim.backend.mark_active(sim.system, sim.terms, 1.0, 1.25)
+    flags = sim.backend.mark_active(sim.system, sim.terms, 1.0, 0.25 * 2 * R)
     assert flags.tolist() == ([1, 1] if marked else [0, 0])
 
 

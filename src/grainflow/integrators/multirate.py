@@ -4,10 +4,13 @@ sub-steps for the particles in or near a contact, one exact free-flight step for
 Each coarse step of dt_C = ``substeps`` x dt (dt the fixed step t_c / tcoll_ratio):
 
 1. **Active set** (``backend.mark_active``): every particle that touches something now, or
-   that in free flight could come within ``1 + margin`` times the contact distance of a
-   listed partner or a plane wall within ``(1 + margin) dt_C``, and both ends of every such
-   pair (:mod:`grainflow.kernels.onset_body`; a surface of revolution within reach always
-   marks). Springs of pairs and walls not touching are reset, as any force evaluation would.
+   that in free flight could come within the contact distance plus a gap
+   ``(1 + margin) 2 v_max dt_C`` of a listed partner or a plane wall within dt_C, and both
+   ends of every such pair (:mod:`grainflow.kernels.onset_body`; a surface of revolution
+   within reach always marks). The gap is the most an active particle's path can leave its
+   free flight in dt_C while no speed exceeds v_max (the largest speed now); ``margin`` is
+   the safety factor on it. Springs of pairs and walls not touching are reset, as any force
+   evaluation would.
 2. **Sub-steps** (``backend.multirate_substeps``): ``substeps`` symplectic Euler steps of dt of
    the active particles, forces from the pairs of two active particles, the walls, gravity;
    the inactive particles wait.
@@ -47,14 +50,13 @@ DEFAULT_SUBSTEPS = 25
 """Default sub-steps per coarse step: dt_C = t_c / 2 at tcoll_ratio 50; 1.13-1.27x faster than 10
 sub-steps on the 1e4 gas (benchmarks/multirate_cost.py, docs/adaptive.md)."""
 DEFAULT_MARGIN = 0.25
-"""Default margin: a pair is active if it can come within 1.25 contact distances of each other
-within 1.25 dt_C in free flight."""
+"""Default safety factor on the active set's gap: 1.25 x 2 v_max dt_C."""
 
 
 class MultirateIntegrator(EulerIntegrator):
     """Two-level multirate stepping (module docstring). ``dt`` [s]: the fine step (default the
     system's, t_c / tcoll_ratio); ``substeps``: fine steps per coarse step; ``margin`` [-]:
-    the active-set margin on distance and time."""
+    the safety factor on the active set's gap, (1 + margin) 2 v_max dt_C."""
 
     name = "multirate"
 
@@ -75,6 +77,8 @@ class MultirateIntegrator(EulerIntegrator):
         self.particle_updates = 0
         self.last_active_fraction = math.nan
         self._base_skin = None
+        self._vmax_after = 0.0
+        self._vmax_key = None         # system version at which _vmax_after is current
 
     def attach(self, system) -> None:
         if system.meshes:
@@ -98,6 +102,12 @@ class MultirateIntegrator(EulerIntegrator):
             return False
         full = coarse * (1.0 + 1e-9)
         return system.step_horizon >= full and remaining >= full
+
+    def _gap(self, vmax: float, coarse: float) -> float:
+        """The active set's distance margin [m]: (1 + margin) 2 v_max dt_C, the most a
+        particle's path can leave its free flight in a coarse step if no speed exceeds
+        v_max (a collision turns a velocity by at most 2 v_max)."""
+        return (1.0 + self.margin) * 2.0 * vmax * coarse
 
     def _skin_for(self, system, backend, coarse: float) -> bool:
         """After :meth:`mark_active`: rebuild the list if a coarse step could carry a
@@ -143,10 +153,16 @@ class MultirateIntegrator(EulerIntegrator):
         replace it where every particle is active or the check fails."""
         coarse = self.substeps * step
         n = system.state.n
-        horizon, grow = (1.0 + self.margin) * coarse, 1.0 + self.margin
-        flags = backend.mark_active(system, terms, horizon, grow)
+        # the gap is sized from the largest speed now: the last check's (the end state of
+        # the previous coarse step) if nothing changed since, else one pass more
+        vmax = self._vmax_after if self._vmax_key == system.version else None
+        if vmax is None:
+            backend.mark_active(system, terms, coarse, 0.0)
+            vmax, _ = backend.last_mark_motion()
+        flags = backend.mark_active(system, terms, coarse, self._gap(vmax, coarse))
         if self._skin_for(system, backend, coarse):
-            flags = backend.mark_active(system, terms, horizon, grow)
+            vmax, _ = backend.last_mark_motion()
+            flags = backend.mark_active(system, terms, coarse, self._gap(vmax, coarse))
         active = np.flatnonzero(flags)
         self.last_active_fraction = active.size / n
         if active.size == n:
@@ -164,8 +180,10 @@ class MultirateIntegrator(EulerIntegrator):
         bad = bool(totals[1] > 0 or scan[1] > 0)
         outside = bool(totals[2] > 0 or scan[2] > 0)
         # the check: nothing inactive touches, nothing left the skin
-        touching = backend.mark_active(system, terms, 0.0, 1.0)
+        touching = backend.mark_active(system, terms, 0.0, 0.0)
         split = bool(np.any(touching[rest])) if rest.size else False
+        self._vmax_after, _ = backend.last_mark_motion()
+        self._vmax_key = system.version + 1        # the version the commit will give
         if (split or not disp2 <= (0.5 * system.neighbors.skin) ** 2) and not bad:
             self._restore(system, saved)
             self.redos += 1
@@ -232,7 +250,8 @@ class MultirateIntegrator(EulerIntegrator):
         return fixed(k_max)
 
     def invalidate(self) -> None:
-        """Nothing is cached across coarse steps."""
+        """Forget the largest speed measured at the end of the last coarse step."""
+        self._vmax_key = None
 
     def reset(self) -> None:
         """Nothing to forget."""

@@ -391,11 +391,11 @@ class CpuBackend:
                          self._chunk_scan, scan)
         return scan
 
-    def mark_active(self, system, terms, horizon: float, grow: float) -> np.ndarray:
+    def mark_active(self, system, terms, horizon: float, gap: float) -> np.ndarray:
         """The active set of a multirate coarse step (:func:`~grainflow.backends.cpu.
         launchers.mark_active`) at the committed state: an int8 mask (n,) (backend scratch,
         valid until the next call) of the particles that touch something now or can come
-        within ``grow`` times the contact distance of a listed partner or a wall within
+        within the contact distance plus ``gap`` [m] of a listed partner or a wall within
         ``horizon`` [s] in free flight, and both ends of every such pair; the springs of
         pairs and plane walls not touching now are reset (as any evaluation would)."""
         n = system.state.n
@@ -404,7 +404,7 @@ class CpuBackend:
         flags = self._active
         flags[:] = 0
         L.mark_active(self.pairs(system), self.kinematics(system), self.properties(system),
-                      self.terms_record(system, terms), float(horizon), float(grow), flags,
+                      self.terms_record(system, terms), float(horizon), float(gap), flags,
                       system.neighbors.history, system.state.arrays["wall_history"],
                       system.neighbors.x_ref, self._free_chunks(system), self._mark_red)
         return flags

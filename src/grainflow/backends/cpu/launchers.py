@@ -438,16 +438,17 @@ def ballistic_pass(idx, nchunks, kin, props, terms, dt, loads, bounds, out, res,
 
 
 @cpu_step_launcher
-def mark_active(pairs, kin, props, terms, horizon, grow, flags, hist, wall_hist, x_ref, res,
+def mark_active(pairs, kin, props, terms, horizon, gap, flags, hist, wall_hist, x_ref, res,
                 red):
     """The active set of a multirate coarse step into ``flags`` (n,) int8 (1: active; the
-    caller zeroes it): both ends of every listed pair that touches now or can come within
-    ``grow`` (R_i + R_j) of each other within ``horizon`` [s] in free flight (onset <=
-    horizon: 0 marks the pairs touching now), and every particle that touches, or can come
-    within ``grow`` R of, an analytic wall within reach (:mod:`grainflow.kernels.onset_body`;
-    a surface of revolution within reach always marks). ``grow`` >= 1 is the scheme's
-    margin. Two chunks may set the same flag to 1 at once: the same value, so the result does
-    not depend on the order.
+    caller zeroes it): both ends of every listed pair that touches now or can come within a
+    distance R_i + R_j + ``gap`` [m] of each other within ``horizon`` [s] in free flight
+    (onset <= horizon: horizon 0 and gap 0 mark the pairs touching now), and every particle
+    that touches, or can come within R + ``gap`` of, an analytic wall within reach
+    (:mod:`grainflow.kernels.onset_body`; a surface of revolution within reach always
+    marks). ``gap`` is the scheme's margin for paths that leave free flight. Two chunks may
+    set the same flag to 1 at once: the same value, so the result does not depend on the
+    order.
 
     Also resets to zero the spring of every listed pair (``hist``) and every plane wall
     (``wall_hist``) that does not touch now, as the next force evaluation would: the
@@ -489,7 +490,7 @@ def mark_active(pairs, kin, props, terms, horizon, grow, flags, hist, wall_hist,
                     hist[s, 0] = 0.0
                     hist[s, 1] = 0.0
                     hist[s, 2] = 0.0
-                t = pair_onset(dx, dy, dz, dist2, grow * reach, v[j, 0] - v[i, 0],
+                t = pair_onset(dx, dy, dz, dist2, reach + gap, v[j, 0] - v[i, 0],
                                v[j, 1] - v[i, 1], v[j, 2] - v[i, 2])
                 if t <= horizon:
                     flags[i] = 1
@@ -505,7 +506,7 @@ def mark_active(pairs, kin, props, terms, horizon, grow, flags, hist, wall_hist,
                         wall_hist[i, w, 1] = 0.0
                         wall_hist[i, w, 2] = 0.0
                     t = wall_onset(x[i, 0], x[i, 1], x[i, 2], v[i, 0], v[i, 1], v[i, 2],
-                                   grow * radius[i], g[0], g[1], g[2], rows[w])
+                                   radius[i] + gap, g[0], g[1], g[2], rows[w])
                     if t <= horizon:
                         flags[i] = 1
         res[c, 0] = vmax2
