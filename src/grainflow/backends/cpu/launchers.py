@@ -193,6 +193,40 @@ def _merge_term_stats(stats, c, wall_contacts, max_ratio, energy):
     stats[c, STAT_ENERGY] += energy
 
 
+@body
+def tally_scan(i, d2, bad, outside, crossed, worst, first_bad, first_out, crossings):
+    """One particle's post-step scan (:func:`~grainflow.kernels.update_body.scan_values`)
+    added to its chunk's tally: (largest squared displacement, first non-finite index, first
+    outside index, watch-plane crossings)."""
+    if bad and first_bad < 0:
+        first_bad = i
+    if outside and first_out < 0:
+        first_out = i
+    if crossed:
+        crossings += 1
+    if d2 > worst:
+        worst = d2
+    return worst, first_bad, first_out, crossings
+
+
+@body
+def reduce_scan(res, red, nchunks):
+    """The chunks' scan tallies ``res`` (nchunks, 4) reduced into ``red`` (length 4): largest
+    squared displacement [m^2], and 1 / 0 flags for non-finite, outside, at a watch plane."""
+    red[0] = 0.0
+    red[1] = 0.0
+    red[2] = 0.0
+    red[3] = 0.0
+    for c in range(nchunks):
+        red[0] = max(red[0], res[c, 0])
+        if res[c, 1] >= 0:
+            red[1] = 1.0
+        if res[c, 2] >= 0:
+            red[2] = 1.0
+        if res[c, 3] > 0:
+            red[3] = 1.0
+
+
 @cpu_step_launcher
 def particle_forces(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc,
                     loads, stats):
@@ -239,31 +273,14 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc, l
             px, py, pz, vx, vy, vz = euler_update(i, fx, fy, fz, tx, ty, tz, kin, props, dt,
                                                   out)
             d2, bad, outside, crossed = scan_values(i, px, py, pz, vx, vy, vz, bounds)
-            if bad and first_bad < 0:
-                first_bad = i
-            if outside and first_out < 0:
-                first_out = i
-            if crossed:
-                crossings += 1
-            if d2 > worst:
-                worst = d2
+            worst, first_bad, first_out, crossings = tally_scan(
+                i, d2, bad, outside, crossed, worst, first_bad, first_out, crossings)
         _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
         res[c, 0] = worst
         res[c, 1] = first_bad
         res[c, 2] = first_out
         res[c, 3] = crossings
-    red[0] = 0.0
-    red[1] = 0.0
-    red[2] = 0.0
-    red[3] = 0.0
-    for c in range(nchunks):
-        red[0] = max(red[0], res[c, 0])
-        if res[c, 1] >= 0:
-            red[1] = 1.0
-        if res[c, 2] >= 0:
-            red[2] = 1.0
-        if res[c, 3] > 0:
-            red[3] = 1.0
+    reduce_scan(res, red, nchunks)
 
 
 @cpu_step_sequence
@@ -411,30 +428,13 @@ def ballistic_pass(idx, nchunks, kin, props, terms, dt, loads, bounds, out, res,
                         0.0)
             px, py, pz, vx, vy, vz = ballistic_update(i, g[0], g[1], g[2], kin, dt, out)
             d2, bad, outside, crossed = scan_values(i, px, py, pz, vx, vy, vz, bounds)
-            if bad and first_bad < 0:
-                first_bad = i
-            if outside and first_out < 0:
-                first_out = i
-            if crossed:
-                crossings += 1
-            if d2 > worst:
-                worst = d2
+            worst, first_bad, first_out, crossings = tally_scan(
+                i, d2, bad, outside, crossed, worst, first_bad, first_out, crossings)
         res[c, 0] = worst
         res[c, 1] = first_bad
         res[c, 2] = first_out
         res[c, 3] = crossings
-    red[0] = 0.0
-    red[1] = 0.0
-    red[2] = 0.0
-    red[3] = 0.0
-    for c in range(nchunks):
-        red[0] = max(red[0], res[c, 0])
-        if res[c, 1] >= 0:
-            red[1] = 1.0
-        if res[c, 2] >= 0:
-            red[2] = 1.0
-        if res[c, 3] > 0:
-            red[3] = 1.0
+    reduce_scan(res, red, nchunks)
 
 
 @cpu_step_launcher
@@ -547,31 +547,14 @@ def euler_pass_subset(idx, nchunks, kin, props, law, terms, wall_in, wall_out, d
             px, py, pz, vx, vy, vz = euler_update(i, fx, fy, fz, tx, ty, tz, kin, props, dt,
                                                   out)
             d2, bad, outside, crossed = scan_values(i, px, py, pz, vx, vy, vz, bounds)
-            if bad and first_bad < 0:
-                first_bad = i
-            if outside and first_out < 0:
-                first_out = i
-            if crossed:
-                crossings += 1
-            if d2 > worst:
-                worst = d2
+            worst, first_bad, first_out, crossings = tally_scan(
+                i, d2, bad, outside, crossed, worst, first_bad, first_out, crossings)
         _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
         res[c, 0] = worst
         res[c, 1] = first_bad
         res[c, 2] = first_out
         res[c, 3] = crossings
-    red[0] = 0.0
-    red[1] = 0.0
-    red[2] = 0.0
-    red[3] = 0.0
-    for c in range(nchunks):
-        red[0] = max(red[0], res[c, 0])
-        if res[c, 1] >= 0:
-            red[1] = 1.0
-        if res[c, 2] >= 0:
-            red[2] = 1.0
-        if res[c, 3] > 0:
-            red[3] = 1.0
+    reduce_scan(res, red, nchunks)
 
 
 @cpu_step_sequence
