@@ -139,6 +139,10 @@ def test_ctrl_c_during_a_run_of_steps_leaves_a_consistent_state():
         return sim
     sim = quiet_box(1024)
     sim.run(steps=2)
+    # compile the loop of steps before the timer is armed: on a cold cache its compilation
+    # took longer than the timer, and the interrupt landed before any run of steps
+    sim.run(steps=10)
+    assert sim.step_count == 12
     # Python's own Ctrl-C handler, also where the test process started with SIGINT ignored
     # (a background job of a non-interactive shell)
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -151,7 +155,7 @@ def test_ctrl_c_during_a_run_of_steps_leaves_a_consistent_state():
         timer.cancel()
         signal.signal(signal.SIGINT, previous)
     done = sim.step_count
-    assert 2 < done < 300000 and sim.neighbors.rebuilds == 1
+    assert 12 < done < 300000 and sim.neighbors.rebuilds == 1
     ref = quiet_box(1)
     ref.run(steps=done)
     assert_same_run(ref, sim)
