@@ -28,7 +28,10 @@ free-flight step counts as one step of ``step_count`` and as no force evaluation
 When the skin alone stops a free-flight step, the scheme rebuilds the neighbour list at the
 present positions (no particle data changes) with a skin wide enough for the flight (at most
 :data:`FREE_SKIN_DIAMETERS` diameters) and predicts again, so free flight is not broken into
-short pieces; the list's own skin is restored at the next fixed step.
+short pieces; at the next fixed step the list is rebuilt with its own skin if the wide one
+holds many more pairs, else it keeps the wide skin until its own rebuild. A flight that ends at
+a predicted onset and the fixed steps of the contact run in one call of the run loop
+(``euler_steps(stop_when_free=True)`` stops at the end of the contacts).
 
 The counters (``fine_steps``, ``free_steps``, ``free_steps_skipped``: the fixed steps the
 free-flight steps replaced, ``scans``, ``rebuilds``: those of the scheme) are in :meth:`diagnostics` and the checkpoint, with the
@@ -85,8 +88,10 @@ class EulerFreeIntegrator(EulerIntegrator):
         self.scans = 0
         self.rebuilds = 0
         self._base_skin = None
-        """The list's skin before a free flight widened it [m] (None: not widened)."""
+        """The list's skin before a free flight first widened it [m] (None: never widened)."""
         self._base_pairs = 0
+        self._widened = False
+        self._to_onset = False        # the last free-flight step ended at a predicted onset
         self._contact_free = False
         """Whether the last force evaluation found no contact (every spring is then zero)."""
 
@@ -128,6 +133,7 @@ class EulerFreeIntegrator(EulerIntegrator):
             limit = min(other, skin_time(SKIN_MARGIN * (0.5 * nl.skin - disp), vmax, gmag))
             k = int(limit / full) if math.isfinite(limit) else 1 << 40
             if k >= MIN_FREE_STEPS:
+                self._to_onset = limit == onset * ONSET_MARGIN
                 return k
             if attempt == 0:
                 # the skin is used up, nothing else stops the flight: rebuild the list at
@@ -145,8 +151,11 @@ class EulerFreeIntegrator(EulerIntegrator):
         the first enlargement is remembered and restored when contacts resume."""
         nl = system.neighbors
         if self._base_skin is None:
+            # the list's own skin: the widest a list may keep once contacts resume
             self._base_skin = nl.skin
+        if not self._widened:
             self._base_pairs = nl.n_pairs
+            self._widened = True
         st = system.state
         d_max = 2.0 * float(st.radius[: st.n].max())
         reach = vmax * span + 0.5 * gmag * span * span if math.isfinite(span) else math.inf
@@ -161,15 +170,15 @@ class EulerFreeIntegrator(EulerIntegrator):
         """Back to the list's own skin once contacts resume, where the wide list holds many
         more pairs (they cost pair-pass time in contact): more than twice the pairs of the
         list at its own skin, plus one per particle."""
-        if self._base_skin is None:
+        if not self._widened:
             return
         nl = system.neighbors
         if nl.n_pairs > 2 * self._base_pairs + system.state.n:
             backend.rebuild(system, skin=self._base_skin)
             self.rebuilds += 1
-        else:
-            nl.skin = self._base_skin      # the next rebuild uses it; the list stays valid
-        self._base_skin = None
+        # else the wide list stays until its own skin asks for a rebuild (valid all along;
+        # the Simulation's rebuild then uses the run's skin)
+        self._widened = False
 
     def _free_step(self, system, backend, terms, step: float, k: int) -> StepResult:
         """One exact free-flight step of k fixed steps, written in place (the springs are all
@@ -195,7 +204,7 @@ class EulerFreeIntegrator(EulerIntegrator):
             k = self.free_steps_possible(system, backend, terms, step)
             if k:
                 return self._free_step(system, backend, terms, step, k)
-        if self._base_skin is not None:
+        if self._widened:
             self._restore_skin(system, backend)
         result = super().advance(system, backend, terms, dt_limit=dt_limit, dt=dt)
         self.fine_steps += 1
@@ -205,24 +214,39 @@ class EulerFreeIntegrator(EulerIntegrator):
     def advance_steps(self, system, backend, terms, k_max: int, t: float, t_stop: float,
                       t_end: float, eps_end: float, disp2_limit: float, overlap_limit: float,
                       dt: float | None = None) -> StepResult:
-        """A free-flight step if one is possible, else up to ``k_max`` fixed steps in one
-        backend call that stops after the first step without a contact."""
+        """A free-flight step if one is possible, then (or else) up to ``k_max`` fixed steps
+        in one backend call that stops after the first step without a contact: one call of
+        the run loop per flight and contact."""
         step = float(dt) if dt is not None else self.next_dt(system)
+        free = None
         if dt is None:
             k = self.free_steps_possible(system, backend, terms, step,
                                          t_end - t - eps_end)
             if k:
-                return self._free_step(system, backend, terms, step, k)
-        if self._base_skin is not None:
+                free = self._free_step(system, backend, terms, step, k)
+                t = t + free.dt
+                # a flight that ends at a contact's onset: the fixed steps of the contact go
+                # in the same call unless the Simulation must act first (what euler_steps
+                # checks before each of its steps)
+                scan = backend.euler_scan_scratch()[1]
+                if (not self._to_onset or k_max <= 1
+                        or not free.max_displacement2 <= disp2_limit or scan[1] > 0
+                        or scan[2] > 0 or scan[3] > 0 or t >= t_stop
+                        or not (t < t_end - eps_end and t_end - t > step * (1.0 + 1e-9))):
+                    return free
+                k_max -= 1
+        if self._widened:
             self._restore_skin(system, backend)
         k, t_new, stats, scan = backend.euler_steps(
             system, terms, step, k_max, t, t_stop, t_end, eps_end, disp2_limit,
             overlap_limit, stop_when_free=True)
         self.fine_steps += k
         self._note_contacts(backend, stats)
+        steps = k + (1 if free is not None else 0)
         return StepResult(step, backend.kinematics(system), backend.loads(system), stats,
                           float(scan[0]), bool(scan[1] > 0), bool(scan[2] > 0),
-                          force_evaluations=k, steps=k, end_time=t_new, in_place=True)
+                          force_evaluations=k, steps=steps, end_time=t_new, in_place=True,
+                          extra={"free_steps": free.extra["free_steps"]} if free else {})
 
     def invalidate(self) -> None:
         """After an edit of the state: take a fixed step before the next free-flight step
@@ -237,7 +261,8 @@ class EulerFreeIntegrator(EulerIntegrator):
                 "free_steps": self.free_steps, "free_steps_skipped": self.free_steps_skipped,
                 "scans": self.scans, "rebuilds": self.rebuilds,
                 "contact_free": self._contact_free,
-                "base_skin": math.nan if self._base_skin is None else self._base_skin}
+                "base_skin": math.nan if self._base_skin is None else self._base_skin,
+                "base_pairs": self._base_pairs, "widened": self._widened}
 
     def check_state_dict(self, d: dict, system) -> str | None:
         if d.get("scheme") != self.name:
@@ -255,6 +280,8 @@ class EulerFreeIntegrator(EulerIntegrator):
         self._contact_free = bool(d["contact_free"])
         base = float(d.get("base_skin", math.nan))
         self._base_skin = base if math.isfinite(base) else None
+        self._base_pairs = int(d.get("base_pairs", 0))
+        self._widened = bool(d.get("widened", False))
 
     def diagnostics(self) -> dict:
         """Monitor columns: fixed steps, free-flight steps, the fixed steps they replaced, and

@@ -317,8 +317,8 @@ class CpuBackend:
                     overlap_limit, stop_when_free=False):
         """Up to ``k_max`` :meth:`euler_step` s and commits in one call
         (:func:`~grainflow.backends.cpu.launchers.euler_steps`: it stops where the caller must
-        act; with ``stop_when_free`` also after a step whose force evaluation found no
-        contact). Not for systems with meshes (their pass runs from Python). Returns (steps,
+        act; with ``stop_when_free`` also at the end of the contacts: after a step without
+        a contact that follows one with a contact). Not for systems with meshes (their pass runs from Python). Returns (steps,
         new time [s], last step's stats, last step's scan).
 
         In place: the new state, loads and springs are written over the committed ones (the

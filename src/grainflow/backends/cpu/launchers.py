@@ -300,11 +300,12 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
     ``bounds`` (a hook acts there) and no overlap / diameter above ``overlap_limit``; the
     time is below ``t_stop`` [s] (the earliest hook due) and a full step still fits before
     ``t_end`` [s] (the landing rule of ``Simulation.advance_to``: ``t < t_end - eps_end`` and
-    ``t_end - t > dt (1 + 1e-9)``); with ``stop_when_free``, the previous step's force
-    evaluation found some contact (pair or wall; the contact-aware scheme looks for free
-    flight after a step without any). The caller has checked the first step. Returns (steps
+    ``t_end - t > dt (1 + 1e-9)``); with ``stop_when_free``, the contacts have not ended:
+    the loop stops after the first step without a contact (pair or wall) that follows a step
+    of this call with one (the contact-aware scheme then looks for free flight). The caller has checked the first step. Returns (steps
     taken, new time [s]); ``stats`` and ``red`` hold the last step's statistics and scan."""
     k = 0
+    seen = False
     full = dt * (1.0 + 1e-9)
     while k < k_max:
         if k > 0:
@@ -319,7 +320,9 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
                 contacts = 0.0
                 for c in range(nchunks):
                     contacts += stats[c, STAT_CONTACTS] + stats[c, STAT_WALL_CONTACTS]
-                if contacts == 0.0:
+                if contacts > 0.0:
+                    seen = True
+                elif seen:
                     break
             if t >= t_stop or not (t < t_end - eps_end and t_end - t > full):
                 break
