@@ -41,7 +41,7 @@ def test_pair_variant_is_linear_sliding_only_for_the_plain_linear_law(backend_na
                         [gf.Material("m", 2500.0, youngs_modulus=1e7, poisson_ratio=0.3)],
                         gf.ContactModel(law, law), threads=1, backend=backend_name)
     sim.add_particles([[0.0, 0.0, 0.0], [1.9 * R, 0.0, 0.0]], R)
-    variant = sim.backend.law(sim.system)[VARIANT]
+    variant = sim.backend.pairs(sim.system)[VARIANT]
     assert (variant.ndim == LINEAR_SLIDING.ndim) is linear
 
 

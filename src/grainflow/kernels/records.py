@@ -12,13 +12,14 @@ tests/unit/test_backend.py.)
 - kinematics (POS x [m], VEL v [m/s], SPIN omega [rad/s]): the state a force evaluation is
   done at (the committed state or an integrator's trial state);
 - properties (RADIUS [m], MASS [kg], INERTIA [kg m^2], TYPE): per-particle constants;
-- contact law (MODEL id, PP table, PW table, VARIANT): the pair parameter tables of
-  :mod:`grainflow.materials`, and the compile-time variant of the pair body
-  (:data:`LINEAR_SLIDING` or :data:`ANY_LAW`);
+- contact law (MODEL id, PP table, PW table): the pair parameter tables of
+  :mod:`grainflow.materials`;
 - pair list (CHUNKS bounds, PARTNERS, IMAGES, START, SHIFTS [m], ACTIVE): the half
   neighbour list of the CPU backend, packed by owner (owner i's pairs are the slots START[i]
-  .. START[i+1]-1), cut into chunks balanced by pair count, and the particles whose pairs an
-  evaluation covers (:data:`EVERY_PARTICLE`, or a multirate scheme's active mask);
+  .. START[i+1]-1), cut into chunks balanced by pair count, the particles whose pairs an
+  evaluation covers (:data:`EVERY_PARTICLE`, or a multirate scheme's active mask) and the
+  compile-time variant of the pair body (:data:`LINEAR_SLIDING` or :data:`ANY_LAW`: in this
+  record, which only the pair passes take, so the particle passes compile once per law);
 - loads (FORCE [N], TORQUE [N m]): where a particle pass writes the total loads;
 - pair-load accumulator (ACC_BUFFER, ACC_BLOCKS, ACC_SHIFT): the per-chunk contact loads a
   pair pass adds into ``buffer[c]`` ((chunks, n, 6): force [N], torque [N m] per particle)
@@ -39,17 +40,17 @@ from numba.extending import overload
 
 POS, VEL, SPIN = 0, 1, 2
 RADIUS, MASS, INERTIA, TYPE = 0, 1, 2, 3
-MODEL, PP, PW, VARIANT = 0, 1, 2, 3
+MODEL, PP, PW = 0, 1, 2
 LINEAR_SLIDING = np.zeros(0)
-"""``law[VARIANT]`` when every pair row is the linear spring-dashpot without rolling resistance:
+"""``pairs[VARIANT]`` when every pair row is the linear spring-dashpot without rolling resistance:
 the pair pass is compiled without the law dispatch and the rolling torque. The variant is an
 empty array whose number of dimensions (1 here, 2 for :data:`ANY_LAW`) names it: Numba
 compiles a launcher per argument type, knows ``ndim`` when it compiles, and folds the branch on
 it away (a tuple, whose length would do the same, cannot be passed into a parallel region).
 1.13x faster pair pass on the 1e4 bed (docs/benchmarks.md, "Eleventh session")."""
 ANY_LAW = np.zeros((0, 0))
-"""``law[VARIANT]`` otherwise: the law read from ``law[MODEL]``, rolling where mu_roll > 0."""
-CHUNKS, PARTNERS, IMAGES, START, SHIFTS, ACTIVE = 0, 1, 2, 3, 4, 5
+"""``pairs[VARIANT]`` otherwise: the law read from ``law[MODEL]``, rolling where mu_roll > 0."""
+CHUNKS, PARTNERS, IMAGES, START, SHIFTS, ACTIVE, VARIANT = 0, 1, 2, 3, 4, 5, 6
 EVERY_PARTICLE = np.zeros((0, 0), dtype=np.int8)
 """``pairs[ACTIVE]`` of a force evaluation over every particle (the default). A multirate
 sub-step passes instead a 1-D int8 mask (n,) of the active particles: the pair pass then skips

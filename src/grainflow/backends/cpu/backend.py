@@ -66,6 +66,7 @@ class CpuBackend:
         self._terms_key = None
         self._law_key = None
         self._law = None
+        self._variant = ANY_LAW
         self._free_scan = np.zeros(4)
         self._free_res = np.zeros((0, 4))
         self._empty_stats = np.zeros((0, 0))
@@ -163,26 +164,32 @@ class CpuBackend:
         return (a["radius"], a["mass"], a["inertia"], a["type"])
 
     def law(self, system) -> tuple:
-        """(model, pp table, pw table, variant): the variant
-        (:data:`~grainflow.kernels.records.LINEAR_SLIDING` when every pp row is the linear
-        law without rolling resistance, else :data:`~grainflow.kernels.records.ANY_LAW`)
-        selects the pair body compiled for it. Cached on the tables' identity: the System
-        builds its tables once and replaces, never edits, them."""
+        """(model, pp table, pw table): the contact law's record."""
+        self._pair_variant(system)
+        return self._law
+
+    def _pair_variant(self, system) -> np.ndarray:
+        """The pair body's compile-time variant: :data:`~grainflow.kernels.records.
+        LINEAR_SLIDING` when every pp row is the linear law without rolling resistance, else
+        :data:`~grainflow.kernels.records.ANY_LAW`. Cached on the tables' identity: the
+        System builds its tables once and replaces, never edits, them."""
         key = (system.contacts.model, id(system.pp_table), id(system.pw_table))
         if key != self._law_key:
             linear = (system.contacts.model == MODEL_LSD
                       and not np.any(system.pp_table[..., P_MU_ROLL] > 0.0))
-            self._law = (system.contacts.model, system.pp_table, system.pw_table,
-                         LINEAR_SLIDING if linear else ANY_LAW)
+            self._law = (system.contacts.model, system.pp_table, system.pw_table)
+            self._variant = LINEAR_SLIDING if linear else ANY_LAW
             self._law_key = key
-        return self._law
+        return self._variant
 
-    @staticmethod
-    def pairs(system, active=EVERY_PARTICLE) -> tuple:
+    def pairs(self, system, active=EVERY_PARTICLE) -> tuple:
         """The pair-list record; ``active``: every particle, or an int8 mask (n,) of the
-        particles whose pairs a multirate sub-step evaluates."""
+        particles whose pairs a multirate sub-step evaluates; last, the pair body's variant
+        (:meth:`_pair_variant`: in this record, which only the pair passes take, so the
+        particle passes compile once whatever the law)."""
         nl = system.neighbors
-        return (nl.chunk_bounds, nl.partners, nl.images, nl.start, nl.shifts, active)
+        return (nl.chunk_bounds, nl.partners, nl.images, nl.start, nl.shifts, active,
+                self._pair_variant(system))
 
     @staticmethod
     def bounds(system) -> tuple:

@@ -110,7 +110,7 @@ def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, acc, stats):
                  e) = particle_pair(i, j, dx, dy, dz, dist2, x, kin[VEL], kin[SPIN], radius,
                                     props[MASS], table[ti, ptype[j]], law[MODEL],
                                     hist_in[s, 0], hist_in[s, 1], hist_in[s, 2], dt,
-                                    law[VARIANT])
+                                    pairs[VARIANT])
                 hist_out[s, 0] = hx
                 hist_out[s, 1] = hy
                 hist_out[s, 2] = hz
