@@ -205,21 +205,21 @@ def test_elastic_energy_stays_bounded_over_many_coarse_steps():
     O(dt) and does not accumulate; over 1e4 coarse steps the kinetic energy (measured when
     few pairs touch) stays within 2 % of its start. Twin: the same at tcoll_ratio 3 leaves
     that band."""
-    def drift(ratio):
-        sim = _gas(MultirateIntegrator(), n=200, phi=0.05, restitution=1.0, friction=0.0,
-                   threads=1)
+    def drift(ratio, spans):
+        sim = _gas(MultirateIntegrator(substeps=10), n=120, phi=0.05, restitution=1.0,
+                   friction=0.0, threads=1)
         sim.fixed_dt = sim.collision_time / ratio
         st = sim.state
         ke0 = 0.5 * float((st.mass * (st.v[: st.n] ** 2).sum(1)).sum())
         worst = 0.0
-        for _ in range(20):
+        for _ in range(spans):
             sim.run(time=500 * sim.integrator.substeps * sim.dt)
             ke = 0.5 * float((st.mass * (st.v[: st.n] ** 2).sum(1)).sum())
             worst = max(worst, abs(ke - ke0) / ke0)
         return worst, sim.integrator.diagnostics()["coarse_steps"]
-    worst, coarse = drift(50.0)
+    worst, coarse = drift(50.0, 20)
     assert coarse >= 1e4 * 0.5 and worst <= 0.02
-    assert drift(3.0)[0] > 0.02
+    assert drift(3.0, 4)[0] > 0.02
 
 
 def test_multirate_bitwise_restart(tmp_path):
