@@ -87,7 +87,7 @@ from ..geometry.walls import COL_POINT, COL_VELOCITY
 from ..kernels.records import C_BAD, C_DISP2, C_ERR, C_OUT, C_VMAX2, C_VSUM2
 from .base import StepResult
 from .controller import StepController
-from .free_flight import ONSET_MARGIN, SKIN_MARGIN, skin_time
+from .free_flight import ONSET_MARGIN, SKIN_MARGIN, free_flight_allowed, skin_time
 
 NORMS = ("absolute", "relative")
 DEFAULT_TOLERANCE = 3.0e-4
@@ -245,9 +245,7 @@ class AdaptiveIntegrator:
         self._onset = None
         if not self.free_flight or not self._contact_free:
             return
-        if system.meshes or system.walls_moving or any(
-                getattr(t, "name", "") == "fluid" for t in terms) or any(
-                any(getattr(w, "velocity", (0.0,))) for w in system.walls):
+        if not free_flight_allowed(system, terms):
             return
         nl = system.neighbors
         if not (nl.valid and nl.x_ref.shape[0] == system.state.n):

@@ -74,6 +74,30 @@ def skin_time(budget: float, vmax: float, gmag: float) -> float:
     return 2.0 * budget / (vmax + math.sqrt(vmax * vmax + 2.0 * gmag * budget))
 
 
+def free_flight_allowed(system, terms) -> bool:
+    """Whether the free-flight prediction holds for ``system``: no mesh wall (its onsets are
+    not predicted), no wall that moves or will move, no fluid force (not constant in free
+    flight). Shared by the free-flight, multirate and adaptive schemes."""
+    if system.meshes or system.walls_moving:
+        return False
+    if any(getattr(t, "name", "") == "fluid" for t in terms):
+        return False
+    return not any(any(getattr(w, "velocity", (0.0,))) for w in system.walls)
+
+
+def capped_skin(system, want: float) -> float:
+    """A wider neighbour skin [m] for free flight: ``want``, at most FREE_SKIN_DIAMETERS
+    largest diameters and what the periodic box admits (box >= 2 cutoff, with room)."""
+    st = system.state
+    d_max = 2.0 * float(st.radius[: st.n].max())
+    want = min(want, FREE_SKIN_DIAMETERS * d_max)
+    dom = system.domain
+    periodic = [float(length) for length, p in zip(dom.length, dom.periodic_array) if p]
+    if periodic:
+        want = min(want, 0.45 * min(periodic) - d_max)
+    return want
+
+
 class EulerFreeIntegrator(EulerIntegrator):
     """Symplectic Euler at a fixed dt inside contacts, exact free flight between them (module
     docstring). ``dt`` [s]: the fixed step (default the system's, t_c / tcoll_ratio)."""
@@ -96,21 +120,12 @@ class EulerFreeIntegrator(EulerIntegrator):
         """Whether the last force evaluation found no contact (every spring is then zero)."""
 
     # -- when a free-flight step may be taken ----------------------------------------------------
-    @staticmethod
-    def _allows_free_flight(system, terms) -> bool:
-        """No mesh, no moving or movable wall, no fluid force (module docstring)."""
-        if system.meshes or system.walls_moving:
-            return False
-        if any(getattr(t, "name", "") == "fluid" for t in terms):
-            return False
-        return not any(any(getattr(w, "velocity", (0.0,))) for w in system.walls)
-
     def free_steps_possible(self, system, backend, terms, step: float,
                             remaining: float = math.inf) -> int:
         """How many fixed steps of ``step`` [s] one free-flight step may replace now (0:
         take a fixed step), ending before ``system.step_horizon`` and a landing time
         ``remaining`` [s] ahead."""
-        if not self._contact_free or not self._allows_free_flight(system, terms):
+        if not self._contact_free or not free_flight_allowed(system, terms):
             return 0
         horizon = system.step_horizon
         if not horizon > step:
@@ -156,15 +171,8 @@ class EulerFreeIntegrator(EulerIntegrator):
         if not self._widened:
             self._base_pairs = nl.n_pairs
             self._widened = True
-        st = system.state
-        d_max = 2.0 * float(st.radius[: st.n].max())
         reach = vmax * span + 0.5 * gmag * span * span if math.isfinite(span) else math.inf
-        want = min(2.0 * reach / SKIN_MARGIN, FREE_SKIN_DIAMETERS * d_max)
-        dom = system.domain
-        periodic = [float(length) for length, p in zip(dom.length, dom.periodic_array) if p]
-        if periodic:
-            want = min(want, 0.45 * min(periodic) - d_max)
-        return max(nl.skin, self._base_skin, want)
+        return max(nl.skin, self._base_skin, capped_skin(system, 2.0 * reach / SKIN_MARGIN))
 
     def _restore_skin(self, system, backend) -> None:
         """Back to the list's own skin once contacts resume, where the wide list holds many

@@ -44,7 +44,7 @@ import numpy as np
 
 from .base import StepResult
 from .euler import EulerIntegrator
-from .free_flight import FREE_SKIN_DIAMETERS, SKIN_MARGIN
+from .free_flight import SKIN_MARGIN, capped_skin, free_flight_allowed
 
 DEFAULT_SUBSTEPS = 25
 """Default sub-steps per coarse step: dt_C = t_c / 2 at tcoll_ratio 50; 1.13-1.27x faster than 10
@@ -95,7 +95,7 @@ class MultirateIntegrator(EulerIntegrator):
         if any(getattr(t, "name", "") == "fluid" for t in terms):
             raise ValueError("scheme 'multirate' does not take a fluid force yet (it is not "
                              "constant over a coarse step); use 'euler' or 'adaptive'")
-        if system.meshes or system.walls_moving:
+        if not free_flight_allowed(system, terms):
             return False
         nl = system.neighbors
         if system.state.n == 0 or not (nl.valid and nl.x_ref.shape[0] == system.state.n):
@@ -114,7 +114,6 @@ class MultirateIntegrator(EulerIntegrator):
         particle out of the skin, with a skin wide enough for two coarse steps (at most
         FREE_SKIN_DIAMETERS diameters). Returns whether it rebuilt."""
         nl = system.neighbors
-        st = system.state
         vmax, disp = backend.last_mark_motion()
         gmag = float(np.linalg.norm(system.gravity))
         # speeds may grow in contacts: twice the largest speed now
@@ -123,13 +122,8 @@ class MultirateIntegrator(EulerIntegrator):
             return False
         if self._base_skin is None:
             self._base_skin = nl.skin
-        d_max = 2.0 * float(st.radius[: st.n].max())
-        want = min(4.0 * travel / SKIN_MARGIN, FREE_SKIN_DIAMETERS * d_max)
-        dom = system.domain
-        periodic = [float(length) for length, p in zip(dom.length, dom.periodic_array) if p]
-        if periodic:
-            want = min(want, 0.45 * min(periodic) - d_max)
-        backend.rebuild(system, skin=max(self._base_skin, want))
+        backend.rebuild(system, skin=max(self._base_skin,
+                                         capped_skin(system, 4.0 * travel / SKIN_MARGIN)))
         return True
 
     def _save(self, system):
