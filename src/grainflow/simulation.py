@@ -73,6 +73,14 @@ differently, so a centre within the margin of a plane also ends a run of steps (
 more, never a step the hook misses)."""
 
 
+try:
+    from _signal import signal as _raw_signal
+    """CPython's signal.signal without the wrapper that turns handlers into enum members:
+    0.8 instead of 22 us per call, paid twice per run of steps in one call."""
+except ImportError:                                      # another interpreter
+    _raw_signal = signal.signal
+
+
 @contextlib.contextmanager
 def _interrupts_held():
     """Hold SIGINT (Ctrl-C) back for the block: a signal that arrives is recorded and raised
@@ -84,11 +92,11 @@ def _interrupts_held():
         yield
         return
     caught = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    previous = _raw_signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        _raw_signal(signal.SIGINT, previous)
         if caught:
             signal.raise_signal(signal.SIGINT)
 

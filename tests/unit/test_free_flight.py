@@ -190,6 +190,45 @@ def test_a_hook_on_every_step_rules_free_flight_out():
     assert sim.integrator.diagnostics()["free_steps"] == 0
 
 
+def _lattice_gas(integrator, n_side=4, spacing=4.0, speed=0.5, seed=3):
+    """n_side^3 spheres on a cubic lattice (``spacing`` radii apart: gap 1 diameter at 4),
+    random velocities of magnitude ``speed`` [m/s]: pairs meet after free flights."""
+    rng = np.random.default_rng(seed)
+    sim = _sim(integrator)
+    axis = (np.arange(n_side) - 0.5 * (n_side - 1)) * spacing * R
+    x = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    v = rng.normal(size=x.shape)
+    v *= speed / np.linalg.norm(v, axis=1)[:, None]
+    sim.add_particles(x, R, velocities=v)
+    return sim
+
+
+def test_the_displacement_bound_is_that_of_the_lists_own_skin():
+    """Every run of fixed steps stops where a particle has used half of the skin of the list
+    it runs on, also where a free flight widened the list or a contact narrowed it again
+    (a bound from another skin would let a pair close unlisted)."""
+    sim = _lattice_gas(EulerFreeIntegrator(), spacing=3.0)
+    backend = sim.backend
+    inner = backend.euler_steps
+    calls = []
+
+    def spy(system, terms, dt, k_max, t, t_stop, t_end, eps_end, disp2_limit, *args, **kw):
+        calls.append((disp2_limit, (0.5 * system.neighbors.skin) ** 2))
+        return inner(system, terms, dt, k_max, t, t_stop, t_end, eps_end, disp2_limit,
+                     *args, **kw)
+
+    backend.euler_steps = spy
+    sim.run(time=4e-3)
+    integ = sim.integrator
+    assert integ.free_steps > 0 and integ.fine_steps > 0 and integ.rebuilds > 1
+    skins = {own for _, own in calls}
+    assert len(skins) > 1                      # runs on the widened and on the own skin
+    assert all(limit == own for limit, own in calls)
+    # twin: the bound of the widest list the run used, applied to every run, is another one
+    widest = max(skins)
+    assert any(widest != own for _, own in calls)
+
+
 def test_euler_free_bitwise_restart(tmp_path):
     t_half = 1.5e-3
     a = _binary(EulerFreeIntegrator(), gap=2.0)
@@ -207,14 +246,15 @@ def test_euler_free_bitwise_restart(tmp_path):
         assert np.array_equal(a.state.arrays[name], c.state.arrays[name]), name
     assert (a.step_count, a.force_evaluations) == (c.step_count, c.force_evaluations)
     assert a.integrator.diagnostics() == c.integrator.diagnostics()
-    # twin: without its flag the restored scheme takes a fixed step first: another run
+    # twin: without the integrator's record the restored scheme's counters start from zero
+    # (the state itself tells whether anything touches, so the path may be the same)
     with h5py.File(path, "r+") as f:
         del f["integrator"]
     d = _sim(EulerFreeIntegrator())
     d.expect_particles(R)
     restore_checkpoint(path, d)
     d.run(time=t_half)
-    assert a.step_count != d.step_count
+    assert a.integrator.diagnostics() != d.integrator.diagnostics()
 
 
 CASE = """

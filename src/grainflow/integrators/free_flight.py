@@ -125,13 +125,15 @@ class EulerFreeIntegrator(EulerIntegrator):
         """How many fixed steps of ``step`` [s] one free-flight step may replace now (0:
         take a fixed step), ending before ``system.step_horizon`` and a landing time
         ``remaining`` [s] ahead."""
-        if not self._contact_free or not free_flight_allowed(system, terms):
+        if not free_flight_allowed(system, terms):
             return 0
         horizon = system.step_horizon
         if not horizon > step:
             return 0
         nl = system.neighbors
         if system.state.n == 0 or not (nl.valid and nl.x_ref.shape[0] == system.state.n):
+            return 0
+        if not self._contact_free and not self._establish_contact_free(system, backend, terms):
             return 0
         gmag = float(np.linalg.norm(system.gravity))
         full = step * (1.0 + 1e-9)
@@ -145,19 +147,37 @@ class EulerFreeIntegrator(EulerIntegrator):
             other = min(onset * ONSET_MARGIN, horizon, remaining)
             if not other > MIN_FREE_STEPS * full:
                 return 0
-            limit = min(other, skin_time(SKIN_MARGIN * (0.5 * nl.skin - disp), vmax, gmag))
+            t_skin = skin_time(SKIN_MARGIN * (0.5 * nl.skin - disp), vmax, gmag)
+            limit = min(other, t_skin)
             k = int(limit / full) if math.isfinite(limit) else 1 << 40
+            if attempt == 0 and t_skin < other:
+                # the skin stops the flight before anything else would: rebuild the list at
+                # the present positions (no particle data changes) with a skin that covers
+                # the flight up to the other limits (at most FREE_SKIN_DIAMETERS diameters),
+                # and predict again, where that is wider or the skin is used up (rather than
+                # fly to the skin's end and rebuild then: one call of the run loop less per
+                # flight)
+                wide = self._free_skin(system, other, vmax, gmag)
+                if wide > nl.skin or k < MIN_FREE_STEPS:
+                    self._note_widening(system)
+                    backend.rebuild(system, skin=wide)
+                    self.rebuilds += 1
+                    continue
             if k >= MIN_FREE_STEPS:
                 self._to_onset = limit == onset * ONSET_MARGIN
                 return k
-            if attempt == 0:
-                # the skin is used up, nothing else stops the flight: rebuild the list at
-                # the present positions (no particle data changes) with a skin that covers
-                # the flight up to the other limits (at most FREE_SKIN_DIAMETERS diameters),
-                # and predict again
-                backend.rebuild(system, skin=self._free_skin(system, other, vmax, gmag))
-                self.rebuilds += 1
+            return 0
         return 0
+
+    def _establish_contact_free(self, system, backend, terms) -> bool:
+        """Whether nothing touches now, where no force evaluation has told it (a new run, an
+        edited state): the springs of every pair and plane that does not touch are reset, as
+        the next evaluation would (:meth:`CpuBackend.mark_active` with no horizon and no
+        gap marks only what touches), so with none touching every spring is zero and a
+        free-flight step may start without a fixed step first."""
+        touching = backend.mark_active(system, terms, 0.0, 0.0)
+        self._contact_free = not touching.any()
+        return self._contact_free
 
     def _free_skin(self, system, span: float, vmax: float, gmag: float) -> float:
         """Skin [m] for a free flight of ``span`` [s]: twice the farthest a particle can
@@ -165,14 +185,19 @@ class EulerFreeIntegrator(EulerIntegrator):
         diameters and what the periodic box admits (box >= 2 cutoff); the list's skin before
         the first enlargement is remembered and restored when contacts resume."""
         nl = system.neighbors
+        base = nl.skin if self._base_skin is None else self._base_skin
+        reach = vmax * span + 0.5 * gmag * span * span if math.isfinite(span) else math.inf
+        return max(nl.skin, base, capped_skin(system, 2.0 * reach / SKIN_MARGIN))
+
+    def _note_widening(self, system) -> None:
+        """Before a rebuild with a free flight's skin: remember the list's own skin (the
+        widest a list may keep once contacts resume) and its pair count."""
+        nl = system.neighbors
         if self._base_skin is None:
-            # the list's own skin: the widest a list may keep once contacts resume
             self._base_skin = nl.skin
         if not self._widened:
             self._base_pairs = nl.n_pairs
             self._widened = True
-        reach = vmax * span + 0.5 * gmag * span * span if math.isfinite(span) else math.inf
-        return max(nl.skin, self._base_skin, capped_skin(system, 2.0 * reach / SKIN_MARGIN))
 
     def _restore_skin(self, system, backend) -> None:
         """Back to the list's own skin once contacts resume, where the wide list holds many
@@ -236,6 +261,10 @@ class EulerFreeIntegrator(EulerIntegrator):
                 # a flight that ends at a contact's onset: the fixed steps of the contact go
                 # in the same call unless the Simulation must act first (what euler_steps
                 # checks before each of its steps)
+                # the list may have been rebuilt with a wider skin for the flight: its own
+                # skin bounds the displacement from here (what the Simulation passes is
+                # (skin / 2)^2 of the list at the call)
+                disp2_limit = (0.5 * system.neighbors.skin) ** 2
                 scan = backend.euler_scan_scratch()[1]
                 if (not self._to_onset or k_max <= 1
                         or not free.max_displacement2 <= disp2_limit or scan[1] > 0
@@ -245,6 +274,8 @@ class EulerFreeIntegrator(EulerIntegrator):
                 k_max -= 1
         if self._widened:
             self._restore_skin(system, backend)
+            # a restore rebuilds with the narrower skin: the displacement bound is its own
+            disp2_limit = min(disp2_limit, (0.5 * system.neighbors.skin) ** 2)
         k, t_new, stats, scan = backend.euler_steps(
             system, terms, step, k_max, t, t_stop, t_end, eps_end, disp2_limit,
             overlap_limit, stop_when_free=True)

@@ -1,5 +1,6 @@
 """Uniform cell grid: bins particle centres into cells at least one cutoff wide (counting sort)."""
 
+import functools
 import math
 
 import numpy as np
@@ -11,13 +12,20 @@ def grid_shape(box_len: np.ndarray, cutoff: float, n: int) -> np.ndarray:
     """Number of cells per axis [-]: as many as fit with cell size >= cutoff [m], at least 1,
     coarsened so that there are at most max(4 n, 64) cells (a dilute system in a large box
     would otherwise allocate a cell array far larger than its particle arrays)."""
-    cells = [max(1, int(math.floor(float(b) / cutoff))) for b in box_len]
-    limit = max(4 * n, 64)
-    # in Python integers (the same truncations as NumPy's): the loop runs about 15 times
-    # for a few particles in a large box, which with arrays cost 0.1 ms per rebuild
+    b0, b1, b2 = (float(b) for b in box_len)
+    return np.array(_grid_cells(b0, b1, b2, float(cutoff), max(4 * int(n), 64)),
+                    dtype=np.int64)
+
+
+@functools.lru_cache(maxsize=256)
+def _grid_cells(b0: float, b1: float, b2: float, cutoff: float, limit: int) -> tuple:
+    """grid_shape's cell counts, remembered per (box, cutoff, cell limit): the coarsening loop
+    runs about 15 times for a few particles in a large box (25 us per rebuild of a
+    two-particle system); in Python integers, the same truncations as NumPy's."""
+    cells = [max(1, int(math.floor(b / cutoff))) for b in (b0, b1, b2)]
     while cells[0] * cells[1] * cells[2] > limit:
         cells = [max(1, int(c * 0.8)) for c in cells]
-    return np.array(cells, dtype=np.int64)
+    return tuple(cells)
 
 
 @cpu_serial

@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import prange
 
-from ..jit import body, cpu_launcher
+from ..jit import body, cpu_launcher, cpu_serial
 from .cell_grid import bin_particles, grid_shape, neighbor_cell_offsets
 
 INITIAL_CAPACITY = 8
@@ -186,10 +186,16 @@ def _nearest_image(d, length, periodic):
     return -int(math.floor(d / length + 0.5))
 
 
+_IMAGE_CODES = (np.stack([np.arange(27) % 3, (np.arange(27) // 3) % 3, np.arange(27) // 9],
+                         axis=1) - 1).astype(np.float64)
+"""(27, 3) shifts in box lengths (-1, 0, +1) of image code (sx+1)+3(sy+1)+9(sz+1)."""
+
+
 def image_shifts(box_len: np.ndarray) -> np.ndarray:
-    """(27, 3) table of the periodic shifts [m] that image code (sx+1)+3(sy+1)+9(sz+1) adds."""
-    code = np.arange(27)
-    return (np.stack([code % 3, (code // 3) % 3, code // 9], axis=1) - 1) * box_len
+    """(27, 3) table of the periodic shifts [m] that image code (sx+1)+3(sy+1)+9(sz+1) adds
+    (the same products as the integer codes times box_len; built once per call from a
+    constant table: 3 us instead of 50 per rebuild)."""
+    return _IMAGE_CODES * box_len
 
 
 @cpu_launcher
@@ -300,10 +306,29 @@ def _permute_rows(perm, inv, start, partners, images, hist, out_start, out_partn
             t += 1
 
 
+@cpu_serial
+def _index_by_id(old_ids, ids):
+    """(max id + 1,) int64 map from a persistent id to its index in ``old_ids`` (-1: absent;
+    ids of both arrays are within range)."""
+    top = 0
+    for k in range(old_ids.shape[0]):
+        top = max(top, old_ids[k])
+    for k in range(ids.shape[0]):
+        top = max(top, ids[k])
+    out = np.full(top + 1, -1, dtype=np.int64)
+    for k in range(old_ids.shape[0]):
+        out[old_ids[k]] = k
+    return out
+
+
 def row_starts(count: np.ndarray) -> np.ndarray:
     """(n + 1,) int64 offsets of the packed rows: row i holds slots start[i] .. start[i+1]-1."""
-    start = np.zeros(count.shape[0] + 1, dtype=np.int64)
-    np.cumsum(count, out=start[1:])
+    start = np.empty(count.shape[0] + 1, dtype=np.int64)
+    start[0] = 0
+    start[1:] = count
+    # an in-place int64 cumsum: 3x faster than cumsum of the int32 counts into an int64 out
+    # (0.4 against 1.1 ms at 1e5 particles; 6 against 8 us at 2)
+    start.cumsum(out=start)
     return start
 
 
@@ -320,6 +345,8 @@ def balanced_bounds(count: np.ndarray, nchunks: int) -> np.ndarray:
     n = count.shape[0]
     if n == 0:
         return np.zeros(nchunks + 1, dtype=np.int64)
+    if nchunks == 1:
+        return np.array([0, n], dtype=np.int64)     # what the general case gives, 10x sooner
     work = np.cumsum(count.astype(np.int64) + 1)
     targets = work[-1] * np.arange(1, nchunks) / nchunks
     inner = np.searchsorted(work, targets, side="left") + 1
@@ -429,7 +456,7 @@ class NeighborList:
         ncell = grid_shape(box_len, cutoff, n)
         cell_of, cell_start, sorted_index = bin_particles(x, n, box_lo, box_len, ncell)
         offsets = neighbor_cell_offsets(ncell, periodic)
-        half_stencil = bool(np.all((ncell >= 3) | ~np.asarray(periodic, dtype=bool)))
+        half_stencil = all(int(c) >= 3 or not bool(p) for c, p in zip(ncell, periodic))
         count = np.empty(n, dtype=np.int32)
         while True:
             # padded build rows, packed below and dropped (5 x capacity bytes per particle
@@ -458,8 +485,7 @@ class NeighborList:
         history = _spring_slots(self.history_next, m)
         if self.ids_at_build.shape[0]:
             old_ids = self.ids_at_build
-            old_map = np.full(int(max(old_ids.max(), ids.max() if n else 0)) + 1, -1, np.int64)
-            old_map[old_ids] = np.arange(old_ids.shape[0])
+            old_map = _index_by_id(old_ids, ids)
             _transfer_history(n, ids, start, partners, history, old_map, old_ids,
                               self.start, self.partners, self.history)
         else:
