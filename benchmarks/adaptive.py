@@ -9,7 +9,9 @@ without its free-flight limit over tolerances 1e-2 .. 1e-5), pp LSD e = 0.5 and 
 |e' - e| over the phases against the exact restitution; cost the force evaluations and the
 wall seconds of the time loops (best of 5, 1 with --quick; set-up excluded, JIT warmed);
 epsilon* = the fixed t_c / 50 error of the same (e, gap), fixed before the other runs; cost at
-epsilon* from a monotone (isotonic, log-log) fit, not extrapolated. The gap-0 rows are the
+epsilon* from a monotone (isotonic, log-log) fit, not extrapolated. The repeats of a row are
+interleaved (each round runs every point of the row once; best of the rounds per point), so
+the VM's drift over minutes does not favour one scheme. The gap-0 rows are the
 control (the collision starts in contact: no free flight, no gain expected). Prints one JSON
 object (``--json``) with scheme (the best at the 1 d gap, worst e), speedup_wall_at_eps,
 speedup_evals_at_eps, epsilon_star, noise_floor (0: exact reference), resolved,
@@ -126,6 +128,24 @@ def _best_of(repeats, fn, *args):
     return out
 
 
+def _interleaved(repeats, fn, points):
+    """Best of ``repeats`` wall times per point of ``points`` ((args...) tuples of ``fn``),
+    taken in rounds that visit every point once: on this shared VM the speed drifts by up to
+    1.6x over minutes, and consecutive repeats of one point would give it one machine state
+    and the next point another (the ratios of points in one round are what compare)."""
+    runs = [[] for _ in points]
+    for _ in range(repeats):
+        for k, args in enumerate(points):
+            runs[k].append(fn(*args))
+    out = []
+    for rs in runs:
+        o = rs[0]
+        o["wall"] = min(r["wall"] for r in rs)
+        o["wall_all"] = [r["wall"] for r in rs]
+        out.append(o)
+    return out
+
+
 def case_binary(quick):
     """Work-precision of every scheme on the binary collision, per restitution and gap; the
     equal-error target epsilon* is the fixed t_c / 50 mean error of the same (e, gap),
@@ -141,16 +161,15 @@ def case_binary(quick):
     rows = {}
     for e in BINARY_RESTITUTIONS:
         for gap in BINARY_GAPS:
-            fixed50 = _best_of(repeats, binary_phases, "fixed", 50, e, gap, phases)
-            eps = fixed50["error"]
-            sweeps = {"fixed": [fixed50 if q == 50 else
-                                _best_of(repeats, binary_phases, "fixed", q, e, gap, phases)
-                                for q in ratios]}
-            sweeps["euler-free"] = [_best_of(repeats, binary_phases, "euler-free", q, e, gap,
-                                             phases) for q in ratios]
-            for scheme in ("adaptive", "adaptive-capped"):
-                sweeps[scheme] = [_best_of(repeats, binary_phases, scheme, t, e, gap, phases)
-                                  for t in tols]
+            # epsilon* first: the fixed t_c / 50 error (deterministic), before any other run
+            eps = binary_phases("fixed", 50, e, gap, phases)["error"]
+            points = ([("fixed", q) for q in ratios] + [("euler-free", q) for q in ratios]
+                      + [(sch, t) for sch in ("adaptive", "adaptive-capped") for t in tols])
+            done = _interleaved(repeats, binary_phases,
+                                [(sch, q, e, gap, phases) for sch, q in points])
+            sweeps = {}
+            for (sch, _), o in zip(points, done):
+                sweeps.setdefault(sch, []).append(o)
             cmp = compare(sweeps["fixed"], {k: v for k, v in sweeps.items() if k != "fixed"},
                           eps)
             fixed_errors = [p["error"] for p in sweeps["fixed"]]

@@ -171,6 +171,48 @@ def test_a_bounce_on_the_floor_is_fixed_eulers():
     assert abs(vz_free - (-0.3 - 9.81 * 0.015)) > 0.1
 
 
+def _bouncing_ball(integrator, steps_per_call=None):
+    floor = PlaneWall((0.0, 0.0, -0.01), (0.0, 0.0, 1.0))
+    sim = _sim(integrator, gravity=G, walls=[floor], restitution=0.7)
+    sim.add_particles([[0.0, 0.0, -0.01 + 4 * R]], R, velocities=[[0.05, 0.0, -0.3]])
+    if steps_per_call is not None:
+        sim.steps_per_call = steps_per_call
+    return sim
+
+
+@pytest.mark.parametrize("build", ["binary", "bounce"])
+def test_the_compiled_loop_takes_the_steps_of_one_step_at_a_time(build):
+    """Flights and contacts in one compiled call (euler_free_steps) make the decisions of the
+    scheme's Python side taking one step per call: bitwise the same state, step count and
+    counters."""
+    def make(steps_per_call=None):
+        if build == "binary":
+            sim = _binary(EulerFreeIntegrator(), gap=2.0)
+            if steps_per_call is not None:
+                sim.steps_per_call = steps_per_call
+            return sim, 4e-3
+        return _bouncing_ball(EulerFreeIntegrator(), steps_per_call), 0.03
+
+    loop, t_end = make()
+    single, _ = make(steps_per_call=1)
+    loop.run(time=t_end)
+    single.run(time=t_end)
+    for name in ("x", "v", "omega"):
+        assert np.array_equal(loop.state.arrays[name], single.state.arrays[name]), name
+    assert (loop.step_count, loop.force_evaluations) == (single.step_count,
+                                                         single.force_evaluations)
+    d = loop.integrator.diagnostics()
+    assert d == single.integrator.diagnostics()
+    assert d["free_steps"] >= 2                 # flights before and after the contacts
+    # twin: a flight cut one fixed step shorter is another run
+    shorter, _ = make(steps_per_call=1)
+    integ = shorter.integrator
+    possible = integ.free_steps_possible
+    integ.free_steps_possible = lambda *a, **k: max(0, possible(*a, **k) - 1)
+    shorter.run(time=t_end)
+    assert not np.array_equal(loop.state.arrays["x"], shorter.state.arrays["x"])
+
+
 def test_timed_hooks_see_the_times_of_fixed_euler():
     times = {}
     for name, integ in (("free", EulerFreeIntegrator()), ("euler", None)):
@@ -209,15 +251,17 @@ def test_the_displacement_bound_is_that_of_the_lists_own_skin():
     (a bound from another skin would let a pair close unlisted)."""
     sim = _lattice_gas(EulerFreeIntegrator(), spacing=3.0)
     backend = sim.backend
-    inner = backend.euler_steps
     calls = []
 
-    def spy(system, terms, dt, k_max, t, t_stop, t_end, eps_end, disp2_limit, *args, **kw):
-        calls.append((disp2_limit, (0.5 * system.neighbors.skin) ** 2))
-        return inner(system, terms, dt, k_max, t, t_stop, t_end, eps_end, disp2_limit,
-                     *args, **kw)
+    def spy(inner):
+        def run(system, terms, dt, k_max, t, t_stop, t_end, eps_end, disp2_limit, *args, **kw):
+            calls.append((disp2_limit, (0.5 * system.neighbors.skin) ** 2))
+            return inner(system, terms, dt, k_max, t, t_stop, t_end, eps_end, disp2_limit,
+                         *args, **kw)
+        return run
 
-    backend.euler_steps = spy
+    backend.euler_steps = spy(backend.euler_steps)
+    backend.euler_free_steps = spy(backend.euler_free_steps)
     sim.run(time=4e-3)
     integ = sim.integrator
     assert integ.free_steps > 0 and integ.fine_steps > 0 and integ.rebuilds > 1

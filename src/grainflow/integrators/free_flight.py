@@ -30,8 +30,13 @@ present positions (no particle data changes) with a skin wide enough for the fli
 :data:`FREE_SKIN_DIAMETERS` diameters) and predicts again, so free flight is not broken into
 short pieces; at the next fixed step the list is rebuilt with its own skin if the wide one
 holds many more pairs, else it keeps the wide skin until its own rebuild. A flight that ends at
-a predicted onset and the fixed steps of the contact run in one call of the run loop
-(``euler_steps(stop_when_free=True)`` stops at the end of the contacts).
+a predicted onset, the fixed steps of the contact and the flights and contacts after it run in
+one call of the run loop: the compiled loop (:func:`~grainflow.backends.cpu.launchers.
+euler_free_steps`) takes a fixed step or, after a step without contact, scans and flies, by
+the same rule; it returns to Python where a flight needs a wider list, where a hook is due, at
+the landing time and at the Simulation's other stops. The first step of a run, or after an edit
+of the state, asks the state whether anything touches (and resets the springs of what does not,
+as an evaluation would) instead of taking a fixed step.
 
 The counters (``fine_steps``, ``free_steps``, ``free_steps_skipped``: the fixed steps the
 free-flight steps replaced, ``scans``, ``rebuilds``: those of the scheme) are in :meth:`diagnostics` and the checkpoint, with the
@@ -44,6 +49,7 @@ import math
 
 import numpy as np
 
+from ..kernels.onset_body import skin_time
 from .base import StepResult
 from .euler import EulerIntegrator
 
@@ -60,18 +66,6 @@ rebuild and a scan; the wider list exists only between contacts (restored at the
 step)."""
 MIN_FREE_STEPS = 2
 """Fewest fixed steps a free-flight step must replace (one would cost as much as the step)."""
-
-
-def skin_time(budget: float, vmax: float, gmag: float) -> float:
-    """Longest time [s] in which a particle at speed <= vmax [m/s] accelerated by |g| = gmag
-    [m/s^2] moves less than ``budget`` [m]: the positive root of
-    budget - vmax t - gmag t^2 / 2 = 0 (0 if budget <= 0; inf if nothing moves)."""
-    if budget <= 0.0:
-        return 0.0
-    if gmag == 0.0:
-        return budget / vmax if vmax > 0.0 else math.inf
-    # t = 2 budget / (vmax + sqrt(vmax^2 + 2 gmag budget)), the cancellation-free root
-    return 2.0 * budget / (vmax + math.sqrt(vmax * vmax + 2.0 * gmag * budget))
 
 
 def free_flight_allowed(system, terms) -> bool:
@@ -116,8 +110,11 @@ class EulerFreeIntegrator(EulerIntegrator):
         self._base_pairs = 0
         self._widened = False
         self._to_onset = False        # the last free-flight step ended at a predicted onset
-        self._contact_free = False
-        """Whether the last force evaluation found no contact (every spring is then zero)."""
+        self._contact_free = None
+        """Whether the last force evaluation found no contact (every spring is then zero);
+        None: unknown (a new run, an edited state: the state is asked)."""
+        self._flight = np.zeros(7)
+        """The compiled loop's free-flight parameters (launchers.euler_free_steps)."""
 
     # -- when a free-flight step may be taken ----------------------------------------------------
     def free_steps_possible(self, system, backend, terms, step: float,
@@ -133,7 +130,9 @@ class EulerFreeIntegrator(EulerIntegrator):
         nl = system.neighbors
         if system.state.n == 0 or not (nl.valid and nl.x_ref.shape[0] == system.state.n):
             return 0
-        if not self._contact_free and not self._establish_contact_free(system, backend, terms):
+        if self._contact_free is None:
+            self._establish_contact_free(system, backend, terms)
+        if not self._contact_free:
             return 0
         gmag = float(np.linalg.norm(system.gravity))
         full = step * (1.0 + 1e-9)
@@ -247,9 +246,12 @@ class EulerFreeIntegrator(EulerIntegrator):
     def advance_steps(self, system, backend, terms, k_max: int, t: float, t_stop: float,
                       t_end: float, eps_end: float, disp2_limit: float, overlap_limit: float,
                       dt: float | None = None) -> StepResult:
-        """A free-flight step if one is possible, then (or else) up to ``k_max`` fixed steps
-        in one backend call that stops after the first step without a contact: one call of
-        the run loop per flight and contact."""
+        """A free-flight step if one is possible (a list that its skin stops is widened
+        first), then (or else) up to ``k_max`` steps in one backend call: fixed steps in
+        contacts and the free flights between them in one compiled loop
+        (:meth:`CpuBackend.euler_free_steps`), which stops where the skin alone would stop a
+        flight (the next call widens the list) or where the Simulation must act; where a
+        flight is not allowed, fixed steps only."""
         step = float(dt) if dt is not None else self.next_dt(system)
         free = None
         if dt is None:
@@ -276,21 +278,39 @@ class EulerFreeIntegrator(EulerIntegrator):
             self._restore_skin(system, backend)
             # a restore rebuilds with the narrower skin: the displacement bound is its own
             disp2_limit = min(disp2_limit, (0.5 * system.neighbors.skin) ** 2)
-        k, t_new, stats, scan = backend.euler_steps(
-            system, terms, step, k_max, t, t_stop, t_end, eps_end, disp2_limit,
-            overlap_limit, stop_when_free=True)
-        self.fine_steps += k
+        if dt is None and free_flight_allowed(system, terms):
+            # fixed steps and the free flights between contacts in one compiled loop; it
+            # stops where the skin alone stops a flight (the next call widens the list)
+            flight = self._flight
+            flight[:] = (0.5 * system.neighbors.skin, float(np.linalg.norm(system.gravity)),
+                         SKIN_MARGIN, ONSET_MARGIN, MIN_FREE_STEPS,
+                         1.0 if self._contact_free is True else 0.0,
+                         capped_skin(system, math.inf))
+            k, t_new, stats, scan, counts = backend.euler_free_steps(
+                system, terms, step, k_max, t, t_stop, t_end, eps_end, disp2_limit,
+                overlap_limit, flight)
+            fixed, flights, replaced = int(counts[0]), int(counts[1]), int(counts[2])
+            self.free_steps += flights
+            self.free_steps_skipped += replaced
+            self.scans += int(counts[3])
+        else:
+            k, t_new, stats, scan = backend.euler_steps(
+                system, terms, step, k_max, t, t_stop, t_end, eps_end, disp2_limit,
+                overlap_limit, stop_when_free=True)
+            fixed, replaced = k, 0
+        self.fine_steps += fixed
         self._note_contacts(backend, stats)
         steps = k + (1 if free is not None else 0)
         return StepResult(step, backend.kinematics(system), backend.loads(system), stats,
                           float(scan[0]), bool(scan[1] > 0), bool(scan[2] > 0),
-                          force_evaluations=k, steps=steps, end_time=t_new, in_place=True,
-                          extra={"free_steps": free.extra["free_steps"]} if free else {})
+                          force_evaluations=fixed, steps=steps, end_time=t_new, in_place=True,
+                          extra={"free_steps": replaced + (free.extra["free_steps"] if free
+                                                           else 0)})
 
     def invalidate(self) -> None:
-        """After an edit of the state: take a fixed step before the next free-flight step
-        (its force evaluation tells whether anything touches)."""
-        self._contact_free = False
+        """After an edit of the state: whether anything touches is asked of the state before
+        the next free-flight step."""
+        self._contact_free = None
 
     def reset(self) -> None:
         self.invalidate()
@@ -299,7 +319,7 @@ class EulerFreeIntegrator(EulerIntegrator):
         return {"scheme": self.name, "fine_steps": self.fine_steps,
                 "free_steps": self.free_steps, "free_steps_skipped": self.free_steps_skipped,
                 "scans": self.scans, "rebuilds": self.rebuilds,
-                "contact_free": self._contact_free,
+                "contact_free": -1 if self._contact_free is None else int(self._contact_free),
                 "base_skin": math.nan if self._base_skin is None else self._base_skin,
                 "base_pairs": self._base_pairs, "widened": self._widened}
 
@@ -316,7 +336,8 @@ class EulerFreeIntegrator(EulerIntegrator):
             raise ValueError(why)
         for k in ("fine_steps", "free_steps", "free_steps_skipped", "scans", "rebuilds"):
             setattr(self, k, int(d[k]))
-        self._contact_free = bool(d["contact_free"])
+        flag = int(d["contact_free"])            # -1 unknown, 0 in contact, 1 free
+        self._contact_free = None if flag < 0 else bool(flag)
         base = float(d.get("base_skin", math.nan))
         self._base_skin = base if math.isfinite(base) else None
         self._base_pairs = int(d.get("base_pairs", 0))

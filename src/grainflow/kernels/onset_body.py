@@ -81,3 +81,18 @@ def wall_onset(xi, yi, zi, vx, vy, vz, r, gx, gy, gz, wall):
     rate = ((vx - wall[COL_VELOCITY]) * nx + (vy - wall[COL_VELOCITY + 1]) * ny
             + (vz - wall[COL_VELOCITY + 2]) * nz)
     return first_root(gap, rate, 0.5 * (gx * nx + gy * ny + gz * nz))
+
+
+@body
+def skin_time(budget, vmax, gmag):
+    """Longest time [s] in which a particle at speed <= vmax [m/s] accelerated by |g| = gmag
+    [m/s^2] moves less than ``budget`` [m]: the positive root of
+    budget - vmax t - gmag t^2 / 2 = 0 (0 if budget <= 0; inf if nothing moves), in the
+    cancellation-free form t = 2 budget / (vmax + sqrt(vmax^2 + 2 gmag budget))."""
+    if budget <= 0.0:
+        return 0.0
+    if gmag == 0.0:
+        if vmax > 0.0:
+            return budget / vmax
+        return np.inf
+    return 2.0 * budget / (vmax + math.sqrt(vmax * vmax + 2.0 * gmag * budget))

@@ -74,6 +74,7 @@ class CpuBackend:
         self._active = np.zeros(0, dtype=np.int8)
         self._multirate_totals = np.zeros(5)
         self._mark_red = np.zeros(2)
+        self._flight_counts = np.zeros(5, dtype=np.int64)
         self._terms_record = None
         self._reach_key = None
         self._mesh_stats = np.zeros((self.threads, MESH_N_STATS))
@@ -349,6 +350,32 @@ class CpuBackend:
             self.accumulator, loads, self.stats, self.bounds(system), self._chunk_scan, scan,
             bool(stop_when_free))
         return int(k), float(t_new), self.stats, scan
+
+    def euler_free_steps(self, system, terms, dt, k_max, t, t_stop, t_end, eps_end,
+                         disp2_limit, overlap_limit, flight):
+        """Up to ``k_max`` steps of the contact-aware scheme in one call, in place
+        (:func:`~grainflow.backends.cpu.launchers.euler_free_steps`: fixed Euler steps in
+        contacts, exact free-flight steps between them, the stops of :meth:`euler_steps`;
+        ``flight`` its float64 (6,) parameters). Not for systems with meshes. Returns (steps,
+        new time [s], last step's stats, last step's scan, counts: fixed steps, flights,
+        fixed steps they replaced, scans, 1 if the skin stopped a flight)."""
+        if system.meshes:
+            raise ValueError("euler_free_steps: mesh walls need their pass from Python")
+        st = system.state
+        nl = system.neighbors
+        if self._all_index.shape[0] != st.n:
+            self._all_index = np.arange(st.n, dtype=np.int64)
+        scan = self._euler_scan
+        counts = self._flight_counts
+        self._clear_pending_loads()
+        k, t_new = L.euler_free_steps(
+            k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, st.n,
+            self.threads, self.pairs(system), self.kinematics(system), self.properties(system),
+            self.law(system), self.terms_record(system, terms), nl.history,
+            st.arrays["wall_history"], self.accumulator, self.loads(system), self.stats,
+            self.bounds(system), self._chunk_scan, scan, nl.x_ref, self._all_index,
+            self._free_chunks(system), self._free_scan, flight, counts)
+        return int(k), float(t_new), self.stats, scan, counts
 
     def free_flight_scan(self, system, terms, kin=None) -> tuple[int, float, float, float]:
         """At ``kin`` (default the committed state), with the neighbour list valid there:

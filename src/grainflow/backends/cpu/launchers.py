@@ -25,13 +25,15 @@ Statistics layout, per chunk (``stats[c]``): :data:`STAT_CONTACTS`, :data:`STAT_
 (overlap / diameter), :data:`STAT_ENERGY` [J], :data:`STAT_WALL_CONTACTS`.
 """
 
+import math
+
 import numpy as np
 from numba import prange
 
 from ...forces.registry import (GRAVITY, WALL_REACH, WALL_ROWS, add_particle_terms,
                                 particle_term_stage)
 from ...forces.walls import MASKED_WALLS
-from ...kernels.onset_body import pair_onset, wall_onset
+from ...kernels.onset_body import pair_onset, skin_time, wall_onset
 from ...jit import body, cpu_step_launcher, cpu_step_sequence
 from ...kernels.pair_body import pair_separation, particle_pair
 from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, ACTIVE, C_BAD, C_DISP2,
@@ -331,6 +333,113 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
                    stats, bounds, kin, res, red)
         t = t + dt
         k += 1
+    return k, t
+
+
+FLIGHT_HALF_SKIN, FLIGHT_GMAG, FLIGHT_SKIN_MARGIN, FLIGHT_ONSET_MARGIN, FLIGHT_MIN_STEPS, \
+    FLIGHT_CONTACT_FREE, FLIGHT_WIDEST = range(7)
+"""Slots of :func:`euler_free_steps`' ``flight`` parameters (float64 (7,)): half the list's
+skin [m], |g| [m/s^2], the skin and onset margins and the fewest fixed steps a flight must
+replace (:mod:`grainflow.integrators.free_flight`), 1 if the last evaluation found no
+contact, the widest skin a flight's list may get [m]."""
+COUNT_FIXED, COUNT_FLIGHTS, COUNT_REPLACED, COUNT_SCANS, COUNT_SKIN_STOP = range(5)
+"""Slots of :func:`euler_free_steps`' ``counts`` (int64 (5,)): fixed steps, free-flight
+steps, the fixed steps they replaced, free-flight scans, 1 if the loop stopped for the
+skin."""
+
+
+@cpu_step_sequence
+def euler_free_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, n,
+                     nchunks, pairs, kin, props, law, terms, hist, wall_hist, acc, loads, stats,
+                     bounds, res, red, x_ref, every, free_res, free_red, flight, counts):
+    """The contact-aware scheme's steps in one call (``scheme = "euler-free"``,
+    :mod:`grainflow.integrators.free_flight`): :func:`euler_steps`' fixed steps and stops,
+    and, wherever the last evaluation found no contact (every spring is then zero) and
+    :func:`free_flight_scan` finds nothing touching, one exact free-flight step
+    (:func:`ballistic_pass` over the indices ``every``) of kf fixed steps,
+
+        kf = floor(min(onset margin x t_onset, t_stop - t, t_end - eps_end - t, t_skin) / dt),
+
+    taken where kf >= the fewest (``flight``, :data:`FLIGHT_MIN_STEPS`); t_skin from
+    :func:`~grainflow.kernels.onset_body.skin_time` with the skin budget of ``flight``
+    minus the largest displacement from ``x_ref``. A flight counts as one step; it leaves
+    ``stats`` zero (no contact). The loop stops, for Python to rebuild the list, where the
+    skin stops a flight before the other limits and a wider list (up to
+    :data:`FLIGHT_WIDEST`) would let it go further, or the skin is used up (``counts``
+    :data:`COUNT_SKIN_STOP`): the decisions of the scheme's Python side, so one step at a time
+    and this loop take the same steps.
+    Returns (steps taken, new time [s]); ``counts`` (:data:`COUNT_FIXED` ..) the fixed steps,
+    the flights, the fixed steps they replaced and the scans."""
+    k = 0
+    fixed = 0
+    flights = 0
+    replaced = 0
+    scans = 0
+    skin_stop = 0
+    free = flight[FLIGHT_CONTACT_FREE] > 0.0
+    fewest = flight[FLIGHT_MIN_STEPS]
+    full = dt * (1.0 + 1e-9)
+    while k < k_max:
+        if k > 0:
+            if red[0] > disp2_limit or red[1] > 0.0 or red[2] > 0.0 or red[3] > 0.0:
+                break
+            worst = 0.0
+            for c in range(nchunks):
+                worst = max(worst, stats[c, STAT_MAX_OVERLAP])
+            if worst > overlap_limit:
+                break
+            if t >= t_stop or not (t < t_end - eps_end and t_end - t > full):
+                break
+        if free:
+            free_flight_scan(pairs, kin, props, terms, x_ref, free_res, free_red)
+            scans += 1
+            if free_red[0] == 0.0 and free_red[1] > fewest * dt:
+                other = min(free_red[1] * flight[FLIGHT_ONSET_MARGIN],
+                            min(t_stop - t, t_end - eps_end - t))
+                if other > fewest * full:
+                    t_skin = skin_time(flight[FLIGHT_SKIN_MARGIN]
+                                       * (flight[FLIGHT_HALF_SKIN] - math.sqrt(free_red[3])),
+                                       math.sqrt(free_red[2]), flight[FLIGHT_GMAG])
+                    limit = min(other, t_skin)
+                    kf = int(limit / full) if limit < np.inf else 1 << 40
+                    if t_skin < other:
+                        # the skin stops the flight: return for a wider list where one
+                        # would be wider (twice the reach over the other limits, capped) or
+                        # the skin is used up (the rule of the scheme's Python side)
+                        want = flight[FLIGHT_WIDEST]
+                        if other < np.inf:
+                            vmax = math.sqrt(free_red[2])
+                            reach = vmax * other + 0.5 * flight[FLIGHT_GMAG] * other * other
+                            want = min(want, 2.0 * reach / flight[FLIGHT_SKIN_MARGIN])
+                        if want > 2.0 * flight[FLIGHT_HALF_SKIN] or kf < fewest:
+                            skin_stop = 1
+                            break
+                    if kf >= fewest:
+                        ballistic_pass(every, nchunks, kin, props, terms, kf * dt, loads,
+                                       bounds, kin, res, red)
+                        for c in range(stats.shape[0]):
+                            for q in range(stats.shape[1]):
+                                stats[c, q] = 0.0
+                        t = t + kf * dt
+                        k += 1
+                        flights += 1
+                        replaced += kf
+                        continue
+        pair_forces(pairs, kin, props, law, hist, hist, dt, acc, stats)
+        euler_pass(n, nchunks, kin, props, law, terms, wall_hist, wall_hist, dt, acc, loads,
+                   stats, bounds, kin, res, red)
+        t = t + dt
+        k += 1
+        fixed += 1
+        contacts = 0.0
+        for c in range(nchunks):
+            contacts += stats[c, STAT_CONTACTS] + stats[c, STAT_WALL_CONTACTS]
+        free = contacts == 0.0
+    counts[COUNT_FIXED] = fixed
+    counts[COUNT_FLIGHTS] = flights
+    counts[COUNT_REPLACED] = replaced
+    counts[COUNT_SCANS] = scans
+    counts[COUNT_SKIN_STOP] = skin_stop
     return k, t
 
 
