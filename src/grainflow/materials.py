@@ -177,14 +177,15 @@ class ContactModel:
 
     def collision_times(self, materials: list[Material], min_mass: np.ndarray,
                         min_radius: np.ndarray, impact_speed: float,
-                        with_walls: bool) -> dict[str, float]:
+                        with_walls: bool, tables: tuple | None = None) -> dict[str, float]:
         """Collision time [s] of every pair, using each type's smallest particle (shortest t_c).
 
         LSD: t_c = pi / omega_d (exact). Hertz: the elastic t_c at ``impact_speed`` [m/s].
-        Keys are "a-b" for pp pairs and "a-wall:w" for pw pairs.
+        Keys are "a-b" for pp pairs and "a-wall:w" for pw pairs. ``tables``: (pp, pw) of
+        :meth:`tables` for these materials, where the caller holds them.
         """
         out: dict[str, float] = {}
-        pp, pw = self.tables(materials)
+        pp, pw = self.tables(materials) if tables is None else tables
         nt = len(materials)
         for i in range(nt):
             for j in range(i, nt):

@@ -53,6 +53,7 @@ from .geometry.walls import WALL_ROW, PlaneWall, RevolvedWall, mark_joined_rims
 from .integrators.euler import EulerIntegrator
 from .kernels.mesh_body import MESH_SLOTS
 from .materials import ContactModel, Material
+from .physics.pair_parameters import MODEL_LSD
 from .state import ParticleState, core_schema
 from .system import System
 
@@ -363,20 +364,30 @@ class Simulation:
         min_mass = np.zeros(nt)
         min_radius = np.zeros(nt)
         for t in range(nt):
-            sel = st.type == t
-            if np.any(sel):
-                min_mass[t] = st.mass[sel].min()
-                min_radius[t] = st.radius[sel].min()
+            if nt == 1:                 # (one type: every particle, without the selection)
+                if st.n:
+                    min_mass[t] = st.mass.min()
+                    min_radius[t] = st.radius.min()
+            else:
+                sel = st.type == t
+                if np.any(sel):
+                    min_mass[t] = st.mass[sel].min()
+                    min_radius[t] = st.radius[sel].min()
             for rt in self._expected_radii.get(t, ()):      # particles sources will insert
                 mt = self.materials[t].density * 4.0 / 3.0 * np.pi * rt ** 3
                 if min_mass[t] == 0 or mt < min_mass[t]:
                     min_mass[t], min_radius[t] = mt, rt
         speed = self.impact_speed
-        if speed is None:
+        if speed is None and self.contacts.model != MODEL_LSD:
+            # (the impact speed sets the Hertz collision time only; LSD's does not depend
+            # on it)
             vmax = float(np.sqrt((st.v ** 2).sum(1)).max()) if st.n else 0.0
             speed = max(2.0 * vmax, 1.0)
-        return self.contacts.collision_times(self.materials, min_mass, min_radius, speed,
-                                             with_walls=bool(self.walls or self.meshes))
+        return self.contacts.collision_times(self.materials, min_mass, min_radius,
+                                             1.0 if speed is None else speed,
+                                             with_walls=bool(self.walls or self.meshes),
+                                             tables=(self.system.pp_table,
+                                                     self.system.pw_table))
 
     @property
     def collision_time(self) -> float:
@@ -455,10 +466,12 @@ class Simulation:
         nl = self.neighbors
         if known_valid and nl.valid and st.n == nl.x_ref.shape[0]:
             return
-        if not self.backend.needs_rebuild(self.system):
-            return
-        self.check_state()
-        self.backend.rebuild(self.system, skin=self.skin)
+        if self.backend.needs_rebuild(self.system):
+            self.check_state()
+            self.backend.rebuild(self.system, skin=self.skin)
+        # valid at the committed state now: the coming steps may run in one call (else the
+        # first step after every rebuild took a call of its own)
+        self._list_still_valid = bool(nl.valid)
 
     def compute_forces(self, dt: float = 0.0) -> dict:
         """Evaluate every force term at the committed state into ``state.force`` /
@@ -619,7 +632,10 @@ class Simulation:
         if land_on is not None:
             self.time = land_on
         else:
-            self.time = self.time + result.dt if k == 1 else result.end_time
+            # a run of steps in one call gives its end time (one step of it may be a
+            # free flight of several dt); a single step its dt
+            self.time = (result.end_time if math.isfinite(result.end_time)
+                         else self.time + result.dt)
         self.step_count += k
         self.force_evaluations += result.force_evaluations
         self.system.touch()
@@ -635,7 +651,10 @@ class Simulation:
             self.check_state(result.stats)
         if started is not None:
             seconds = (time.perf_counter() - started) / k
-            self._seconds_per_step = seconds
+            if result.force_evaluations:
+                # (a call of free-flight steps alone says nothing of a step's cost: its
+                # time is the Python around one flight, and would cap the next call's steps)
+                self._seconds_per_step = seconds
             self.backend.record_steps(seconds, k)
         if run_hooks:
             self._run_hooks("post_step")

@@ -141,12 +141,13 @@ def settle(silo_d: float, fill_d: float, threads: int | None = None, seed: int =
 def discharge(bed: dict, silo_d: float, orifice_d: float, t_end: float,
               threads: int | None = None, scheme: str = "euler",
               contacts: ContactModel | None = None, sample_every: float = 0.25,
-              tolerance: float | None = None) -> dict:
+              tolerance: float | None = None, on_sample=None) -> dict:
     """Open an orifice of ``orifice_d`` d under the settled ``bed`` and run ``t_end`` tau.
     Returns the discharged mass against time (sampled every ``sample_every`` tau), the
     run's step and force-evaluation counts and the mass-balance error checked every step
     (|added - in domain - removed| in particles, and in kg relative to the added mass).
-    ``tolerance`` replaces the adaptive scheme's default tolerance."""
+    ``tolerance`` replaces the adaptive scheme's default tolerance; ``on_sample(sim)``, if
+    given, is called after each sample (a benchmark's probe of the state)."""
     contacts = contacts or contact_model()
     height_d = bed["height"] / DIAMETER + 2.0
     sim = _simulation(silo_d, height_d, orifice_d, threads, contacts)
@@ -174,6 +175,8 @@ def discharge(bed: dict, silo_d: float, orifice_d: float, t_end: float,
         sim.run(time=sample_every * TAU)
         times.append(sim.time)
         mass.append(outlet.removed_mass)
+        if on_sample is not None:
+            on_sample(sim)
     return {"t": np.array(times), "mass": np.array(mass), "orifice_d": orifice_d,
             "steps": sim.step_count, "force_evaluations": sim.force_evaluations,
             "balance_count": worst["count"], "balance_mass": worst["mass"],

@@ -109,11 +109,10 @@ class EulerFreeIntegrator(EulerIntegrator):
         """The list's skin before a free flight first widened it [m] (None: never widened)."""
         self._base_pairs = 0
         self._widened = False
-        self._to_onset = False        # the last free-flight step ended at a predicted onset
         self._contact_free = None
         """Whether the last force evaluation found no contact (every spring is then zero);
         None: unknown (a new run, an edited state: the state is asked)."""
-        self._flight = np.zeros(7)
+        self._flight = np.zeros(8)
         """The compiled loop's free-flight parameters (launchers.euler_free_steps)."""
 
     # -- when a free-flight step may be taken ----------------------------------------------------
@@ -130,15 +129,18 @@ class EulerFreeIntegrator(EulerIntegrator):
         nl = system.neighbors
         if system.state.n == 0 or not (nl.valid and nl.x_ref.shape[0] == system.state.n):
             return 0
-        if self._contact_free is None:
+        if self._contact_free is None and not self._springs_all_zero(system):
             self._establish_contact_free(system, backend, terms)
-        if not self._contact_free:
+        if self._contact_free is False:
             return 0
         gmag = float(np.linalg.norm(system.gravity))
         full = step * (1.0 + 1e-9)
         for attempt in range(2):
             touching, onset, vmax, disp = backend.free_flight_scan(system, terms)
             self.scans += 1
+            if self._contact_free is None:
+                # every spring is zero (a new run): the scan tells whether anything touches
+                self._contact_free = touching == 0
             if touching or not onset > MIN_FREE_STEPS * step:
                 return 0
             # the hook or landing time is not passed (the fixed step after the free-flight
@@ -163,10 +165,16 @@ class EulerFreeIntegrator(EulerIntegrator):
                     self.rebuilds += 1
                     continue
             if k >= MIN_FREE_STEPS:
-                self._to_onset = limit == onset * ONSET_MARGIN
                 return k
             return 0
         return 0
+
+    @staticmethod
+    def _springs_all_zero(system) -> bool:
+        """Whether every pair and wall spring is zero (a new run, or one whose springs were
+        all reset): then whether anything touches is all a flight needs to know."""
+        return not (system.neighbors.history.any()
+                    or system.state.arrays["wall_history"].any())
 
     def _establish_contact_free(self, system, backend, terms) -> bool:
         """Whether nothing touches now, where no force evaluation has told it (a new run, an
@@ -246,66 +254,54 @@ class EulerFreeIntegrator(EulerIntegrator):
     def advance_steps(self, system, backend, terms, k_max: int, t: float, t_stop: float,
                       t_end: float, eps_end: float, disp2_limit: float, overlap_limit: float,
                       dt: float | None = None) -> StepResult:
-        """A free-flight step if one is possible (a list that its skin stops is widened
-        first), then (or else) up to ``k_max`` steps in one backend call: fixed steps in
-        contacts and the free flights between them in one compiled loop
-        (:meth:`CpuBackend.euler_free_steps`), which stops where the skin alone would stop a
-        flight (the next call widens the list) or where the Simulation must act; where a
-        flight is not allowed, fixed steps only."""
+        """Up to ``k_max`` steps in one backend call: fixed steps in contacts and the free
+        flights between them in one compiled loop (:meth:`CpuBackend.euler_free_steps`, the
+        rule of :meth:`free_steps_possible`), which stops where the skin alone would stop a
+        flight (the next call widens the list) or where the Simulation must act. Before it,
+        :meth:`free_steps_possible` asks the state whether anything touches (when unknown)
+        and widens a list that its skin would stop; a wide list is given back at the end of
+        flights where it holds many more pairs (:meth:`_restore_skin`). Where no flight is
+        allowed (a mesh, a moving wall, a fluid, an explicit ``dt``), fixed steps only."""
         step = float(dt) if dt is not None else self.next_dt(system)
-        free = None
-        if dt is None:
-            k = self.free_steps_possible(system, backend, terms, step,
-                                         t_end - t - eps_end)
-            if k:
-                free = self._free_step(system, backend, terms, step, k)
-                t = t + free.dt
-                # a flight that ends at a contact's onset: the fixed steps of the contact go
-                # in the same call unless the Simulation must act first (what euler_steps
-                # checks before each of its steps)
-                # the list may have been rebuilt with a wider skin for the flight: its own
-                # skin bounds the displacement from here (what the Simulation passes is
-                # (skin / 2)^2 of the list at the call)
-                disp2_limit = (0.5 * system.neighbors.skin) ** 2
-                scan = backend.euler_scan_scratch()[1]
-                if (not self._to_onset or k_max <= 1
-                        or not free.max_displacement2 <= disp2_limit or scan[1] > 0
-                        or scan[2] > 0 or scan[3] > 0 or t >= t_stop
-                        or not (t < t_end - eps_end and t_end - t > step * (1.0 + 1e-9))):
-                    return free
-                k_max -= 1
-        if self._widened:
-            self._restore_skin(system, backend)
-            # a restore rebuilds with the narrower skin: the displacement bound is its own
-            disp2_limit = min(disp2_limit, (0.5 * system.neighbors.skin) ** 2)
-        if dt is None and free_flight_allowed(system, terms):
-            # fixed steps and the free flights between contacts in one compiled loop; it
-            # stops where the skin alone stops a flight (the next call widens the list)
-            flight = self._flight
-            flight[:] = (0.5 * system.neighbors.skin, float(np.linalg.norm(system.gravity)),
-                         SKIN_MARGIN, ONSET_MARGIN, MIN_FREE_STEPS,
-                         1.0 if self._contact_free is True else 0.0,
-                         capped_skin(system, math.inf))
-            k, t_new, stats, scan, counts = backend.euler_free_steps(
-                system, terms, step, k_max, t, t_stop, t_end, eps_end, disp2_limit,
-                overlap_limit, flight)
-            fixed, flights, replaced = int(counts[0]), int(counts[1]), int(counts[2])
-            self.free_steps += flights
-            self.free_steps_skipped += replaced
-            self.scans += int(counts[3])
-        else:
+        if dt is not None or not free_flight_allowed(system, terms):
+            if self._widened:
+                self._restore_skin(system, backend)
             k, t_new, stats, scan = backend.euler_steps(
-                system, terms, step, k_max, t, t_stop, t_end, eps_end, disp2_limit,
-                overlap_limit, stop_when_free=True)
-            fixed, replaced = k, 0
+                system, terms, step, k_max, t, t_stop, t_end, eps_end,
+                min(disp2_limit, (0.5 * system.neighbors.skin) ** 2), overlap_limit)
+            self.fine_steps += k
+            self._note_contacts(backend, stats)
+            return StepResult(step, backend.kinematics(system), backend.loads(system), stats,
+                              float(scan[0]), bool(scan[1] > 0), bool(scan[2] > 0),
+                              force_evaluations=k, steps=k, end_time=t_new, in_place=True)
+        flies = self.free_steps_possible(system, backend, terms, step, t_end - t - eps_end)
+        if not flies and self._widened:
+            self._restore_skin(system, backend)
+        nl = system.neighbors
+        n = system.state.n
+        # a wide list that holds many more pairs ends the call after a flight, so that the
+        # contact that follows runs on the list's own skin (restored by the next call)
+        restore_due = self._widened and nl.n_pairs > 2 * self._base_pairs + n
+        flight = self._flight
+        flight[:] = (0.5 * nl.skin, float(np.linalg.norm(system.gravity)), SKIN_MARGIN,
+                     ONSET_MARGIN, MIN_FREE_STEPS, 1.0 if self._contact_free is True else 0.0,
+                     capped_skin(system, math.inf), 1.0 if restore_due else 0.0)
+        # the list may have been rebuilt (wider or narrower) above: the displacement bound
+        # is that of the list the loop runs on ((skin / 2)^2, what the Simulation passes for
+        # an unchanged list)
+        k, t_new, stats, scan, counts = backend.euler_free_steps(
+            system, terms, step, k_max, t, t_stop, t_end, eps_end, (0.5 * nl.skin) ** 2,
+            overlap_limit, flight)
+        fixed, replaced = int(counts[0]), int(counts[2])
         self.fine_steps += fixed
+        self.free_steps += int(counts[1])
+        self.free_steps_skipped += replaced
+        self.scans += int(counts[3])
         self._note_contacts(backend, stats)
-        steps = k + (1 if free is not None else 0)
         return StepResult(step, backend.kinematics(system), backend.loads(system), stats,
                           float(scan[0]), bool(scan[1] > 0), bool(scan[2] > 0),
-                          force_evaluations=fixed, steps=steps, end_time=t_new, in_place=True,
-                          extra={"free_steps": replaced + (free.extra["free_steps"] if free
-                                                           else 0)})
+                          force_evaluations=fixed, steps=k, end_time=t_new, in_place=True,
+                          extra={"free_steps": replaced})
 
     def invalidate(self) -> None:
         """After an edit of the state: whether anything touches is asked of the state before

@@ -337,11 +337,12 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
 
 
 FLIGHT_HALF_SKIN, FLIGHT_GMAG, FLIGHT_SKIN_MARGIN, FLIGHT_ONSET_MARGIN, FLIGHT_MIN_STEPS, \
-    FLIGHT_CONTACT_FREE, FLIGHT_WIDEST = range(7)
-"""Slots of :func:`euler_free_steps`' ``flight`` parameters (float64 (7,)): half the list's
+    FLIGHT_CONTACT_FREE, FLIGHT_WIDEST, FLIGHT_STOP_AFTER = range(8)
+"""Slots of :func:`euler_free_steps`' ``flight`` parameters (float64 (8,)): half the list's
 skin [m], |g| [m/s^2], the skin and onset margins and the fewest fixed steps a flight must
 replace (:mod:`grainflow.integrators.free_flight`), 1 if the last evaluation found no
-contact, the widest skin a flight's list may get [m]."""
+contact, the widest skin a flight's list may get [m], 1 if the loop must stop after a flight
+(the scheme gives a wide list back before the next contact)."""
 COUNT_FIXED, COUNT_FLIGHTS, COUNT_REPLACED, COUNT_SCANS, COUNT_SKIN_STOP = range(5)
 """Slots of :func:`euler_free_steps`' ``counts`` (int64 (5,)): fixed steps, free-flight
 steps, the fixed steps they replaced, free-flight scans, 1 if the loop stopped for the
@@ -424,6 +425,8 @@ def euler_free_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_
                         k += 1
                         flights += 1
                         replaced += kf
+                        if flight[FLIGHT_STOP_AFTER] > 0.0:
+                            break
                         continue
         pair_forces(pairs, kin, props, law, hist, hist, dt, acc, stats)
         euler_pass(n, nchunks, kin, props, law, terms, wall_hist, wall_hist, dt, acc, loads,
