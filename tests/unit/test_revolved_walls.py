@@ -216,13 +216,15 @@ def test_sphere_rests_on_tilted_cylinder_at_analytic_depth():
 
 
 def test_moving_plane_piston_pushes_particle():
+    # (a moving wall takes one step per call: 0.1 s is 65,000 of them; the particle starts
+    # 1.5 mm above the piston's face, so it is reached after 0.03 s and carried for 0.07 s)
     piston = PlaneWall((0, 0, -0.02), (0, 0, 1), velocity=(0.0, 0.0, 0.05))
     sim = _sim([piston], (0.0, 0.0, 0.0))
-    sim.add_particles([[0.0, 0.0, -0.015]], RADIUS)
-    sim.run(time=0.2)
-    # the piston has moved 1 cm and carries the particle on its face
-    assert sim.walls[0].point[2] == pytest.approx(-0.01, abs=1e-9 + 0.05 * sim.dt)
-    assert sim.state.x[0, 2] > -0.01 + 0.9 * RADIUS
+    sim.add_particles([[0.0, 0.0, -0.02 + RADIUS + 1.5e-3]], RADIUS)
+    sim.run(time=0.1)
+    # the piston has moved 5 mm and carries the particle on its face
+    assert sim.walls[0].point[2] == pytest.approx(-0.015, abs=1e-9 + 0.05 * sim.dt)
+    assert sim.state.x[0, 2] > -0.015 + 0.9 * RADIUS
 
 
 def test_gate_closes_orifice_then_opens_at_motion_start():
