@@ -28,19 +28,21 @@ free-flight step counts as one step of ``step_count`` and as no force evaluation
 When the skin alone stops a free-flight step, the scheme rebuilds the neighbour list at the
 present positions (no particle data changes) with a skin wide enough for the flight (at most
 :data:`FREE_SKIN_DIAMETERS` diameters) and predicts again, so free flight is not broken into
-short pieces; at the next fixed step the list is rebuilt with its own skin if the wide one
-holds many more pairs, else it keeps the wide skin until its own rebuild. A flight that ends at
-a predicted onset, the fixed steps of the contact and the flights and contacts after it run in
-one call of the run loop: the compiled loop (:func:`~grainflow.backends.cpu.launchers.
-euler_free_steps`) takes a fixed step or, after a step without contact, scans and flies, by
-the same rule; it returns to Python where a flight needs a wider list, where a hook is due, at
-the landing time and at the Simulation's other stops. The first step of a run, or after an edit
-of the state, asks the state whether anything touches (and resets the springs of what does not,
-as an evaluation would) instead of taking a fixed step.
+short pieces; when contacts resume the list is rebuilt with its own skin if the wide one holds
+many more pairs, else it keeps the wide skin until its own rebuild. The flights and the fixed
+steps of the contacts between them run in one call of the run loop: the compiled loop
+(:func:`~grainflow.backends.cpu.launchers.euler_free_steps`) takes a fixed step or, after a
+step without contact, scans and flies, by the rule of :meth:`EulerFreeIntegrator.
+free_steps_possible`; it returns to Python where a flight needs a wider list, where a wide list
+must be given back before a contact, where a hook is due, at the landing time and at the
+Simulation's other stops. The first step of a run, or after an edit of the state, asks the
+state whether anything touches (where a spring is non-zero, resetting the springs of what does
+not touch, as an evaluation would) instead of taking a fixed step.
 
 The counters (``fine_steps``, ``free_steps``, ``free_steps_skipped``: the fixed steps the
-free-flight steps replaced, ``scans``, ``rebuilds``: those of the scheme) are in :meth:`diagnostics` and the checkpoint, with the
-flag that says whether the last evaluation was contact-free, so a restart continues bitwise.
+free-flight steps replaced, ``scans``, ``rebuilds``: those of the scheme) are in
+:meth:`diagnostics` and the checkpoint, with the flag that says whether the last evaluation was
+contact-free (or that it is unknown), so a restart continues bitwise.
 """
 
 from __future__ import annotations

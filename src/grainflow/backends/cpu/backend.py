@@ -322,11 +322,10 @@ class CpuBackend:
         return stats, scan
 
     def euler_steps(self, system, terms, dt, k_max, t, t_stop, t_end, eps_end, disp2_limit,
-                    overlap_limit, stop_when_free=False):
+                    overlap_limit):
         """Up to ``k_max`` :meth:`euler_step` s and commits in one call
         (:func:`~grainflow.backends.cpu.launchers.euler_steps`: it stops where the caller must
-        act; with ``stop_when_free`` also at the end of the contacts: after a step without
-        a contact that follows one with a contact). Not for systems with meshes (their pass runs from Python). Returns (steps,
+        act). Not for systems with meshes (their pass runs from Python). Returns (steps,
         new time [s], last step's stats, last step's scan).
 
         In place: the new state, loads and springs are written over the committed ones (the
@@ -347,8 +346,7 @@ class CpuBackend:
             k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, st.n,
             self.threads, self.pairs(system), kin, self.properties(system), self.law(system),
             self.terms_record(system, terms), nl.history, st.arrays["wall_history"],
-            self.accumulator, loads, self.stats, self.bounds(system), self._chunk_scan, scan,
-            bool(stop_when_free))
+            self.accumulator, loads, self.stats, self.bounds(system), self._chunk_scan, scan)
         return int(k), float(t_new), self.stats, scan
 
     def euler_free_steps(self, system, terms, dt, k_max, t, t_stop, t_end, eps_end,

@@ -285,10 +285,30 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc, l
     reduce_scan(res, red, nchunks)
 
 
+@body
+def run_must_stop(red, stats, nchunks, disp2_limit, overlap_limit, t, t_stop, t_end, eps_end,
+                  full):
+    """Whether a run of steps in one call must stop before its next step, for Python to act:
+    the last scan (``red``, as :func:`euler_pass` writes it) found a displacement above
+    ``disp2_limit`` [m^2] (the list would no longer be valid), a non-finite value, a particle
+    outside the box or at a watch plane; an overlap / diameter above ``overlap_limit``; the
+    time ``t`` [s] has reached ``t_stop`` (the earliest hook due), or a full step ``full`` [s]
+    no longer fits before ``t_end`` (the landing rule of ``Simulation.advance_to``:
+    ``t < t_end - eps_end`` and ``t_end - t > full``)."""
+    if red[0] > disp2_limit or red[1] > 0.0 or red[2] > 0.0 or red[3] > 0.0:
+        return True
+    worst = 0.0
+    for c in range(nchunks):
+        worst = max(worst, stats[c, STAT_MAX_OVERLAP])
+    if worst > overlap_limit:
+        return True
+    return t >= t_stop or not (t < t_end - eps_end and t_end - t > full)
+
+
 @cpu_step_sequence
 def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, n, nchunks,
                 pairs, kin, props, law, terms, hist, wall_hist, acc, loads, stats, bounds, res,
-                red, stop_when_free):
+                red):
     """Up to ``k_max`` symplectic Euler steps of dt [s] from time ``t`` [s] in one call, in
     place: each step is :func:`pair_forces` then :func:`euler_pass`, exactly as one step from
     Python, with the new state, loads and springs written over the current ones (``kin``,
@@ -296,44 +316,33 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
     slot read only their own old values, after the pair pass has read every position).
     ``bounds`` holds the list's reference positions.
 
-    A step is taken only while nothing would make Python act before it: the previous step's
-    scan found no displacement above ``disp2_limit`` [m^2] (the list stays valid), no
-    non-finite value, no particle outside the box, no particle at a watch plane of
-    ``bounds`` (a hook acts there) and no overlap / diameter above ``overlap_limit``; the
-    time is below ``t_stop`` [s] (the earliest hook due) and a full step still fits before
-    ``t_end`` [s] (the landing rule of ``Simulation.advance_to``: ``t < t_end - eps_end`` and
-    ``t_end - t > dt (1 + 1e-9)``); with ``stop_when_free``, the contacts have not ended:
-    the loop stops after the first step without a contact (pair or wall) that follows a step
-    of this call with one (the contact-aware scheme then looks for free flight). The caller has checked the first step. Returns (steps
-    taken, new time [s]); ``stats`` and ``red`` hold the last step's statistics and scan."""
+    A step is taken only while nothing would make Python act before it
+    (:func:`run_must_stop`: the list stays valid, every value finite, every particle in the
+    box and off the watch planes, no overlap / diameter above ``overlap_limit``, no hook due
+    at ``t_stop`` [s], a full step still fits before ``t_end`` [s]). The caller has checked
+    the first step. Returns (steps taken, new time [s]); ``stats`` and ``red`` hold the last
+    step's statistics and scan."""
     k = 0
-    seen = False
     full = dt * (1.0 + 1e-9)
     while k < k_max:
-        if k > 0:
-            if red[0] > disp2_limit or red[1] > 0.0 or red[2] > 0.0 or red[3] > 0.0:
-                break
-            worst = 0.0
-            for c in range(nchunks):
-                worst = max(worst, stats[c, STAT_MAX_OVERLAP])
-            if worst > overlap_limit:
-                break
-            if stop_when_free:
-                contacts = 0.0
-                for c in range(nchunks):
-                    contacts += stats[c, STAT_CONTACTS] + stats[c, STAT_WALL_CONTACTS]
-                if contacts > 0.0:
-                    seen = True
-                elif seen:
-                    break
-            if t >= t_stop or not (t < t_end - eps_end and t_end - t > full):
-                break
+        if k > 0 and run_must_stop(red, stats, nchunks, disp2_limit, overlap_limit, t, t_stop,
+                                   t_end, eps_end, full):
+            break
         pair_forces(pairs, kin, props, law, hist, hist, dt, acc, stats)
         euler_pass(n, nchunks, kin, props, law, terms, wall_hist, wall_hist, dt, acc, loads,
                    stats, bounds, kin, res, red)
         t = t + dt
         k += 1
     return k, t
+
+
+@body
+def contact_total(stats, nchunks):
+    """Pair and wall contacts of the last evaluation's statistics [-]."""
+    contacts = 0.0
+    for c in range(nchunks):
+        contacts += stats[c, STAT_CONTACTS] + stats[c, STAT_WALL_CONTACTS]
+    return contacts
 
 
 FLIGHT_HALF_SKIN, FLIGHT_GMAG, FLIGHT_SKIN_MARGIN, FLIGHT_ONSET_MARGIN, FLIGHT_MIN_STEPS, \
@@ -354,7 +363,7 @@ def euler_free_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_
                      nchunks, pairs, kin, props, law, terms, hist, wall_hist, acc, loads, stats,
                      bounds, res, red, x_ref, every, free_res, free_red, flight, counts):
     """The contact-aware scheme's steps in one call (``scheme = "euler-free"``,
-    :mod:`grainflow.integrators.free_flight`): :func:`euler_steps`' fixed steps and stops,
+    :mod:`grainflow.integrators.free_flight`): :func:`euler_steps`' fixed steps and stops (:func:`run_must_stop`),
     and, wherever the last evaluation found no contact (every spring is then zero) and
     :func:`free_flight_scan` finds nothing touching, one exact free-flight step
     (:func:`ballistic_pass` over the indices ``every``) of kf fixed steps,
@@ -381,16 +390,9 @@ def euler_free_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_
     fewest = flight[FLIGHT_MIN_STEPS]
     full = dt * (1.0 + 1e-9)
     while k < k_max:
-        if k > 0:
-            if red[0] > disp2_limit or red[1] > 0.0 or red[2] > 0.0 or red[3] > 0.0:
-                break
-            worst = 0.0
-            for c in range(nchunks):
-                worst = max(worst, stats[c, STAT_MAX_OVERLAP])
-            if worst > overlap_limit:
-                break
-            if t >= t_stop or not (t < t_end - eps_end and t_end - t > full):
-                break
+        if k > 0 and run_must_stop(red, stats, nchunks, disp2_limit, overlap_limit, t, t_stop,
+                                   t_end, eps_end, full):
+            break
         if free:
             free_flight_scan(pairs, kin, props, terms, x_ref, free_res, free_red)
             scans += 1
@@ -434,10 +436,7 @@ def euler_free_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_
         t = t + dt
         k += 1
         fixed += 1
-        contacts = 0.0
-        for c in range(nchunks):
-            contacts += stats[c, STAT_CONTACTS] + stats[c, STAT_WALL_CONTACTS]
-        free = contacts == 0.0
+        free = contact_total(stats, nchunks) == 0.0
     counts[COUNT_FIXED] = fixed
     counts[COUNT_FLIGHTS] = flights
     counts[COUNT_REPLACED] = replaced
