@@ -120,14 +120,6 @@ def binary_phases(scheme, param, restitution, gap, phases):
             "evals": evals, "wall": wall, "steps": steps}
 
 
-def _best_of(repeats, fn, *args):
-    runs = [fn(*args) for _ in range(repeats)]
-    out = runs[0]
-    out["wall"] = min(r["wall"] for r in runs)
-    out["wall_all"] = [r["wall"] for r in runs]
-    return out
-
-
 def _interleaved(repeats, fn, points):
     """Best of ``repeats`` wall times per point of ``points`` ((args...) tuples of ``fn``),
     taken in rounds that visit every point once: on this shared VM the speed drifts by up to

@@ -114,8 +114,6 @@ class EulerFreeIntegrator(EulerIntegrator):
         self._contact_free = None
         """Whether the last force evaluation found no contact (every spring is then zero);
         None: unknown (a new run, an edited state: the state is asked)."""
-        self._flight = np.zeros(8)
-        """The compiled loop's free-flight parameters (launchers.euler_free_steps)."""
 
     # -- when a free-flight step may be taken ----------------------------------------------------
     def free_steps_possible(self, system, backend, terms, step: float,
@@ -284,21 +282,19 @@ class EulerFreeIntegrator(EulerIntegrator):
         # a wide list that holds many more pairs ends the call after a flight, so that the
         # contact that follows runs on the list's own skin (restored by the next call)
         restore_due = self._widened and nl.n_pairs > 2 * self._base_pairs + n
-        flight = self._flight
-        flight[:] = (0.5 * nl.skin, float(np.linalg.norm(system.gravity)), SKIN_MARGIN,
-                     ONSET_MARGIN, MIN_FREE_STEPS, 1.0 if self._contact_free is True else 0.0,
-                     capped_skin(system, math.inf), 1.0 if restore_due else 0.0)
         # the list may have been rebuilt (wider or narrower) above: the displacement bound
         # is that of the list the loop runs on ((skin / 2)^2, what the Simulation passes for
         # an unchanged list)
         k, t_new, stats, scan, counts = backend.euler_free_steps(
             system, terms, step, k_max, t, t_stop, t_end, eps_end, (0.5 * nl.skin) ** 2,
-            overlap_limit, flight)
-        fixed, replaced = int(counts[0]), int(counts[2])
+            overlap_limit, skin_margin=SKIN_MARGIN, onset_margin=ONSET_MARGIN,
+            min_steps=MIN_FREE_STEPS, contact_free=self._contact_free is True,
+            widest=capped_skin(system, math.inf), stop_after=restore_due)
+        fixed, replaced = counts["fixed"], counts["replaced"]
         self.fine_steps += fixed
-        self.free_steps += int(counts[1])
+        self.free_steps += counts["flights"]
         self.free_steps_skipped += replaced
-        self.scans += int(counts[3])
+        self.scans += counts["scans"]
         self._note_contacts(backend, stats)
         return StepResult(step, backend.kinematics(system), backend.loads(system), stats,
                           float(scan[0]), bool(scan[1] > 0), bool(scan[2] > 0),

@@ -326,8 +326,8 @@ def row_starts(count: np.ndarray) -> np.ndarray:
     start = np.empty(count.shape[0] + 1, dtype=np.int64)
     start[0] = 0
     start[1:] = count
-    # an in-place int64 cumsum: 3x faster than cumsum of the int32 counts into an int64 out
-    # (0.4 against 1.1 ms at 1e5 particles; 6 against 8 us at 2)
+    # an in-place int64 cumsum of the counts (about as fast as a cumsum of the int32 counts
+    # into an int64 output: benchmarks/small_overheads.py)
     start.cumsum(out=start)
     return start
 

@@ -75,6 +75,7 @@ class CpuBackend:
         self._multirate_totals = np.zeros(5)
         self._mark_red = np.zeros(2)
         self._flight_counts = np.zeros(5, dtype=np.int64)
+        self._flight = np.zeros(8)
         self._terms_record = None
         self._reach_key = None
         self._mesh_stats = np.zeros((self.threads, MESH_N_STATS))
@@ -350,19 +351,32 @@ class CpuBackend:
         return int(k), float(t_new), self.stats, scan
 
     def euler_free_steps(self, system, terms, dt, k_max, t, t_stop, t_end, eps_end,
-                         disp2_limit, overlap_limit, flight):
+                         disp2_limit, overlap_limit, *, skin_margin, onset_margin, min_steps,
+                         contact_free, widest, stop_after):
         """Up to ``k_max`` steps of the contact-aware scheme in one call, in place
         (:func:`~grainflow.backends.cpu.launchers.euler_free_steps`: fixed Euler steps in
-        contacts, exact free-flight steps between them, the stops of :meth:`euler_steps`;
-        ``flight`` its float64 (6,) parameters). Not for systems with meshes. Returns (steps,
-        new time [s], last step's stats, last step's scan, counts: fixed steps, flights,
-        fixed steps they replaced, scans, 1 if the skin stopped a flight)."""
+        contacts, exact free-flight steps between them, the stops of :meth:`euler_steps`).
+        The flight rule's parameters: ``skin_margin``, ``onset_margin``, ``min_steps`` (the
+        scheme's), ``contact_free`` (the last evaluation found no contact), ``widest`` [m]
+        (the widest skin a flight's list may get), ``stop_after`` (stop after a flight); the
+        half skin and |g| come from the system. Not for systems with meshes. Returns (steps,
+        new time [s], last step's stats, last step's scan, counts: a dict of ``fixed``
+        steps, ``flights``, fixed steps they ``replaced``, ``scans``)."""
         if system.meshes:
             raise ValueError("euler_free_steps: mesh walls need their pass from Python")
         st = system.state
         nl = system.neighbors
         if self._all_index.shape[0] != st.n:
             self._all_index = np.arange(st.n, dtype=np.int64)
+        flight = self._flight
+        flight[L.FLIGHT_HALF_SKIN] = 0.5 * nl.skin
+        flight[L.FLIGHT_GMAG] = float(np.linalg.norm(system.gravity))
+        flight[L.FLIGHT_SKIN_MARGIN] = skin_margin
+        flight[L.FLIGHT_ONSET_MARGIN] = onset_margin
+        flight[L.FLIGHT_MIN_STEPS] = min_steps
+        flight[L.FLIGHT_CONTACT_FREE] = 1.0 if contact_free else 0.0
+        flight[L.FLIGHT_WIDEST] = widest
+        flight[L.FLIGHT_STOP_AFTER] = 1.0 if stop_after else 0.0
         scan = self._euler_scan
         counts = self._flight_counts
         self._clear_pending_loads()
@@ -373,7 +387,9 @@ class CpuBackend:
             st.arrays["wall_history"], self.accumulator, self.loads(system), self.stats,
             self.bounds(system), self._chunk_scan, scan, nl.x_ref, self._all_index,
             self._free_chunks(system), self._free_scan, flight, counts)
-        return int(k), float(t_new), self.stats, scan, counts
+        tally = {"fixed": int(counts[L.COUNT_FIXED]), "flights": int(counts[L.COUNT_FLIGHTS]),
+                 "replaced": int(counts[L.COUNT_REPLACED]), "scans": int(counts[L.COUNT_SCANS])}
+        return int(k), float(t_new), self.stats, scan, tally
 
     def free_flight_scan(self, system, terms, kin=None) -> tuple[int, float, float, float]:
         """At ``kin`` (default the committed state), with the neighbour list valid there:
