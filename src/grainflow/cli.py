@@ -554,8 +554,10 @@ def _threading_layer_text() -> str:
 
     from . import runtime
     from .backends.cpu.launchers import scan_state
-    scan_state(np.zeros((1, 3)), np.zeros((1, 3)), 1, np.zeros(3), np.ones(3),
-               np.zeros(3, dtype=np.bool_), 1, np.zeros((1, 2), dtype=np.int64))
+    from .geometry.domain import Domain
+    box = Domain((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))    # read-only arrays, as the runs pass them
+    scan_state(np.zeros((1, 3)), np.zeros((1, 3)), 1, box.lo_array, box.hi_array,
+               box.periodic_array, 1, np.zeros((1, 2), dtype=np.int64))
     how = ("forced by GRAINFLOW_THREADING_LAYER" if os.environ.get("GRAINFLOW_THREADING_LAYER")
            else "chosen by the user's NUMBA_THREADING_LAYER" if
            os.environ.get("NUMBA_THREADING_LAYER") else

@@ -127,6 +127,19 @@ def cpu_step_launcher(fn):
     return _compile(fn, parallel=True, fastmath=False, error_model="numpy", _nrt=False)
 
 
+def cpu_chunk(fn):
+    """Decorator for the work of one chunk of a parallel launcher (the loop over its particles
+    or pairs, with the bodies inlined into it), which the launcher calls once per chunk from
+    its ``prange`` loop: compiled as its own serial function, without reference counting.
+
+    Numba's parallel passes (parfor fusion, pre-lowering, and the gufunc's second typing and
+    lowering) scale with the size of the ``prange`` loop's body; with the bodies inlined
+    there, they were most of a fresh machine's compile time (``benchmarks/compile_time.py``,
+    docs/benchmarks.md, "Thirteenth session"). Behind one call per chunk they see a loop of
+    one call; the chunk's code, its inlining and LLVM's optimisation of it are the same."""
+    return _compile(fn, fastmath=False, error_model="numpy", _nrt=False)
+
+
 def cpu_step_sequence(fn):
     """Decorator for a sequential driver that calls per-step launchers in a loop (several
     steps in one call from Python): compiled like a :func:`cpu_step_launcher` (no reference

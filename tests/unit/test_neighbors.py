@@ -8,6 +8,14 @@ from grainflow.geometry.fill import random_fill
 from grainflow.neighbors.verlet import NeighborList
 
 
+def _box_arrays(length, periodic):
+    """lo, length and periodicity as a Domain gives them to the list (read-only arrays), so
+    the build compiled for the runs is the one tested (one specialisation fewer to compile)."""
+    d = gf.Domain((0.0, 0.0, 0.0), tuple(float(v) for v in length),
+                  tuple(bool(p) for p in periodic))
+    return d.lo_array, d.length, d.periodic_array
+
+
 def brute_force_pairs(x, r, skin, length, periodic):
     d = x[None, :, :] - x[:, None, :]
     for a in range(3):
@@ -38,7 +46,7 @@ def test_neighbor_list_equals_brute_force(n, seed, periodic, size_ratio, skin_fr
         x = x[rng.permutation(n)]
     skin = skin_frac * 2 * rmin
     nl = NeighborList(skin)
-    nl.build(x, r, np.arange(n, dtype=np.int64), np.zeros(3), length, np.array(periodic), 2)
+    nl.build(x, r, np.arange(n, dtype=np.int64), *_box_arrays(length, periodic), 2)
     assert listed_pairs(nl) == brute_force_pairs(x, r, skin, length, periodic)
     assert nl.count.max(initial=0) <= nl.capacity
 

@@ -24,8 +24,10 @@ DENSITY = 2500.0         # [kg/m^3]
 
 @njit
 def _call(kernel_id, x, v, omega, radius, mass, params, model, wall, h):
+    # particle index 0 as the launchers pass it (uint64): the wall dispatch, compiled as its
+    # own function, is then the one the runs compiled, not a second specialisation
     if kernel_id == 0:
-        return any_wall_contact(0, x, v, omega, radius, mass, params, model, wall,
+        return any_wall_contact(np.uint64(0), x, v, omega, radius, mass, params, model, wall,
                                 h[0], h[1], h[2], 1e-6)
     return plane_wall_contact(0, x, v, omega, radius, mass, params, model, wall,
                               h[0], h[1], h[2], 1e-6)

@@ -8,7 +8,11 @@ buffers in chunk order, reading and clearing only the rows of each chunk's marke
 (:func:`particle_loads`: no separate zeroing sweep over the buffers), add the particle-stage
 force terms (:func:`grainflow.forces.registry.add_particle_terms`) and, fused in the same
 parallel region, apply an integrator's update body and the post-step scan. One force
-evaluation is therefore two parallel regions: the pair pass and one particle pass.
+evaluation is therefore two parallel regions: the pair pass and one particle pass. Each
+launcher's ``prange`` loop calls one compiled function per chunk (``*_chunk``,
+:func:`~grainflow.jit.cpu_chunk`), which holds the chunk's loop with the bodies inlined: the
+same code as a loop written inside the ``prange``, compiled in about half the time (Numba's
+parallel passes then see a loop of one call).
 :func:`euler_steps` runs a sequence of such Euler steps in one call from Python (between the
 events that need Python: rebuilds, hooks, checks, landing on a time).
 
@@ -34,7 +38,7 @@ from ...forces.registry import (GRAVITY, WALL_REACH, WALL_ROWS, add_particle_ter
                                 particle_term_stage)
 from ...forces.walls import MASKED_WALLS
 from ...kernels.onset_body import pair_onset, skin_time, wall_onset
-from ...jit import body, cpu_step_launcher, cpu_step_sequence
+from ...jit import body, cpu_chunk, cpu_step_launcher, cpu_step_sequence
 from ...kernels.pair_body import pair_separation, particle_pair
 from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, ACTIVE, C_BAD, C_DISP2,
                                 C_ERR, C_OUT, C_OVERLAP, C_VMAX2, C_VSUM2, CHUNKS, FORCE, IMAGES,
@@ -56,6 +60,82 @@ STAT_WALL_CONTACTS = 3
 N_STATS = 4
 
 
+@cpu_chunk
+def pair_chunk(c, pairs, kin, props, law, hist_in, hist_out, dt, acc, stats):
+    """Chunk c of :func:`pair_forces`: the pairs of its owners (``pairs[CHUNKS][c]`` ..
+    ``pairs[CHUNKS][c + 1] - 1``)."""
+    chunk_bounds = pairs[CHUNKS]
+    partners = pairs[PARTNERS]
+    images = pairs[IMAGES]
+    start = pairs[START]
+    shifts = pairs[SHIFTS]
+    active = pairs[ACTIVE]
+    x = kin[POS]
+    radius = props[RADIUS]
+    ptype = props[TYPE]
+    table = law[PP]
+    masks = acc[ACC_BLOCKS]
+    shift = acc[ACC_SHIFT][0]
+    buf = acc[ACC_BUFFER][c]
+    mask = 0
+    contacts = 0
+    max_ratio = 0.0
+    energy = 0.0
+    for i in range(np.uint64(chunk_bounds[c]), np.uint64(chunk_bounds[c + 1])):
+        if inactive(active, i):          # no test at all for EVERY_PARTICLE
+            continue
+        ti = ptype[i]
+        for s in range(np.uint64(start[i]), np.uint64(start[i + 1])):
+            j = np.uint64(partners[s])
+            if inactive(active, j):
+                continue
+            code = np.uint64(images[s])
+            dx, dy, dz, dist2 = pair_separation(i, j, x, shifts[code, 0], shifts[code, 1],
+                                                shifts[code, 2])
+            reach = radius[i] + radius[j]
+            if dist2 >= reach * reach:       # not touching: the spring resets
+                hist_out[s, 0] = 0.0
+                hist_out[s, 1] = 0.0
+                hist_out[s, 2] = 0.0
+                continue
+            (delta, fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, hx, hy, hz,
+             e) = particle_pair(i, j, dx, dy, dz, dist2, x, kin[VEL], kin[SPIN], radius,
+                                props[MASS], table[ti, ptype[j]], law[MODEL],
+                                hist_in[s, 0], hist_in[s, 1], hist_in[s, 2], dt,
+                                pairs[VARIANT])
+            hist_out[s, 0] = hx
+            hist_out[s, 1] = hy
+            hist_out[s, 2] = hz
+            if delta > 0.0:
+                buf[i, 0] += fx
+                buf[i, 1] += fy
+                buf[i, 2] += fz
+                buf[i, 3] += tix
+                buf[i, 4] += tiy
+                buf[i, 5] += tiz
+                buf[j, 0] -= fx
+                buf[j, 1] -= fy
+                buf[j, 2] -= fz
+                buf[j, 3] += tjx
+                buf[j, 4] += tjy
+                buf[j, 5] += tjz
+                mask |= (1 << (i >> shift)) | (1 << (j >> shift))
+                contacts += 1
+                # the division only where the ratio can exceed the chunk's largest (a
+                # superset of those pairs: RATIO_SLACK covers the product's rounding)
+                size = 2.0 * min(radius[i], radius[j])
+                if delta > max_ratio * size * RATIO_SLACK:
+                    ratio = delta / size
+                    if ratio > max_ratio:
+                        max_ratio = ratio
+                energy += e
+    masks[c] = mask
+    stats[c, STAT_CONTACTS] = contacts
+    stats[c, STAT_MAX_OVERLAP] = max_ratio
+    stats[c, STAT_ENERGY] = energy
+    stats[c, STAT_WALL_CONTACTS] = 0.0
+
+
 @cpu_step_launcher
 def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, acc, stats):
     """Contact loads of all listed pairs added into the accumulator ``acc``: chunk c's into
@@ -72,78 +152,9 @@ def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, acc, stats):
     to ``stats[c]``. With an active mask in ``pairs[ACTIVE]`` (a multirate sub-step), only
     pairs of two active particles are evaluated; the other slots are left as they are.
     """
-    chunk_bounds = pairs[CHUNKS]
-    partners = pairs[PARTNERS]
-    images = pairs[IMAGES]
-    start = pairs[START]
-    shifts = pairs[SHIFTS]
-    active = pairs[ACTIVE]
-    x = kin[POS]
-    radius = props[RADIUS]
-    ptype = props[TYPE]
-    table = law[PP]
-    nchunks = chunk_bounds.shape[0] - 1
-    masks = acc[ACC_BLOCKS]
-    shift = acc[ACC_SHIFT][0]
+    nchunks = pairs[CHUNKS].shape[0] - 1
     for c in prange(nchunks):
-        buf = acc[ACC_BUFFER][c]
-        mask = 0
-        contacts = 0
-        max_ratio = 0.0
-        energy = 0.0
-        for i in range(np.uint64(chunk_bounds[c]), np.uint64(chunk_bounds[c + 1])):
-            if inactive(active, i):          # no test at all for EVERY_PARTICLE
-                continue
-            ti = ptype[i]
-            for s in range(np.uint64(start[i]), np.uint64(start[i + 1])):
-                j = np.uint64(partners[s])
-                if inactive(active, j):
-                    continue
-                code = np.uint64(images[s])
-                dx, dy, dz, dist2 = pair_separation(i, j, x, shifts[code, 0], shifts[code, 1],
-                                                    shifts[code, 2])
-                reach = radius[i] + radius[j]
-                if dist2 >= reach * reach:       # not touching: the spring resets
-                    hist_out[s, 0] = 0.0
-                    hist_out[s, 1] = 0.0
-                    hist_out[s, 2] = 0.0
-                    continue
-                (delta, fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, hx, hy, hz,
-                 e) = particle_pair(i, j, dx, dy, dz, dist2, x, kin[VEL], kin[SPIN], radius,
-                                    props[MASS], table[ti, ptype[j]], law[MODEL],
-                                    hist_in[s, 0], hist_in[s, 1], hist_in[s, 2], dt,
-                                    pairs[VARIANT])
-                hist_out[s, 0] = hx
-                hist_out[s, 1] = hy
-                hist_out[s, 2] = hz
-                if delta > 0.0:
-                    buf[i, 0] += fx
-                    buf[i, 1] += fy
-                    buf[i, 2] += fz
-                    buf[i, 3] += tix
-                    buf[i, 4] += tiy
-                    buf[i, 5] += tiz
-                    buf[j, 0] -= fx
-                    buf[j, 1] -= fy
-                    buf[j, 2] -= fz
-                    buf[j, 3] += tjx
-                    buf[j, 4] += tjy
-                    buf[j, 5] += tjz
-                    mask |= (1 << (i >> shift)) | (1 << (j >> shift))
-                    contacts += 1
-                    # the division only where the ratio can exceed the chunk's largest (a
-                    # superset of those pairs: RATIO_SLACK covers the product's rounding)
-                    size = 2.0 * min(radius[i], radius[j])
-                    if delta > max_ratio * size * RATIO_SLACK:
-                        ratio = delta / size
-                        if ratio > max_ratio:
-                            max_ratio = ratio
-                    energy += e
-        masks[c] = mask
-        stats[c, STAT_CONTACTS] = contacts
-        stats[c, STAT_MAX_OVERLAP] = max_ratio
-        stats[c, STAT_ENERGY] = energy
-        stats[c, STAT_WALL_CONTACTS] = 0.0
+        pair_chunk(np.int64(c), pairs, kin, props, law, hist_in, hist_out, dt, acc, stats)
 
 
 @body
@@ -229,6 +240,19 @@ def reduce_scan(res, red, nchunks):
             red[3] = 1.0
 
 
+@cpu_chunk
+def particle_chunk(c, step, n, kin, props, law, terms, wall_in, wall_out, dt, acc, loads, stats):
+    """Chunk c of :func:`particle_forces`: particles c step .. min(n, (c + 1) step) - 1."""
+    lo = np.uint64(c * step)
+    hi = np.uint64(min(n, (c + 1) * step))
+    wall_contacts, max_ratio, energy = particle_term_stage(lo, hi, kin, props, law, terms,
+                                                           wall_in, wall_out, dt,
+                                                           loads)
+    for i in range(lo, hi):
+        particle_loads(i, kin, props, terms, dt, acc, loads)
+    _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
+
+
 @cpu_step_launcher
 def particle_forces(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc,
                     loads, stats):
@@ -236,14 +260,35 @@ def particle_forces(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, a
     without an update, for callers that need the loads at a given state."""
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
-        lo = np.uint64(c * step)
-        hi = np.uint64(min(n, (c + 1) * step))
-        wall_contacts, max_ratio, energy = particle_term_stage(lo, hi, kin, props, law, terms,
-                                                               wall_in, wall_out, dt,
-                                                               loads)
-        for i in range(lo, hi):
-            particle_loads(i, kin, props, terms, dt, acc, loads)
-        _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
+        particle_chunk(np.int64(c), step, n, kin, props, law, terms, wall_in, wall_out, dt, acc,
+                       loads, stats)
+
+
+@cpu_chunk
+def euler_chunk(c, step, n, kin, props, law, terms, wall_in, wall_out, dt, acc, loads, stats,
+                bounds, out, res):
+    """Chunk c of :func:`euler_pass`: particles c step .. min(n, (c + 1) step) - 1."""
+    lo = np.uint64(c * step)
+    hi = np.uint64(min(n, (c + 1) * step))
+    wall_contacts, max_ratio, energy = particle_term_stage(lo, hi, kin, props, law, terms,
+                                                           wall_in, wall_out, dt,
+                                                           loads)
+    worst = 0.0
+    first_bad = -1
+    first_out = -1
+    crossings = 0
+    for i in range(lo, hi):
+        fx, fy, fz, tx, ty, tz = particle_loads(i, kin, props, terms, dt, acc, loads)
+        px, py, pz, vx, vy, vz = euler_update(i, fx, fy, fz, tx, ty, tz, kin, props, dt,
+                                              out)
+        d2, bad, outside, crossed = scan_values(i, px, py, pz, vx, vy, vz, bounds)
+        worst, first_bad, first_out, crossings = tally_scan(
+            i, d2, bad, outside, crossed, worst, first_bad, first_out, crossings)
+    _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
+    res[c, 0] = worst
+    res[c, 1] = first_bad
+    res[c, 2] = first_out
+    res[c, 3] = crossings
 
 
 @cpu_step_launcher
@@ -261,27 +306,8 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc, l
     bounds record (else 0)."""
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
-        lo = np.uint64(c * step)
-        hi = np.uint64(min(n, (c + 1) * step))
-        wall_contacts, max_ratio, energy = particle_term_stage(lo, hi, kin, props, law, terms,
-                                                               wall_in, wall_out, dt,
-                                                               loads)
-        worst = 0.0
-        first_bad = -1
-        first_out = -1
-        crossings = 0
-        for i in range(lo, hi):
-            fx, fy, fz, tx, ty, tz = particle_loads(i, kin, props, terms, dt, acc, loads)
-            px, py, pz, vx, vy, vz = euler_update(i, fx, fy, fz, tx, ty, tz, kin, props, dt,
-                                                  out)
-            d2, bad, outside, crossed = scan_values(i, px, py, pz, vx, vy, vz, bounds)
-            worst, first_bad, first_out, crossings = tally_scan(
-                i, d2, bad, outside, crossed, worst, first_bad, first_out, crossings)
-        _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
-        res[c, 0] = worst
-        res[c, 1] = first_bad
-        res[c, 2] = first_out
-        res[c, 3] = crossings
+        euler_chunk(np.int64(c), step, n, kin, props, law, terms, wall_in, wall_out, dt, acc,
+                    loads, stats, bounds, out, res)
     reduce_scan(res, red, nchunks)
 
 
@@ -445,6 +471,59 @@ def euler_free_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_
     return k, t
 
 
+@cpu_chunk
+def free_flight_chunk(c, pairs, kin, props, terms, x_ref, res):
+    """Chunk c of :func:`free_flight_scan`: the owners of ``pairs[CHUNKS][c]`` ..
+    ``pairs[CHUNKS][c + 1] - 1``."""
+    chunk_bounds = pairs[CHUNKS]
+    partners = pairs[PARTNERS]
+    images = pairs[IMAGES]
+    start = pairs[START]
+    shifts = pairs[SHIFTS]
+    x = kin[POS]
+    v = kin[VEL]
+    radius = props[RADIUS]
+    rows = terms[WALL_ROWS]
+    reach_mask = terms[WALL_REACH]
+    g = terms[GRAVITY]
+    nw = rows.shape[0]
+    touching = 0
+    earliest = np.inf
+    vmax2 = 0.0
+    dmax2 = 0.0
+    for i in range(np.uint64(chunk_bounds[c]), np.uint64(chunk_bounds[c + 1])):
+        for s in range(np.uint64(start[i]), np.uint64(start[i + 1])):
+            j = np.uint64(partners[s])
+            code = np.uint64(images[s])
+            dx, dy, dz, dist2 = pair_separation(i, j, x, shifts[code, 0], shifts[code, 1],
+                                                shifts[code, 2])
+            t = pair_onset(dx, dy, dz, dist2, radius[i] + radius[j], v[j, 0] - v[i, 0],
+                           v[j, 1] - v[i, 1], v[j, 2] - v[i, 2])
+            if t == 0.0:
+                touching += 1
+            earliest = min(earliest, t)
+        v2 = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
+        vmax2 = max(vmax2, v2)
+        d2 = 0.0
+        for a in range(3):
+            d = x[i, a] - x_ref[i, a]
+            d2 += d * d
+        dmax2 = max(dmax2, d2)
+        if nw != 0 and reach_mask[i] != 0:
+            for w in range(nw):
+                if w < MASKED_WALLS and (reach_mask[i] >> w) & 1 == 0:
+                    continue
+                t = wall_onset(x[i, 0], x[i, 1], x[i, 2], v[i, 0], v[i, 1], v[i, 2],
+                               radius[i], g[0], g[1], g[2], rows[w])
+                if t == 0.0:
+                    touching += 1
+                earliest = min(earliest, t)
+    res[c, 0] = touching
+    res[c, 1] = earliest
+    res[c, 2] = vmax2
+    res[c, 3] = dmax2
+
+
 @cpu_step_launcher
 def free_flight_scan(pairs, kin, props, terms, x_ref, res, red):
     """What a free-flight step needs to know about the state ``kin``, in one pass over the
@@ -458,54 +537,9 @@ def free_flight_scan(pairs, kin, props, terms, x_ref, res, red):
     onset [s] (0 if something touches, inf if nothing can), the largest |v|^2 [m^2/s^2], the
     largest squared displacement [m^2]."""
     chunk_bounds = pairs[CHUNKS]
-    partners = pairs[PARTNERS]
-    images = pairs[IMAGES]
-    start = pairs[START]
-    shifts = pairs[SHIFTS]
-    x = kin[POS]
-    v = kin[VEL]
-    radius = props[RADIUS]
-    rows = terms[WALL_ROWS]
-    reach_mask = terms[WALL_REACH]
-    g = terms[GRAVITY]
-    nw = rows.shape[0]
     nchunks = chunk_bounds.shape[0] - 1
     for c in prange(nchunks):
-        touching = 0
-        earliest = np.inf
-        vmax2 = 0.0
-        dmax2 = 0.0
-        for i in range(np.uint64(chunk_bounds[c]), np.uint64(chunk_bounds[c + 1])):
-            for s in range(np.uint64(start[i]), np.uint64(start[i + 1])):
-                j = np.uint64(partners[s])
-                code = np.uint64(images[s])
-                dx, dy, dz, dist2 = pair_separation(i, j, x, shifts[code, 0], shifts[code, 1],
-                                                    shifts[code, 2])
-                t = pair_onset(dx, dy, dz, dist2, radius[i] + radius[j], v[j, 0] - v[i, 0],
-                               v[j, 1] - v[i, 1], v[j, 2] - v[i, 2])
-                if t == 0.0:
-                    touching += 1
-                earliest = min(earliest, t)
-            v2 = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
-            vmax2 = max(vmax2, v2)
-            d2 = 0.0
-            for a in range(3):
-                d = x[i, a] - x_ref[i, a]
-                d2 += d * d
-            dmax2 = max(dmax2, d2)
-            if nw != 0 and reach_mask[i] != 0:
-                for w in range(nw):
-                    if w < MASKED_WALLS and (reach_mask[i] >> w) & 1 == 0:
-                        continue
-                    t = wall_onset(x[i, 0], x[i, 1], x[i, 2], v[i, 0], v[i, 1], v[i, 2],
-                                   radius[i], g[0], g[1], g[2], rows[w])
-                    if t == 0.0:
-                        touching += 1
-                    earliest = min(earliest, t)
-        res[c, 0] = touching
-        res[c, 1] = earliest
-        res[c, 2] = vmax2
-        res[c, 3] = dmax2
+        free_flight_chunk(np.int64(c), pairs, kin, props, terms, x_ref, res)
     red[0] = 0.0
     red[1] = np.inf
     red[2] = 0.0
@@ -517,6 +551,32 @@ def free_flight_scan(pairs, kin, props, terms, x_ref, res, red):
         red[3] = max(red[3], res[c, 3])
 
 
+@cpu_chunk
+def ballistic_chunk(c, step, idx, kin, props, terms, dt, loads, bounds, out, res):
+    """Chunk c of :func:`ballistic_pass`: ``idx[c step .. min(n, (c + 1) step) - 1]``."""
+    g = terms[GRAVITY]
+    mass = props[MASS]
+    n = idx.shape[0]
+    lo = np.uint64(c * step)
+    hi = np.uint64(min(n, (c + 1) * step))
+    worst = 0.0
+    first_bad = -1
+    first_out = -1
+    crossings = 0
+    for k in range(lo, hi):
+        i = np.uint64(idx[k])
+        write_loads(i, loads, mass[i] * g[0], mass[i] * g[1], mass[i] * g[2], 0.0, 0.0,
+                    0.0)
+        px, py, pz, vx, vy, vz = ballistic_update(i, g[0], g[1], g[2], kin, dt, out)
+        d2, bad, outside, crossed = scan_values(i, px, py, pz, vx, vy, vz, bounds)
+        worst, first_bad, first_out, crossings = tally_scan(
+            i, d2, bad, outside, crossed, worst, first_bad, first_out, crossings)
+    res[c, 0] = worst
+    res[c, 1] = first_bad
+    res[c, 2] = first_out
+    res[c, 3] = crossings
+
+
 @cpu_step_launcher
 def ballistic_pass(idx, nchunks, kin, props, terms, dt, loads, bounds, out, res, red):
     """The exact free flight over dt [s] under gravity alone of the particles ``idx``
@@ -525,30 +585,70 @@ def ballistic_pass(idx, nchunks, kin, props, terms, dt, loads, bounds, out, res,
     (length 4) as in :func:`euler_pass`, over these particles. The caller has established
     that none of them touches anything within dt (:func:`free_flight_scan`,
     :func:`mark_active`)."""
-    g = terms[GRAVITY]
-    mass = props[MASS]
     n = idx.shape[0]
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
-        lo = np.uint64(c * step)
-        hi = np.uint64(min(n, (c + 1) * step))
-        worst = 0.0
-        first_bad = -1
-        first_out = -1
-        crossings = 0
-        for k in range(lo, hi):
-            i = np.uint64(idx[k])
-            write_loads(i, loads, mass[i] * g[0], mass[i] * g[1], mass[i] * g[2], 0.0, 0.0,
-                        0.0)
-            px, py, pz, vx, vy, vz = ballistic_update(i, g[0], g[1], g[2], kin, dt, out)
-            d2, bad, outside, crossed = scan_values(i, px, py, pz, vx, vy, vz, bounds)
-            worst, first_bad, first_out, crossings = tally_scan(
-                i, d2, bad, outside, crossed, worst, first_bad, first_out, crossings)
-        res[c, 0] = worst
-        res[c, 1] = first_bad
-        res[c, 2] = first_out
-        res[c, 3] = crossings
+        ballistic_chunk(np.int64(c), step, idx, kin, props, terms, dt, loads, bounds, out, res)
     reduce_scan(res, red, nchunks)
+
+
+@cpu_chunk
+def mark_active_chunk(c, pairs, kin, props, terms, horizon, gap, flags, hist, wall_hist, x_ref,
+                      res):
+    """Chunk c of :func:`mark_active`: the owners of ``pairs[CHUNKS][c]`` ..
+    ``pairs[CHUNKS][c + 1] - 1``."""
+    chunk_bounds = pairs[CHUNKS]
+    partners = pairs[PARTNERS]
+    images = pairs[IMAGES]
+    start = pairs[START]
+    shifts = pairs[SHIFTS]
+    x = kin[POS]
+    v = kin[VEL]
+    radius = props[RADIUS]
+    rows = terms[WALL_ROWS]
+    reach_mask = terms[WALL_REACH]
+    g = terms[GRAVITY]
+    nw = rows.shape[0]
+    vmax2 = 0.0
+    dmax2 = 0.0
+    for i in range(np.uint64(chunk_bounds[c]), np.uint64(chunk_bounds[c + 1])):
+        vmax2 = max(vmax2, v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
+        d2 = 0.0
+        for a in range(3):
+            d = x[i, a] - x_ref[i, a]
+            d2 += d * d
+        dmax2 = max(dmax2, d2)
+        for s in range(np.uint64(start[i]), np.uint64(start[i + 1])):
+            j = np.uint64(partners[s])
+            code = np.uint64(images[s])
+            dx, dy, dz, dist2 = pair_separation(i, j, x, shifts[code, 0], shifts[code, 1],
+                                                shifts[code, 2])
+            reach = radius[i] + radius[j]
+            if dist2 >= reach * reach:
+                hist[s, 0] = 0.0
+                hist[s, 1] = 0.0
+                hist[s, 2] = 0.0
+            t = pair_onset(dx, dy, dz, dist2, reach + gap, v[j, 0] - v[i, 0],
+                           v[j, 1] - v[i, 1], v[j, 2] - v[i, 2])
+            if t <= horizon:
+                flags[i] = 1
+                flags[j] = 1
+        if nw != 0 and reach_mask[i] != 0:
+            for w in range(nw):
+                if w < MASKED_WALLS and (reach_mask[i] >> w) & 1 == 0:
+                    continue
+                if wall_onset(x[i, 0], x[i, 1], x[i, 2], 0.0, 0.0, 0.0, radius[i], 0.0,
+                              0.0, 0.0, rows[w]) == np.inf:
+                    # a plane it does not touch (revolved walls give 0: evaluated)
+                    wall_hist[i, w, 0] = 0.0
+                    wall_hist[i, w, 1] = 0.0
+                    wall_hist[i, w, 2] = 0.0
+                t = wall_onset(x[i, 0], x[i, 1], x[i, 2], v[i, 0], v[i, 1], v[i, 2],
+                               radius[i] + gap, g[0], g[1], g[2], rows[w])
+                if t <= horizon:
+                    flags[i] = 1
+    res[c, 0] = vmax2
+    res[c, 1] = dmax2
 
 
 @cpu_step_launcher
@@ -572,64 +672,47 @@ def mark_active(pairs, kin, props, terms, horizon, gap, flags, hist, wall_hist, 
     2; per-chunk scratch ``res`` (nchunks, 2)) the largest |v|^2 [m^2/s^2] and the largest
     squared displacement from ``x_ref`` [m^2]."""
     chunk_bounds = pairs[CHUNKS]
-    partners = pairs[PARTNERS]
-    images = pairs[IMAGES]
-    start = pairs[START]
-    shifts = pairs[SHIFTS]
-    x = kin[POS]
-    v = kin[VEL]
-    radius = props[RADIUS]
-    rows = terms[WALL_ROWS]
-    reach_mask = terms[WALL_REACH]
-    g = terms[GRAVITY]
-    nw = rows.shape[0]
     nchunks = chunk_bounds.shape[0] - 1
     for c in prange(nchunks):
-        vmax2 = 0.0
-        dmax2 = 0.0
-        for i in range(np.uint64(chunk_bounds[c]), np.uint64(chunk_bounds[c + 1])):
-            vmax2 = max(vmax2, v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
-            d2 = 0.0
-            for a in range(3):
-                d = x[i, a] - x_ref[i, a]
-                d2 += d * d
-            dmax2 = max(dmax2, d2)
-            for s in range(np.uint64(start[i]), np.uint64(start[i + 1])):
-                j = np.uint64(partners[s])
-                code = np.uint64(images[s])
-                dx, dy, dz, dist2 = pair_separation(i, j, x, shifts[code, 0], shifts[code, 1],
-                                                    shifts[code, 2])
-                reach = radius[i] + radius[j]
-                if dist2 >= reach * reach:
-                    hist[s, 0] = 0.0
-                    hist[s, 1] = 0.0
-                    hist[s, 2] = 0.0
-                t = pair_onset(dx, dy, dz, dist2, reach + gap, v[j, 0] - v[i, 0],
-                               v[j, 1] - v[i, 1], v[j, 2] - v[i, 2])
-                if t <= horizon:
-                    flags[i] = 1
-                    flags[j] = 1
-            if nw != 0 and reach_mask[i] != 0:
-                for w in range(nw):
-                    if w < MASKED_WALLS and (reach_mask[i] >> w) & 1 == 0:
-                        continue
-                    if wall_onset(x[i, 0], x[i, 1], x[i, 2], 0.0, 0.0, 0.0, radius[i], 0.0,
-                                  0.0, 0.0, rows[w]) == np.inf:
-                        # a plane it does not touch (revolved walls give 0: evaluated)
-                        wall_hist[i, w, 0] = 0.0
-                        wall_hist[i, w, 1] = 0.0
-                        wall_hist[i, w, 2] = 0.0
-                    t = wall_onset(x[i, 0], x[i, 1], x[i, 2], v[i, 0], v[i, 1], v[i, 2],
-                                   radius[i] + gap, g[0], g[1], g[2], rows[w])
-                    if t <= horizon:
-                        flags[i] = 1
-        res[c, 0] = vmax2
-        res[c, 1] = dmax2
+        mark_active_chunk(np.int64(c), pairs, kin, props, terms, horizon, gap, flags, hist,
+                          wall_hist, x_ref, res)
     red[0] = 0.0
     red[1] = 0.0
     for c in range(nchunks):
         red[0] = max(red[0], res[c, 0])
         red[1] = max(red[1], res[c, 1])
+
+
+@cpu_chunk
+def euler_subset_chunk(c, step, idx, kin, props, law, terms, wall_in, wall_out, dt, acc, loads,
+                       stats, bounds, out, res):
+    """Chunk c of :func:`euler_pass_subset`: ``idx[c step .. min(n, (c + 1) step) - 1]``."""
+    n = idx.shape[0]
+    wall_contacts = 0
+    max_ratio = 0.0
+    energy = 0.0
+    worst = 0.0
+    first_bad = -1
+    first_out = -1
+    crossings = 0
+    for k in range(np.uint64(c * step), np.uint64(min(n, (c + 1) * step))):
+        i = np.uint64(idx[k])
+        nw, ratio, e = particle_term_stage(i, i + np.uint64(1), kin, props, law, terms,
+                                           wall_in, wall_out, dt, loads)
+        wall_contacts += nw
+        max_ratio = max(max_ratio, ratio)
+        energy += e
+        fx, fy, fz, tx, ty, tz = particle_loads(i, kin, props, terms, dt, acc, loads)
+        px, py, pz, vx, vy, vz = euler_update(i, fx, fy, fz, tx, ty, tz, kin, props, dt,
+                                              out)
+        d2, bad, outside, crossed = scan_values(i, px, py, pz, vx, vy, vz, bounds)
+        worst, first_bad, first_out, crossings = tally_scan(
+            i, d2, bad, outside, crossed, worst, first_bad, first_out, crossings)
+    _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
+    res[c, 0] = worst
+    res[c, 1] = first_bad
+    res[c, 2] = first_out
+    res[c, 3] = crossings
 
 
 @cpu_step_launcher
@@ -643,31 +726,8 @@ def euler_pass_subset(idx, nchunks, kin, props, law, terms, wall_in, wall_out, d
     n = idx.shape[0]
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
-        wall_contacts = 0
-        max_ratio = 0.0
-        energy = 0.0
-        worst = 0.0
-        first_bad = -1
-        first_out = -1
-        crossings = 0
-        for k in range(np.uint64(c * step), np.uint64(min(n, (c + 1) * step))):
-            i = np.uint64(idx[k])
-            nw, ratio, e = particle_term_stage(i, i + 1, kin, props, law, terms, wall_in,
-                                               wall_out, dt, loads)
-            wall_contacts += nw
-            max_ratio = max(max_ratio, ratio)
-            energy += e
-            fx, fy, fz, tx, ty, tz = particle_loads(i, kin, props, terms, dt, acc, loads)
-            px, py, pz, vx, vy, vz = euler_update(i, fx, fy, fz, tx, ty, tz, kin, props, dt,
-                                                  out)
-            d2, bad, outside, crossed = scan_values(i, px, py, pz, vx, vy, vz, bounds)
-            worst, first_bad, first_out, crossings = tally_scan(
-                i, d2, bad, outside, crossed, worst, first_bad, first_out, crossings)
-        _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
-        res[c, 0] = worst
-        res[c, 1] = first_bad
-        res[c, 2] = first_out
-        res[c, 3] = crossings
+        euler_subset_chunk(np.int64(c), step, idx, kin, props, law, terms, wall_in, wall_out, dt,
+                           acc, loads, stats, bounds, out, res)
     reduce_scan(res, red, nchunks)
 
 
@@ -695,6 +755,32 @@ def multirate_substeps(n_sub, dt, nchunks, pairs, kin, props, law, terms, hist, 
             total[4] = max(total[4], stats[c, STAT_MAX_OVERLAP])
 
 
+@cpu_chunk
+def heun_predict_chunk(ch, step, n, nw, kin, loads, props, dt, out, x_ref, start, hist, hist_prev,
+                       hist_out, wall_hist, wall_hist_prev, wall_hist_out, c, res):
+    """Chunk ch of :func:`heun_predict`: particles ch step .. min(n, (ch + 1) step) - 1."""
+    worst = 0.0
+    for i in range(np.uint64(ch * step), np.uint64(min(n, (ch + 1) * step))):
+        heun_predict_particle(i, kin, loads, props, dt, out)
+        d2 = 0.0
+        for a in range(3):
+            d = out[POS][i, a] - x_ref[i, a]
+            d2 += d * d
+        if not d2 < np.inf:
+            d2 = np.inf
+        if d2 > worst:
+            worst = d2
+        for s in range(np.uint64(start[i]), np.uint64(start[i + 1])):
+            for a in range(3):
+                h = hist[s, a]
+                hist_out[s, a] = h + c * (h - hist_prev[s, a])
+        for w in range(nw):
+            for a in range(3):
+                h = wall_hist[i, w, a]
+                wall_hist_out[i, w, a] = h + c * (h - wall_hist_prev[i, w, a])
+    res[ch] = worst
+
+
 @cpu_step_launcher
 def heun_predict(n, nchunks, kin, loads, props, dt, out, x_ref, start, hist, hist_prev,
                  hist_out, wall_hist, wall_hist_prev, wall_hist_out, c, res):
@@ -709,31 +795,53 @@ def heun_predict(n, nchunks, kin, loads, props, dt, out, x_ref, start, hist, his
     step = (n + nchunks - 1) // nchunks
     nw = wall_hist.shape[1]
     for ch in prange(nchunks):
-        worst = 0.0
-        for i in range(np.uint64(ch * step), np.uint64(min(n, (ch + 1) * step))):
-            heun_predict_particle(i, kin, loads, props, dt, out)
-            d2 = 0.0
-            for a in range(3):
-                d = out[POS][i, a] - x_ref[i, a]
-                d2 += d * d
-            if not d2 < np.inf:
-                d2 = np.inf
-            if d2 > worst:
-                worst = d2
-            for s in range(np.uint64(start[i]), np.uint64(start[i + 1])):
-                for a in range(3):
-                    h = hist[s, a]
-                    hist_out[s, a] = h + c * (h - hist_prev[s, a])
-            for w in range(nw):
-                for a in range(3):
-                    h = wall_hist[i, w, a]
-                    wall_hist_out[i, w, a] = h + c * (h - wall_hist_prev[i, w, a])
-        res[ch] = worst
+        heun_predict_chunk(np.int64(ch), step, n, nw, kin, loads, props, dt, out, x_ref, start,
+                           hist, hist_prev, hist_out, wall_hist, wall_hist_prev, wall_hist_out, c,
+                           res)
     worst = 0.0
     for ch in range(nchunks):
         if not res[ch] <= worst:
             worst = res[ch]
     return worst
+
+
+@cpu_chunk
+def heun_correct_chunk(c, step, n, trial, props, law, terms, wall_in, wall_out, s, acc,
+                       trial_loads, stats, kin, loads, dt, out, bounds, res):
+    """Chunk c of :func:`heun_correct`: particles c step .. min(n, (c + 1) step) - 1."""
+    lo = np.uint64(c * step)
+    hi = np.uint64(min(n, (c + 1) * step))
+    wall_contacts, max_ratio, energy = particle_term_stage(lo, hi, trial, props, law,
+                                                           terms, wall_in, wall_out, s,
+                                                           trial_loads)
+    emax = 0.0
+    vmax2 = 0.0
+    vsum2 = 0.0
+    dmax2 = 0.0
+    first_bad = -1
+    first_out = -1
+    for i in range(lo, hi):
+        particle_loads(i, trial, props, terms, s, acc, trial_loads)
+        err, v2 = heun_correct_particle(i, kin, loads, trial_loads, props, dt, trial, out)
+        d2, bad, outside, crossed = scan_particle(i, out[POS], out[VEL], bounds)
+        if outside and first_out < 0:
+            first_out = i
+        if bad or not (err < np.inf and v2 < np.inf):
+            err = np.inf
+            d2 = np.inf
+            if first_bad < 0:
+                first_bad = i
+        emax = max(emax, err)
+        vmax2 = max(vmax2, v2)
+        vsum2 += v2
+        dmax2 = max(dmax2, d2)
+    _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
+    res[c, C_ERR] = emax
+    res[c, C_VMAX2] = vmax2
+    res[c, C_VSUM2] = vsum2
+    res[c, C_DISP2] = dmax2
+    res[c, C_BAD] = first_bad
+    res[c, C_OUT] = first_out
 
 
 @cpu_step_launcher
@@ -751,39 +859,8 @@ def heun_correct(n, nchunks, trial, props, law, terms, wall_in, wall_out, s, acc
     non-periodic extent (else 0), largest overlap / diameter of the evaluation."""
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
-        lo = np.uint64(c * step)
-        hi = np.uint64(min(n, (c + 1) * step))
-        wall_contacts, max_ratio, energy = particle_term_stage(lo, hi, trial, props, law,
-                                                               terms, wall_in, wall_out, s,
-                                                               trial_loads)
-        emax = 0.0
-        vmax2 = 0.0
-        vsum2 = 0.0
-        dmax2 = 0.0
-        first_bad = -1
-        first_out = -1
-        for i in range(lo, hi):
-            particle_loads(i, trial, props, terms, s, acc, trial_loads)
-            err, v2 = heun_correct_particle(i, kin, loads, trial_loads, props, dt, trial, out)
-            d2, bad, outside, crossed = scan_particle(i, out[POS], out[VEL], bounds)
-            if outside and first_out < 0:
-                first_out = i
-            if bad or not (err < np.inf and v2 < np.inf):
-                err = np.inf
-                d2 = np.inf
-                if first_bad < 0:
-                    first_bad = i
-            emax = max(emax, err)
-            vmax2 = max(vmax2, v2)
-            vsum2 += v2
-            dmax2 = max(dmax2, d2)
-        _merge_term_stats(stats, c, wall_contacts, max_ratio, energy)
-        res[c, C_ERR] = emax
-        res[c, C_VMAX2] = vmax2
-        res[c, C_VSUM2] = vsum2
-        res[c, C_DISP2] = dmax2
-        res[c, C_BAD] = first_bad
-        res[c, C_OUT] = first_out
+        heun_correct_chunk(np.int64(c), step, n, trial, props, law, terms, wall_in, wall_out, s,
+                           acc, trial_loads, stats, kin, loads, dt, out, bounds, res)
     for k in range(7):
         red[k] = 0.0
     for c in range(nchunks):
