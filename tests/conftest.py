@@ -9,6 +9,10 @@ def pytest_addoption(parser):
     parser.addoption("--muller", action="store_true", default=False,
                      help="run the Muller bubbling bed's quick validation (about 5 minutes; "
                           "CI runs it after the default tests)")
+    parser.addoption("--validation", action="store_true", default=False,
+                     help="run the quick validation cases that take minutes (the silo's "
+                          "discharge against Beverloo, the cooling gas against Haff; about "
+                          "3 minutes together; CI runs them after the default tests)")
 
 
 def pytest_collection_modifyitems(config, items):
@@ -16,11 +20,15 @@ def pytest_collection_modifyitems(config, items):
         return
     marker = pytest.mark.skip(reason="full validation mode: run with --full")
     muller = pytest.mark.skip(reason="the CFD-DEM bubbling bed: run with --muller or --full")
+    minutes = pytest.mark.skip(reason="a quick validation case of minutes: run with "
+                                      "--validation or --full")
     for item in items:
         if "full" in item.keywords:
             item.add_marker(marker)
         if "muller" in item.keywords and not config.getoption("--muller"):
             item.add_marker(muller)
+        if "validation_run" in item.keywords and not config.getoption("--validation"):
+            item.add_marker(minutes)
 
 
 @pytest.fixture(scope="session")
@@ -44,7 +52,9 @@ overlaps the unit tests."""
 
 def pytest_collection_finish(session):
     import background
-    selected = {item.nodeid.split("::")[0] for item in session.items}
+    # a file whose tests are all skipped (e.g. validation_run without --validation) starts none
+    selected = {item.nodeid.split("::")[0] for item in session.items
+                if not item.get_closest_marker("skip")}
     quick = not session.config.getoption("--full")
     for path, (name, module) in BACKGROUND.items():
         if path in selected:

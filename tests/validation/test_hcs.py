@@ -14,6 +14,10 @@ import pytest
 
 from grainflow.cases import hcs
 
+pytestmark = pytest.mark.validation_run
+"""Minutes of simulation: outside the default test run (``--validation``; CI runs it after the
+default tests, .ci/run)."""
+
 
 @pytest.fixture(scope="module")
 def runs(full_mode):

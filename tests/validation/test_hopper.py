@@ -15,6 +15,10 @@ import pytest
 
 from grainflow.cases import hopper
 
+pytestmark = pytest.mark.validation_run
+"""Minutes of simulation: outside the default test run (``--validation``; CI runs it after the
+default tests, .ci/run)."""
+
 REPORT_DIR = os.environ.get("GRAINFLOW_VALIDATION_REPORT_DIR")
 """When set (CI: .ci/run), the hopper report of this run is written there, so CI checks the
 `grainflow validate hopper --quick` report without running the case a second time."""
