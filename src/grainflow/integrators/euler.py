@@ -57,13 +57,15 @@ class EulerIntegrator:
                       t_end: float, eps_end: float, disp2_limit: float, overlap_limit: float,
                       dt: float | None = None) -> StepResult:
         """Up to ``k_max`` steps from time ``t`` [s] in one backend call
-        (``backend.euler_steps``: it stops before ``t_stop``, the landing on ``t_end`` and
-        after a step that the Simulation must check or rebuild after). The steps are taken
-        in place: the new state is already in the state's arrays (``in_place``)."""
+        (``backend.euler_steps``: it stops before ``t_stop`` and after a step that the
+        Simulation must check or rebuild after; its last step may be the landing step on
+        ``t_end``, the one :meth:`landing_limit` gives, so that a run to a time ends without
+        a call of its own for it). The steps are taken in place: the new state is already in
+        the state's arrays (``in_place``)."""
         step = float(dt) if dt is not None else self.next_dt(system)
         k, t_new, stats, scan = backend.euler_steps(
             system, terms, step, k_max, t, t_stop, t_end, eps_end, disp2_limit,
-            overlap_limit)
+            overlap_limit, land=True)
         return StepResult(step, backend.kinematics(system), backend.loads(system), stats,
                           float(scan[0]), bool(scan[1] > 0), bool(scan[2] > 0),
                           force_evaluations=k, steps=k, end_time=t_new, in_place=True)

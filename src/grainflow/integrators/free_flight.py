@@ -268,7 +268,8 @@ class EulerFreeIntegrator(EulerIntegrator):
                 self._restore_skin(system, backend)
             k, t_new, stats, scan = backend.euler_steps(
                 system, terms, step, k_max, t, t_stop, t_end, eps_end,
-                min(disp2_limit, (0.5 * system.neighbors.skin) ** 2), overlap_limit)
+                min(disp2_limit, (0.5 * system.neighbors.skin) ** 2), overlap_limit,
+                land=True)
             self.fine_steps += k
             self._note_contacts(backend, stats)
             return StepResult(step, backend.kinematics(system), backend.loads(system), stats,
@@ -289,7 +290,7 @@ class EulerFreeIntegrator(EulerIntegrator):
             system, terms, step, k_max, t, t_stop, t_end, eps_end, (0.5 * nl.skin) ** 2,
             overlap_limit, skin_margin=SKIN_MARGIN, onset_margin=ONSET_MARGIN,
             min_steps=MIN_FREE_STEPS, contact_free=self._contact_free is True,
-            widest=capped_skin(system, math.inf), stop_after=restore_due)
+            widest=capped_skin(system, math.inf), stop_after=restore_due, land=True)
         fixed, replaced = counts["fixed"], counts["replaced"]
         self.fine_steps += fixed
         self.free_steps += counts["flights"]

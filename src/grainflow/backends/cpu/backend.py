@@ -323,11 +323,13 @@ class CpuBackend:
         return stats, scan
 
     def euler_steps(self, system, terms, dt, k_max, t, t_stop, t_end, eps_end, disp2_limit,
-                    overlap_limit):
+                    overlap_limit, land=False):
         """Up to ``k_max`` :meth:`euler_step` s and commits in one call
         (:func:`~grainflow.backends.cpu.launchers.euler_steps`: it stops where the caller must
-        act). Not for systems with meshes (their pass runs from Python). Returns (steps,
-        new time [s], last step's stats, last step's scan).
+        act; with ``land``, its last step may be the landing step on ``t_end`` [s], as a
+        fixed-step scheme's ``landing_limit`` gives it). Not for systems with meshes (their
+        pass runs from Python). Returns (steps, new time [s]: exactly ``t_end`` after a
+        landing, last step's stats, last step's scan).
 
         In place: the new state, loads and springs are written over the committed ones (the
         compiled loop takes one array set), which is exact because a particle's update reads
@@ -344,7 +346,7 @@ class CpuBackend:
         loads = self.loads(system)
         self._clear_pending_loads()
         k, t_new = L.euler_steps(
-            k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, st.n,
+            k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, bool(land), st.n,
             self.threads, self.pairs(system), kin, self.properties(system), self.law(system),
             self.terms_record(system, terms), nl.history, st.arrays["wall_history"],
             self.accumulator, loads, self.stats, self.bounds(system), self._chunk_scan, scan)
@@ -352,14 +354,15 @@ class CpuBackend:
 
     def euler_free_steps(self, system, terms, dt, k_max, t, t_stop, t_end, eps_end,
                          disp2_limit, overlap_limit, *, skin_margin, onset_margin, min_steps,
-                         contact_free, widest, stop_after):
+                         contact_free, widest, stop_after, land=False):
         """Up to ``k_max`` steps of the contact-aware scheme in one call, in place
         (:func:`~grainflow.backends.cpu.launchers.euler_free_steps`: fixed Euler steps in
         contacts, exact free-flight steps between them, the stops of :meth:`euler_steps`).
         The flight rule's parameters: ``skin_margin``, ``onset_margin``, ``min_steps`` (the
         scheme's), ``contact_free`` (the last evaluation found no contact), ``widest`` [m]
         (the widest skin a flight's list may get), ``stop_after`` (stop after a flight); the
-        half skin and |g| come from the system. Not for systems with meshes. Returns (steps,
+        half skin and |g| come from the system; ``land`` as in :meth:`euler_steps`. Not for
+        systems with meshes. Returns (steps,
         new time [s], last step's stats, last step's scan, counts: a dict of ``fixed``
         steps, ``flights``, fixed steps they ``replaced``, ``scans``)."""
         if system.meshes:
@@ -381,7 +384,7 @@ class CpuBackend:
         counts = self._flight_counts
         self._clear_pending_loads()
         k, t_new = L.euler_free_steps(
-            k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, st.n,
+            k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, bool(land), st.n,
             self.threads, self.pairs(system), self.kinematics(system), self.properties(system),
             self.law(system), self.terms_record(system, terms), nl.history,
             st.arrays["wall_history"], self.accumulator, self.loads(system), self.stats,

@@ -312,15 +312,12 @@ def euler_pass(n, nchunks, kin, props, law, terms, wall_in, wall_out, dt, acc, l
 
 
 @body
-def run_must_stop(red, stats, nchunks, disp2_limit, overlap_limit, t, t_stop, t_end, eps_end,
-                  full):
+def run_must_stop(red, stats, nchunks, disp2_limit, overlap_limit, t, t_stop):
     """Whether a run of steps in one call must stop before its next step, for Python to act:
     the last scan (``red``, as :func:`euler_pass` writes it) found a displacement above
     ``disp2_limit`` [m^2] (the list would no longer be valid), a non-finite value, a particle
     outside the box or at a watch plane; an overlap / diameter above ``overlap_limit``; the
-    time ``t`` [s] has reached ``t_stop`` (the earliest hook due), or a full step ``full`` [s]
-    no longer fits before ``t_end`` (the landing rule of ``Simulation.advance_to``:
-    ``t < t_end - eps_end`` and ``t_end - t > full``)."""
+    time ``t`` [s] has reached ``t_stop`` (the earliest hook due)."""
     if red[0] > disp2_limit or red[1] > 0.0 or red[2] > 0.0 or red[3] > 0.0:
         return True
     worst = 0.0
@@ -328,13 +325,36 @@ def run_must_stop(red, stats, nchunks, disp2_limit, overlap_limit, t, t_stop, t_
         worst = max(worst, stats[c, STAT_MAX_OVERLAP])
     if worst > overlap_limit:
         return True
-    return t >= t_stop or not (t < t_end - eps_end and t_end - t > full)
+    return t >= t_stop
+
+
+@body
+def next_step_size(t, t_end, eps_end, dt, full, land):
+    """Size [s] of a run's next fixed step on the way to ``t_end`` [s] (the landing rule of
+    ``Simulation.advance_to``): dt while a full step ``full`` [s] fits (``t_end - t > full``);
+    then, with ``land``, the landing step min(dt, t_end - t) while ``t < t_end - eps_end``
+    (:func:`~grainflow.integrators.base.landing_step`, as the Simulation's single step with
+    ``dt_limit`` takes it); 0: none, the run ends."""
+    if t_end - t > full:
+        return dt
+    if land and t < t_end - eps_end:
+        return min(dt, t_end - t)
+    return 0.0
+
+
+@body
+def time_after(t, s, t_end):
+    """The time after a step of s [s] from t [s]: exactly ``t_end`` where the step is the
+    remainder (a landing step), else t + s (the Simulation's ``land_on`` rule)."""
+    if s == t_end - t:
+        return t_end
+    return t + s
 
 
 @cpu_step_sequence
-def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, n, nchunks,
-                pairs, kin, props, law, terms, hist, wall_hist, acc, loads, stats, bounds, res,
-                red):
+def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, land, n,
+                nchunks, pairs, kin, props, law, terms, hist, wall_hist, acc, loads, stats,
+                bounds, res, red):
     """Up to ``k_max`` symplectic Euler steps of dt [s] from time ``t`` [s] in one call, in
     place: each step is :func:`pair_forces` then :func:`euler_pass`, exactly as one step from
     Python, with the new state, loads and springs written over the current ones (``kin``,
@@ -345,19 +365,24 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
     A step is taken only while nothing would make Python act before it
     (:func:`run_must_stop`: the list stays valid, every value finite, every particle in the
     box and off the watch planes, no overlap / diameter above ``overlap_limit``, no hook due
-    at ``t_stop`` [s], a full step still fits before ``t_end`` [s]). The caller has checked
-    the first step. Returns (steps taken, new time [s]); ``stats`` and ``red`` hold the last
-    step's statistics and scan."""
+    at ``t_stop`` [s]) and a step is left before ``t_end`` [s] (:func:`next_step_size`: full
+    steps, then, with ``land``, the landing step on ``t_end``). The caller has checked the
+    first step, a full one. Returns (steps taken, new time [s]); ``stats`` and ``red`` hold
+    the last step's statistics and scan."""
     k = 0
     full = dt * (1.0 + 1e-9)
     while k < k_max:
-        if k > 0 and run_must_stop(red, stats, nchunks, disp2_limit, overlap_limit, t, t_stop,
-                                   t_end, eps_end, full):
-            break
-        pair_forces(pairs, kin, props, law, hist, hist, dt, acc, stats)
-        euler_pass(n, nchunks, kin, props, law, terms, wall_hist, wall_hist, dt, acc, loads,
+        s = dt
+        if k > 0:
+            if run_must_stop(red, stats, nchunks, disp2_limit, overlap_limit, t, t_stop):
+                break
+            s = next_step_size(t, t_end, eps_end, dt, full, land)
+            if s == 0.0:
+                break
+        pair_forces(pairs, kin, props, law, hist, hist, s, acc, stats)
+        euler_pass(n, nchunks, kin, props, law, terms, wall_hist, wall_hist, s, acc, loads,
                    stats, bounds, kin, res, red)
-        t = t + dt
+        t = time_after(t, s, t_end)
         k += 1
     return k, t
 
@@ -385,12 +410,13 @@ skin."""
 
 
 @cpu_step_sequence
-def euler_free_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, n,
+def euler_free_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, land, n,
                      nchunks, pairs, kin, props, law, terms, hist, wall_hist, acc, loads, stats,
                      bounds, res, red, x_ref, every, free_res, free_red, flight, counts):
     """The contact-aware scheme's steps in one call (``scheme = "euler-free"``,
-    :mod:`grainflow.integrators.free_flight`): :func:`euler_steps`' fixed steps and stops (:func:`run_must_stop`),
-    and, wherever the last evaluation found no contact (every spring is then zero) and
+    :mod:`grainflow.integrators.free_flight`): :func:`euler_steps`' fixed steps, stops
+    (:func:`run_must_stop`) and landing step (:func:`next_step_size`), and, wherever the
+    last evaluation found no contact (every spring is then zero) and
     :func:`free_flight_scan` finds nothing touching, one exact free-flight step
     (:func:`ballistic_pass` over the indices ``every``) of kf fixed steps,
 
@@ -416,10 +442,14 @@ def euler_free_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_
     fewest = flight[FLIGHT_MIN_STEPS]
     full = dt * (1.0 + 1e-9)
     while k < k_max:
-        if k > 0 and run_must_stop(red, stats, nchunks, disp2_limit, overlap_limit, t, t_stop,
-                                   t_end, eps_end, full):
-            break
-        if free:
+        s = dt
+        if k > 0:
+            if run_must_stop(red, stats, nchunks, disp2_limit, overlap_limit, t, t_stop):
+                break
+            s = next_step_size(t, t_end, eps_end, dt, full, land)
+            if s == 0.0:
+                break
+        if free and s == dt:
             free_flight_scan(pairs, kin, props, terms, x_ref, free_res, free_red)
             scans += 1
             if free_red[0] == 0.0 and free_red[1] > fewest * dt:
@@ -456,10 +486,10 @@ def euler_free_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_
                         if flight[FLIGHT_STOP_AFTER] > 0.0:
                             break
                         continue
-        pair_forces(pairs, kin, props, law, hist, hist, dt, acc, stats)
-        euler_pass(n, nchunks, kin, props, law, terms, wall_hist, wall_hist, dt, acc, loads,
+        pair_forces(pairs, kin, props, law, hist, hist, s, acc, stats)
+        euler_pass(n, nchunks, kin, props, law, terms, wall_hist, wall_hist, s, acc, loads,
                    stats, bounds, kin, res, red)
-        t = t + dt
+        t = time_after(t, s, t_end)
         k += 1
         fixed += 1
         free = contact_total(stats, nchunks) == 0.0
