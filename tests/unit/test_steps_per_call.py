@@ -243,3 +243,42 @@ def test_runs_in_place_then_single_steps_and_a_switch_to_heun_agree_bitwise():
     assert_same_run(one, many)
     with pytest.raises(AssertionError):
         assert_same_run(one, scripted(1024, nudge=True))
+
+
+def _falling_particle(land: bool | None = None):
+    """One particle falling in a large closed box, far from its walls: a run to a time needs
+    no rebuild and no check, so only the landing could split it. ``land`` False makes the
+    backend take runs without their landing step (the twin: the behaviour before the loop
+    took it)."""
+    mat = gf.Material("glass", 2500.0)
+    law = gf.LinearSpringDashpot(k_n=200.0, restitution=0.6)
+    sim = gf.Simulation(gf.Domain((0, 0, 0), (0.1, 0.1, 0.1)), [mat], gf.ContactModel(law),
+                        gravity=(0, 0, -9.81), threads=1, ordering=None)
+    sim.add_particles([[0.05, 0.05, 0.08]], 0.5e-3)
+    if land is False:
+        backend = sim.backend
+        plain = backend.euler_steps
+        backend.euler_steps = lambda *a, **kw: plain(*a, **{**kw, "land": False})
+    commits = []
+    real_commit = sim._commit
+    sim._commit = lambda *a, **kw: (commits.append(sim.step_count), real_commit(*a, **kw))
+    return sim, commits
+
+
+def test_a_run_to_a_time_lands_inside_its_run_of_steps():
+    """The landing step on the run's end time is taken by the compiled loop: one commit for
+    the whole run, the time exactly the end, the step count that of the full steps plus the
+    landing one."""
+    sim, commits = _falling_particle()
+    t_end = 37.3 * sim.dt
+    sim.run(time=t_end)
+    assert sim.time == t_end
+    assert sim.step_count == 38 and len(commits) == 1
+
+
+def test_twin_runs_without_the_landing_step_commit_twice():
+    sim, commits = _falling_particle(land=False)
+    t_end = 37.3 * sim.dt
+    sim.run(time=t_end)
+    assert sim.time == t_end and sim.step_count == 38
+    assert len(commits) == 2
