@@ -46,7 +46,7 @@ from .backends.cpu import MeshSlotOverflow
 from .errors import SimulationError
 from .forces import terms_for
 from .forces.mesh import MeshPosition
-from .forces.walls import advance_walls, sync_wall_motion
+from .forces.walls import advance_walls, runs_can_move, sync_wall_motion, wall_points_from_rows
 from .geometry.domain import Domain
 from .geometry.mesh import MeshWall
 from .geometry.walls import WALL_ROW, PlaneWall, RevolvedWall, mark_joined_rims
@@ -447,6 +447,17 @@ class Simulation:
             if h.stage == stage and h.due(self):
                 h.fn(self)
 
+    def _motion_start_stop(self) -> float:
+        """Earliest time [s] a run of steps must stop for a wall whose motion has not started
+        (its velocity applies from ``motion_start`` on, set at the start of a step by
+        :func:`~grainflow.forces.walls.sync_wall_motion` within its round-off tolerance)."""
+        stop = math.inf
+        for w in self.walls:
+            start = getattr(w, "motion_start", 0.0)
+            if any(w.velocity) and start > self.time:
+                stop = min(stop, start - 1e-12 * max(1.0, abs(start)))
+        return stop
+
     def _hook_stop_time(self) -> float:
         """Earliest time a hook the particle steps must stop for is due [s]."""
         return min((h.stop_time() for h in self.hooks
@@ -544,7 +555,7 @@ class Simulation:
         self._prepare_step()
         # no step longer than the fixed one may pass the landing time
         self.system.step_horizon = min(self.system.step_horizon, t_end - eps_end - self.time)
-        t_stop = self._hook_stop_time()
+        t_stop = min(self._hook_stop_time(), self._motion_start_stop())
         k_max = self._steps_in_one_call(max_steps, t_stop)
         if k_max <= 1:
             self._commit(self._advance(dt=dt), land_on=None, started=started)
@@ -581,7 +592,9 @@ class Simulation:
     def _steps_in_one_call(self, max_steps: int, t_stop: float) -> int:
         """How many of the coming steps may run in one backend call (1: take one step the
         usual way). They may when the scheme offers ``advance_steps`` (fixed-step Euler),
-        :attr:`steps_per_call` allows it, the list is valid, no wall or mesh can move, and every
+        :attr:`steps_per_call` allows it, the list is valid, no mesh, no wall that can move
+        other than a plane wall (which the loop moves, where the scheme's runs move walls:
+        ``runs_move_walls``; runs stop at a wall's motion start), and every
         hook has a trigger known in advance (steps, time) or acts only at rebuilds; the count
         stops at the next step-count trigger, the worker chooser's next decision and about
         ``MAX_SECONDS_PER_CALL`` of wall time (so Ctrl-C and deadlines stay prompt);
@@ -594,7 +607,9 @@ class Simulation:
         nl = self.neighbors
         if not (st.n and nl.valid and self._list_still_valid and nl.x_ref.shape[0] == st.n):
             return 1
-        if any(any(w.velocity) for w in self.walls):
+        if (any(any(w.velocity) for w in self.walls)
+                and not (getattr(self.integrator, "runs_move_walls", False)
+                         and runs_can_move(self.walls))):
             return 1
         k = min(int(max_steps), int(self.steps_per_call))
         for h in self.hooks:
@@ -627,8 +642,11 @@ class Simulation:
                 released_loads = (arr["force"], arr["torque"])
                 arr["force"], arr["torque"] = result.loads
             self.backend.commit_springs(self.system)
-        if self.system.walls_moving:            # set by sync_wall_motion (single steps only)
-            advance_walls(self.system, result.dt)
+        if self.system.walls_moving:            # set by sync_wall_motion
+            if result.walls_moved:              # a run of steps moved the rows itself
+                wall_points_from_rows(self.system)
+            else:
+                advance_walls(self.system, result.dt)
         if land_on is not None:
             self.time = land_on
         else:

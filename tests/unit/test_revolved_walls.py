@@ -218,8 +218,9 @@ def test_sphere_rests_on_tilted_cylinder_at_analytic_depth():
 
 
 def test_moving_plane_piston_pushes_particle():
-    # (a moving wall takes one step per call: 0.1 s is 65,000 of them; the particle starts
-    # 1.5 mm above the piston's face, so it is reached after 0.03 s and carried for 0.07 s)
+    # (0.1 s is 65,000 steps, taken in runs of steps: a moving plane wall advances in the
+    # compiled loop; the particle starts 1.5 mm above the piston's face, so it is reached
+    # after 0.03 s and carried for 0.07 s)
     piston = PlaneWall((0, 0, -0.02), (0, 0, 1), velocity=(0.0, 0.0, 0.05))
     sim = _sim([piston], (0.0, 0.0, 0.0))
     sim.add_particles([[0.0, 0.0, -0.02 + RADIUS + 1.5e-3]], RADIUS)

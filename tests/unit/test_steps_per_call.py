@@ -282,3 +282,47 @@ def test_twin_runs_without_the_landing_step_commit_twice():
     sim.run(time=t_end)
     assert sim.time == t_end and sim.step_count == 38
     assert len(commits) == 2
+
+
+def _piston_box(steps_per_call: int):
+    """Spheres settling under gravity onto a floor while a plane piston comes down from above,
+    its motion starting at 1 ms: a moving plane wall inside runs of steps."""
+    sim = settling_box(steps_per_call, n=200, threads=1, ordering=None)
+    piston = gf.PlaneWall((0, 0, 0.02), (0, 0, -1), velocity=(0.0, 0.0, -2.0),
+                          motion_start=1.0e-3, name="piston")
+    sim2 = gf.Simulation(sim.domain, sim.materials, sim.contacts, gravity=(0, 0, -9.81),
+                         walls=[sim.walls[0], piston], threads=1, ordering=None)
+    sim2.add_particles(sim.state.x[:sim.state.n], sim.state.radius[:sim.state.n],
+                       velocities=sim.state.v[:sim.state.n])
+    sim2.steps_per_call = steps_per_call
+    commits = []
+    real_commit = sim2._commit
+    sim2._commit = lambda *a, **kw: (commits.append(1), real_commit(*a, **kw))
+    return sim2, piston, commits
+
+
+def test_moving_plane_walls_run_in_runs_of_steps_bitwise():
+    """A piston moving from its motion start on: runs of steps move its row in the compiled
+    loop and give the states, springs, times and the piston's point of one call per step,
+    bitwise, in far fewer calls."""
+    one, p1, c1 = _piston_box(1)
+    many, p2, c2 = _piston_box(1024)
+    for sim in (one, many):
+        sim.run(time=2.2e-3)
+        sim.run(steps=300)
+    assert_same_run(one, many)
+    assert p1.point == p2.point and p1.point[2] < 0.02 - 2.0 * 1.0e-3
+    assert one.diagnostics()["wall_contacts"] >= 1
+    assert len(c1) == one.step_count and len(c2) < one.step_count / 4
+
+
+def test_twin_a_run_that_leaves_the_wall_objects_behind_is_seen(monkeypatch):
+    """Runs whose commit does not copy the moved rows back to the wall objects: the
+    piston's point (and so every later step from Python) differs from one call per step."""
+    from grainflow import simulation
+    one, p1, _ = _piston_box(1)
+    monkeypatch.setattr(simulation, "wall_points_from_rows", lambda system: None)
+    many, p2, _ = _piston_box(1024)
+    for sim in (one, many):
+        sim.run(time=2.2e-3)
+    assert p1.point != p2.point

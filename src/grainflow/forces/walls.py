@@ -15,7 +15,7 @@ import numpy as np
 from numba import prange
 
 from ..geometry.walls import (COL_MATERIAL, COL_POINT, COL_RIM_FLAGS, COL_VELOCITY,
-                              RevolvedWall, mark_joined_rims)
+                              PlaneWall, RevolvedWall, mark_joined_rims)
 from ..jit import body, cpu_launcher
 from ..kernels.pair_body import REACH_MARGIN, any_wall_contact, wall_out_of_reach
 from ..state import FieldSpec
@@ -161,6 +161,23 @@ def sync_wall_motion(system, time: float) -> None:
         for k, w in enumerate(system.walls):
             if isinstance(w, RevolvedWall):
                 rows[k, COL_RIM_FLAGS] = w.row(0)[COL_RIM_FLAGS]
+
+
+def wall_points_from_rows(system) -> None:
+    """After a run of steps that advanced the moving walls' rows in the compiled loop
+    (``launchers.advance_wall_rows``): each moving wall's ``point`` [m] from its row, as
+    :func:`advance_walls` would have left it after the same steps (the same sums)."""
+    rows = system.wall_rows
+    p, v = COL_POINT, COL_VELOCITY
+    for k, w in enumerate(system.walls):
+        if rows[k, v:v + 3].any():
+            w.point = tuple(rows[k, p:p + 3])
+
+
+def runs_can_move(walls) -> bool:
+    """Whether a run of steps in one call may move these walls itself: plane walls only (a
+    moving surface of revolution needs its rim joints re-marked from Python every step)."""
+    return all(isinstance(w, PlaneWall) or not any(w.velocity) for w in walls)
 
 
 def advance_walls(system, dt: float) -> None:

@@ -46,7 +46,9 @@ class StepResult:
     result of ``steps`` > 1 (from a
     scheme's ``advance_steps``) is that many steps of ``dt`` ending at ``end_time`` [s]; its
     statistics and scan are the last step's. ``in_place``: the new state, loads and springs
-    were written over the committed ones (nothing to swap at the commit)."""
+    were written over the committed ones (nothing to swap at the commit). ``walls_moved``:
+    the backend advanced the moving walls' rows with the steps (a run of steps in one call;
+    the commit then only copies their points to the wall objects)."""
 
     dt: float
     kinematics: object
@@ -58,6 +60,7 @@ class StepResult:
     error: float = math.nan
     tries: int = 1
     force_evaluations: int = 1
+    walls_moved: bool = False
     extra: dict = field(default_factory=dict)
     steps: int = 1
     end_time: float = math.nan

@@ -20,6 +20,10 @@ class EulerIntegrator:
     (shortest collision time / tcoll_ratio)."""
 
     name = "euler"
+    runs_move_walls = True
+    """Its runs of steps (``advance_steps``) move the moving plane walls with each step (the
+    backend's loop advances their rows), so a moving piston does not force one call per
+    step."""
 
     def __init__(self, dt: float | None = None):
         if dt is not None and not (math.isfinite(dt) and dt > 0):
@@ -68,7 +72,8 @@ class EulerIntegrator:
             overlap_limit, land=True)
         return StepResult(step, backend.kinematics(system), backend.loads(system), stats,
                           float(scan[0]), bool(scan[1] > 0), bool(scan[2] > 0),
-                          force_evaluations=k, steps=k, end_time=t_new, in_place=True)
+                          force_evaluations=k, steps=k, end_time=t_new, in_place=True,
+                          walls_moved=True)
 
     def committed(self, system, result: StepResult, released_kin, released_loads) -> None:
         """The state's previous arrays become the next step's trial buffers."""

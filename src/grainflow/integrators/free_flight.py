@@ -274,7 +274,8 @@ class EulerFreeIntegrator(EulerIntegrator):
             self._note_contacts(backend, stats)
             return StepResult(step, backend.kinematics(system), backend.loads(system), stats,
                               float(scan[0]), bool(scan[1] > 0), bool(scan[2] > 0),
-                              force_evaluations=k, steps=k, end_time=t_new, in_place=True)
+                              force_evaluations=k, steps=k, end_time=t_new, in_place=True,
+                              walls_moved=True)
         flies = self.free_steps_possible(system, backend, terms, step, t_end - t - eps_end)
         if not flies and self._widened:
             self._restore_skin(system, backend)

@@ -59,6 +59,7 @@ class MultirateIntegrator(EulerIntegrator):
     the safety factor on the active set's gap, (1 + margin) 2 v_max dt_C."""
 
     name = "multirate"
+    runs_move_walls = False       # (its coarse steps take moving walls one step at a time)
 
     def __init__(self, dt: float | None = None, substeps: int = DEFAULT_SUBSTEPS,
                  margin: float = DEFAULT_MARGIN):
@@ -202,7 +203,8 @@ class MultirateIntegrator(EulerIntegrator):
         self.particle_updates += k * system.state.n
         return StepResult(step, backend.kinematics(system), backend.loads(system), stats,
                           float(scan[0]), bool(scan[1] > 0), bool(scan[2] > 0),
-                          force_evaluations=k, steps=k, end_time=t_new, in_place=True)
+                          force_evaluations=k, steps=k, end_time=t_new, in_place=True,
+                          walls_moved=True)
 
     # -- protocol --------------------------------------------------------------------------------
     def advance(self, system, backend, terms, dt_limit: float | None = None,

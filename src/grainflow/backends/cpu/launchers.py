@@ -37,6 +37,7 @@ from numba import prange
 from ...forces.registry import (GRAVITY, WALL_REACH, WALL_ROWS, add_particle_terms,
                                 particle_term_stage)
 from ...forces.walls import MASKED_WALLS
+from ...geometry.walls import COL_POINT, COL_VELOCITY
 from ...kernels.onset_body import pair_onset, skin_time, wall_onset
 from ...jit import body, cpu_chunk, cpu_step_launcher, cpu_step_sequence
 from ...kernels.pair_body import pair_separation, particle_pair
@@ -351,6 +352,20 @@ def time_after(t, s, t_end):
     return t + s
 
 
+@body
+def advance_wall_rows(rows, s):
+    """Move every wall row with a non-zero velocity rigidly by s [s]: point += s v (the sums
+    of :func:`grainflow.forces.walls.advance_walls`, which a single step's commit runs)."""
+    for k in range(rows.shape[0]):
+        vx = rows[k, COL_VELOCITY]
+        vy = rows[k, COL_VELOCITY + 1]
+        vz = rows[k, COL_VELOCITY + 2]
+        if vx != 0.0 or vy != 0.0 or vz != 0.0:
+            rows[k, COL_POINT] = rows[k, COL_POINT] + s * vx
+            rows[k, COL_POINT + 1] = rows[k, COL_POINT + 1] + s * vy
+            rows[k, COL_POINT + 2] = rows[k, COL_POINT + 2] + s * vz
+
+
 @cpu_step_sequence
 def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit, land, n,
                 nchunks, pairs, kin, props, law, terms, hist, wall_hist, acc, loads, stats,
@@ -366,8 +381,10 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
     (:func:`run_must_stop`: the list stays valid, every value finite, every particle in the
     box and off the watch planes, no overlap / diameter above ``overlap_limit``, no hook due
     at ``t_stop`` [s]) and a step is left before ``t_end`` [s] (:func:`next_step_size`: full
-    steps, then, with ``land``, the landing step on ``t_end``). The caller has checked the
-    first step, a full one. Returns (steps taken, new time [s]); ``stats`` and ``red`` hold
+    steps, then, with ``land``, the landing step on ``t_end``). Moving plane walls advance
+    with each step (:func:`advance_wall_rows`; the rows' velocities are those of the run:
+    the caller stops it at a wall's motion start). The caller has checked the first step, a
+    full one. Returns (steps taken, new time [s]); ``stats`` and ``red`` hold
     the last step's statistics and scan."""
     k = 0
     full = dt * (1.0 + 1e-9)
@@ -382,6 +399,7 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
         pair_forces(pairs, kin, props, law, hist, hist, s, acc, stats)
         euler_pass(n, nchunks, kin, props, law, terms, wall_hist, wall_hist, s, acc, loads,
                    stats, bounds, kin, res, red)
+        advance_wall_rows(terms[WALL_ROWS], s)
         t = time_after(t, s, t_end)
         k += 1
     return k, t
