@@ -46,7 +46,8 @@ from .backends.cpu import MeshSlotOverflow
 from .errors import SimulationError
 from .forces import terms_for
 from .forces.mesh import MeshPosition
-from .forces.walls import advance_walls, runs_can_move, sync_wall_motion, wall_points_from_rows
+from .forces.walls import (advance_walls, next_motion_start, runs_can_move, sync_wall_motion,
+                           wall_points_from_rows)
 from .geometry.domain import Domain
 from .geometry.mesh import MeshWall
 from .geometry.walls import WALL_ROW, PlaneWall, RevolvedWall, mark_joined_rims
@@ -447,17 +448,6 @@ class Simulation:
             if h.stage == stage and h.due(self):
                 h.fn(self)
 
-    def _motion_start_stop(self) -> float:
-        """Earliest time [s] a run of steps must stop for a wall whose motion has not started
-        (its velocity applies from ``motion_start`` on, set at the start of a step by
-        :func:`~grainflow.forces.walls.sync_wall_motion` within its round-off tolerance)."""
-        stop = math.inf
-        for w in self.walls:
-            start = getattr(w, "motion_start", 0.0)
-            if any(w.velocity) and start > self.time:
-                stop = min(stop, start - 1e-12 * max(1.0, abs(start)))
-        return stop
-
     def _hook_stop_time(self) -> float:
         """Earliest time a hook the particle steps must stop for is due [s]."""
         return min((h.stop_time() for h in self.hooks
@@ -555,7 +545,7 @@ class Simulation:
         self._prepare_step()
         # no step longer than the fixed one may pass the landing time
         self.system.step_horizon = min(self.system.step_horizon, t_end - eps_end - self.time)
-        t_stop = min(self._hook_stop_time(), self._motion_start_stop())
+        t_stop = min(self._hook_stop_time(), next_motion_start(self.walls, self.time))
         k_max = self._steps_in_one_call(max_steps, t_stop)
         if k_max <= 1:
             self._commit(self._advance(dt=dt), land_on=None, started=started)

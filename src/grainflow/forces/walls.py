@@ -11,6 +11,8 @@ from every wall between two rebuilds.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import prange
 
@@ -135,11 +137,29 @@ class AnalyticWallsTerm:
         return (system.wall_rows, system.wall_reach)
 
 
+def motion_tolerance(time: float) -> float:
+    """Round-off tolerance [s] on a motion start at ``time`` [s]: a wall moves in a step that
+    starts at or after ``motion_start - motion_tolerance(time)``."""
+    return 1e-12 * max(1.0, abs(time))
+
+
+def next_motion_start(walls, time: float) -> float:
+    """Earliest time [s] after ``time`` at which a wall's motion starts (within
+    :func:`motion_tolerance`), inf if none: a run of steps in one call, whose walls keep the
+    velocities set at its start, must stop there."""
+    stop = math.inf
+    for w in walls:
+        start = getattr(w, "motion_start", 0.0)
+        if any(w.velocity) and start > time:
+            stop = min(stop, start - motion_tolerance(start))
+    return stop
+
+
 def sync_wall_motion(system, time: float) -> None:
     """Set each moving wall's (and mesh's) kernel velocity for the step starting at ``time``
     [s]: its ``velocity`` once ``time`` >= its ``motion_start``, zero before (a gate that opens
     at a set time). Re-marks rim joints while a surface of revolution moves."""
-    tol = 1e-12 * max(1.0, abs(time))
+    tol = motion_tolerance(time)
     revolved_moving = False
     any_moving = False
     rows = system.wall_rows
