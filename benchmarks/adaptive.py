@@ -17,12 +17,13 @@ object (``--json``) with scheme (the best at the 1 d gap, worst e), speedup_wall
 speedup_evals_at_eps, epsilon_star, noise_floor (0: exact reference), resolved,
 discriminating, control_gap0_speedup_wall and every row's sweeps.
 
-hcs and bed still follow the earlier protocol (fixed t_c / 50 against the adaptive scheme;
+hcs follows issue 14's cooling-gas protocol (``benchmarks/hcs_protocol.py``: omega_c t_c
+0.005 and 0.04, initial states, the collision-averaged restitution of every isolated contact
+against its exact two-body outcome, the ensemble T(t) as the secondary error; fixed Euler,
+multirate and the adaptive scheme; JSON with speedup_vs_cheapest_passing_fixed).
+
+bed still follows the earlier protocol (fixed t_c / 50 against the adaptive scheme;
 docs/adaptive.md):
-- hcs: frictionless e = 0.8, phi = 0.1 (cases/hcs.py build); the gas is equilibrated
-  elastically once, then every run cools from the same state; error max_t |T/T_ref - 1| over
-  the samples against Heun at a fixed t_c / 400 (the flow is chaotic: see ``noise_floor``,
-  the same metric between two references differing only in dt by 2 %).
 - bed: frictional (mu = 0.3, e = 0.9) spheres settling under gravity between z walls,
   periodic in x, y; error max_t of |z_cm - z_cm,ref| / d and |KE - KE_ref| / KE_max.
 """
@@ -41,6 +42,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import grainflow as gf  # noqa: E402
+from hcs_protocol import case_hcs  # noqa: E402
 from grainflow.geometry.fill import random_fill
 from grainflow.integrators.adaptive import AdaptiveIntegrator
 
@@ -233,76 +235,6 @@ def oblique_wall(scheme, param, theta=15.0):
             "scale": speed, "radius": d / 2}
 
 
-# -- hcs --------------------------------------------------------------------------------------------
-def case_hcs(quick):
-    from grainflow.cases import analytic, hcs
-    n = 1000 if quick else 10000
-    t_over_tau = 1.0 if quick else 3.0
-    phi, e = 0.1, 0.8
-    # softer contacts than the validation case (omega_c t_c = 0.005 there): this benchmark
-    # compares schemes on one set-up, and 0.04 keeps its sweep affordable
-    hcs.CONTACT_FRACTION = 0.04
-    threads = None
-    elastic = hcs.build(n, phi, 1.0, seed=1, threads=threads)
-    elastic.run(time=hcs.EQUILIBRATION_COLLISIONS / hcs.collision_frequency(phi, hcs.T0))
-    x0 = elastic.state.x.copy()
-    v0 = elastic.state.v - elastic.state.v.mean(axis=0)
-    v0 *= math.sqrt(hcs.T0 / (np.mean(np.sum(v0 * v0, axis=1)) / 3.0))
-    tau = float(analytic.haff_time_constant(e, phi, hcs.DIAMETER, hcs.T0))
-    samples = np.linspace(0.0, t_over_tau * tau, 11)[1:]
-
-    def run(scheme, param):
-        sim = hcs.build(n, phi, e, seed=1, threads=threads)
-        sim.state.x[:] = x0
-        sim.state.v[:] = v0
-        sim.neighbors.invalidate()
-        tc = min(sim.collision_times().values())
-        temps = []
-        n0 = sim.force_evaluations
-        integ = None
-        if scheme == "adaptive":
-            integ = install(sim, AdaptiveIntegrator(tol=param))
-        elif scheme == "heun_fixed":
-            integ = install(sim, AdaptiveIntegrator(dt=tc / param, adaptive=False))
-        t0 = time.perf_counter()
-        for ts in samples:
-            if integ is not None:
-                sim.run(time=ts - sim.time)
-            else:
-                dt = tc / param
-                sim.run(steps=max(0, int(round((ts - sim.time) / dt))), dt=dt)
-            temps.append(sim.diagnostics()["granular_temperature"])
-        wall = time.perf_counter() - t0
-        return {"T": np.array(temps), "evals": sim.force_evaluations - n0, "wall": wall,
-                "steps": sim.step_count, "rejected": integ.rejected if scheme == "adaptive"
-                else 0, "rebuilds": sim.neighbors.rebuilds}
-
-    run("fixed", 10), run("adaptive", 1e-2)                  # warm-up (short: coarse)
-    ref = run("heun_fixed", 400)
-    ref2 = run("heun_fixed", 392)
-
-    def err(o):
-        return float(np.max(np.abs(o["T"] / ref["T"] - 1.0)))
-
-    ratios = (10, 20, 50, 100, 200) if quick else PROTOCOL_RATIOS
-    tols = (1e-2, 3e-3, 1e-3, 3e-4) if quick else (1e-2, 3e-3, 1e-3, 3e-4, 1e-4)
-    fixed = {}
-    for q in ratios:
-        o = run("fixed", q)
-        o["error"] = err(o)
-        fixed[q] = o
-    adaptive = {}
-    for t in tols:
-        o = run("adaptive", t)
-        o["error"] = err(o)
-        adaptive[t] = o
-    out = summarize(fixed, adaptive)
-    out["noise_floor"] = err(ref2)
-    out["setup"] = {"n": n, "phi": phi, "e": e, "t_over_tau": t_over_tau, "tau_s": tau}
-    out["nonmonotonic_fixed"] = [(float(q), fixed[q]["error"]) for q in ratios]
-    return out
-
-
 # -- bed ----------------------------------------------------------------------------------------------
 def case_bed(quick):
     n = 300 if quick else 2000
@@ -409,16 +341,18 @@ def summarize(fixed, adaptive):
     }
 
 
-def plots_binary(out, directory):
-    """Work-precision plots of the binary case: error against wall time and against force
-    evaluations, one panel per (e, gap), every scheme, epsilon* marked."""
+def plots_binary(out, directory, name="adaptive_binary.png", ylabel="mean |e' - e|"):
+    """Work-precision plots of the binary (or cooling-gas) case: error against wall time and
+    against force evaluations, one panel per row ((e, gap) or omega_c t_c), every scheme,
+    epsilon* marked."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     os.makedirs(directory, exist_ok=True)
     rows = out["rows"]
     fig, axes = plt.subplots(2, len(rows), figsize=(3.6 * len(rows), 7), squeeze=False)
-    marks = {"fixed": "o-", "euler-free": "^-", "adaptive": "s-", "adaptive-capped": "x--"}
+    marks = {"fixed": "o-", "euler-free": "^-", "adaptive": "s-", "adaptive-capped": "x--",
+             "multirate-25": "v-", "multirate-50": "d-"}
     for col, (label, row) in enumerate(rows.items()):
         for k, key in enumerate(("wall", "evals")):
             ax = axes[k][col]
@@ -430,10 +364,10 @@ def plots_binary(out, directory):
             ax.axhline(row["epsilon_star"], color="grey", lw=0.6)
             ax.set_title(label, fontsize=9)
             ax.set_xlabel("wall time [s]" if key == "wall" else "force evaluations")
-            ax.set_ylabel("mean |e' - e|")
+            ax.set_ylabel(ylabel)
             ax.legend(fontsize=6)
     fig.tight_layout()
-    path = os.path.join(directory, "adaptive_binary.png")
+    path = os.path.join(directory, name)
     fig.savefig(path, dpi=100)
     return path
 
@@ -489,8 +423,9 @@ def main(argv=None):
     out["command"] = " ".join(["python", "benchmarks/adaptive.py"] + (argv or sys.argv[1:]))
     out["threads"] = __import__("numba").get_num_threads()
     if a.plots:
-        out["plot"] = plots_binary(out, a.plots) if a.case == "binary" else \
-            plots(a.case, out, a.plots)
+        out["plot"] = plots_binary(out, a.plots, "adaptive_" + a.case + ".png",
+                                   "mean |e' - e'_exact|") if a.case in ("binary", "hcs") \
+            else plots(a.case, out, a.plots)
     out["total_wall_s"] = time.perf_counter() - t0
     if a.json:
         print(json.dumps(out, default=float))
@@ -498,6 +433,9 @@ def main(argv=None):
         keys = (("scheme", "speedup_wall_at_eps", "speedup_evals_at_eps", "epsilon_star",
                  "resolved", "discriminating", "control_gap0_speedup_wall")
                 if a.case == "binary" else
+                ("scheme", "speedup_wall_at_eps", "speedup_evals_at_eps", "epsilon_star",
+                 "noise_floor", "resolved", "discriminating",
+                 "speedup_vs_cheapest_passing_fixed") if a.case == "hcs" else
                 ("speedup_at_equal_error", "force_evaluation_ratio", "error_fixed",
                  "error_adaptive", "tol_at_equal_error"))
         for k in keys:
