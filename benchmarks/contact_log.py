@@ -126,7 +126,8 @@ class ContactLog:
         """Carry the open contacts to a new list (rebuild or reordering) by particle id."""
         nl = self.sim.neighbors
         ids = self.sim.state.id
-        if self._partners is nl.partners:
+        self._list_changed = self._partners is not nl.partners
+        if not self._list_changed:
             return
         m = nl.partners.shape[0]
         touching = np.zeros(m, dtype=np.int8)
@@ -164,7 +165,8 @@ class ContactLog:
         if self._v_prev is None or self._v_prev.shape != st.v.shape:
             self._x_prev, self._v_prev = st.x.copy(), st.v.copy()
             self._ids_prev = st.id.copy()
-        elif not np.array_equal(self._ids_prev, st.id):      # a reordering: follow the ids
+        elif self._list_changed and not np.array_equal(self._ids_prev, st.id):
+            # a reordering (it comes with a new list): follow the ids
             row_of = np.empty(int(self._ids_prev.max()) + 1, dtype=np.int64)
             row_of[self._ids_prev] = np.arange(self._ids_prev.shape[0])
             self._x_prev = self._x_prev[row_of[st.id]]

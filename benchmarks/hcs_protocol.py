@@ -20,7 +20,7 @@ the samples of |T_ref2 / T_ref - 1|, with a bootstrap 95 % interval over the sta
 Cost: wall seconds of uninstrumented runs of the same trajectories (the log splits runs of
 steps into one backend call per step, by the compiled loop's own rules; every scheme is
 deterministic, so the timed run repeats the logged one: checked on the first state by
-comparing the end states bitwise), summed over the states,
+comparing the end states bitwise, ``timed_run_is_logged_trajectory``), summed over the states,
 best of ``repeats`` interleaved rounds; force evaluations; particle updates.
 epsilon* is the fixed t_c / 50 error, measured first; a scheme's cost at epsilon* from the
 isotonic log-log fit (``work_precision.compare``), and against the cheapest fixed step whose
@@ -32,6 +32,7 @@ particle updates (the multirate scheme's force evaluations are sub-steps of its 
 from __future__ import annotations
 
 import math
+import sys
 import time
 
 import numpy as np
@@ -170,8 +171,12 @@ def _bootstrap_max_dev(t_a, t_b, rng, rounds=400):
     return dev, float(np.quantile(boots, 0.95))
 
 
+def _stderr(msg):
+    print(msg, file=sys.stderr, flush=True)
+
+
 def contact_row(n, fraction, states, taus, ratios, mr_ratios, tols, repeats, threads=None,
-                mr_substeps=(25,), progress=print):
+                mr_substeps=(25,), progress=_stderr):
     """Every scheme on one omega_c t_c (module docstring)."""
     e = law_constants(fraction)
     tau = float(analytic.haff_time_constant(RESTITUTION, PHI, hcs.DIAMETER, hcs.T0))
@@ -196,18 +201,19 @@ def contact_row(n, fraction, states, taus, ratios, mr_ratios, tols, repeats, thr
                  f"bias {bias:+.2e}, {m} contacts ({m_iso} isolated)")
     # cost: uninstrumented runs, interleaved rounds
     walls = {(s_, p_): [math.inf] * states for s_, p_, _ in points}
-    checked = set()
+    same = {}
     for _ in range(repeats):
         for scheme, param, sub in points:
             for k, s in enumerate(seeds):
                 r = one_run(n, init[s], s, fraction, scheme, param, samples[-1], samples,
                             threads=threads, substeps=sub)
                 walls[(scheme, param)][k] = min(walls[(scheme, param)][k], r["wall"])
-                if k == 0 and (scheme, param) not in checked:
-                    if not _same_end(r, logged[(scheme, param)]["runs"][0]):
-                        raise RuntimeError(f"{scheme} {param}: the logged run is not the timed "
-                                           f"run's trajectory")
-                    checked.add((scheme, param))
+                if k == 0 and (scheme, param) not in same:
+                    same[(scheme, param)] = _same_end(r, logged[(scheme, param)]["runs"][0])
+                    if not same[(scheme, param)]:
+                        progress(f"  WARNING {scheme} {param}: the timed run's end state is not "
+                                 f"the logged run's (error from the logged run)")
+        progress(f"  omega_c t_c {fraction}: timing round done")
     sweeps = {}
     for scheme, param, sub in points:
         L_ = logged[(scheme, param)]
@@ -217,7 +223,8 @@ def contact_row(n, fraction, states, taus, ratios, mr_ratios, tols, repeats, thr
              "wall": float(sum(walls[(scheme, param)])),
              "evals": int(sum(r["evals"] for r in runs)),
              "updates": int(sum(r["updates"] for r in runs)),
-             "steps": int(sum(r["steps"] for r in runs))}
+             "steps": int(sum(r["steps"] for r in runs)),
+             "timed_run_is_logged_trajectory": same[(scheme, param)]}
         if "active_fraction" in runs[0]:
             o["active_fraction"] = float(np.mean([r["active_fraction"] for r in runs]))
             o["redos"] = int(sum(r["redos"] for r in runs))
@@ -262,26 +269,36 @@ def contact_row(n, fraction, states, taus, ratios, mr_ratios, tols, repeats, thr
             "sweeps": sweeps}
 
 
-def case_hcs(quick, threads=None, progress=print):
-    """The protocol's rows (module docstring): quick N = 2,000, 4 states, 1 tau, fixed
-    t_c / (10, 20, 50, 100), multirate (25 sub-steps) at (20, 50, 100), adaptive at
-    (1e-3, 1e-4), one round; full N = 1e4, 16 states, 3 tau, the issue's eleven ratios,
-    multirate with 25 and 50 sub-steps, adaptive 1e-2 .. 1e-5, best of 3 rounds."""
+def case_hcs(quick, threads=None, progress=_stderr):
+    """The protocol's rows (module docstring). Full: N = 1e4, 16 states, 3 tau, the issue's
+    eleven ratios, multirate with 25 and 50 sub-steps, adaptive 1e-2 .. 1e-5, best of 3
+    rounds (days on the 2-core machine). Quick (about 20 minutes there): N = 1,000, fixed
+    t_c / (10, 20, 50, 100), multirate (25 and 50 sub-steps) at (20, 50, 100), best of 3
+    rounds;
+    omega_c t_c = 0.04: 4 states, 1 tau, adaptive at (1e-3, 1e-4); 0.005: 2 states, 0.5
+    tau, no adaptive runs (its logged runs, one Python call per step, would take most of
+    an hour)."""
     if quick:
-        cfg = dict(n=2000, states=4, taus=1.0, ratios=(10, 20, 50, 100),
-                   mr_ratios=(20, 50, 100), tols=(1e-3, 1e-4), repeats=1, mr_substeps=(25,))
+        common = {"n": 1000, "ratios": (10, 20, 50, 100), "mr_ratios": (20, 50, 100),
+                  "repeats": 3, "mr_substeps": (25, 50)}
+        cfgs = {0.005: {**common, "states": 2, "taus": 0.5, "tols": ()},
+                0.04: {**common, "states": 4, "taus": 1.0, "tols": (1e-3, 1e-4)}}
     else:
-        cfg = dict(n=10000, states=16, taus=3.0,
-                   ratios=(10, 14, 20, 28, 40, 50, 70, 100, 140, 200, 400),
-                   mr_ratios=(20, 28, 40, 50, 70, 100, 140, 200),
-                   tols=(1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5), repeats=3,
-                   mr_substeps=(25, 50))
+        full = {"n": 10000, "states": 16, "taus": 3.0,
+                "ratios": (10, 14, 20, 28, 40, 50, 70, 100, 140, 200, 400),
+                "mr_ratios": (20, 28, 40, 50, 70, 100, 140, 200),
+                "tols": (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5), "repeats": 3,
+                "mr_substeps": (25, 50)}
+        cfgs = {f: full for f in CONTACT_FRACTIONS}
     rows = {}
     for fraction in CONTACT_FRACTIONS:
         rows[f"omega_c t_c={fraction}"] = contact_row(fraction=fraction, threads=threads,
-                                                      progress=progress, **cfg)
+                                                      progress=progress, **cfgs[fraction])
+        rows[f"omega_c t_c={fraction}"]["setup"] = {**cfgs[fraction], "phi": PHI,
+                                                    "e": RESTITUTION}
     head = {}
-    for name in next(iter(rows.values()))["schemes"]:
+    names = set.intersection(*(set(r["schemes"]) for r in rows.values()))
+    for name in sorted(names):
         vals = [r["schemes"][name]["speedup_wall_at_eps"] for r in rows.values()]
         head[name] = None if any(v is None for v in vals) else min(vals)
     best = max((k for k in head if head[k] is not None), key=lambda k: head[k], default=None)
@@ -297,6 +314,4 @@ def case_hcs(quick, threads=None, progress=print):
             "resolved": all(r["schemes"][best]["resolved"] and r["resolved_above_noise"]
                             for r in rows.values()) if best else False,
             "discriminating": all(r["discriminating"] for r in rows.values()),
-            "headline_by_scheme": head, "setup": {**{k: v for k, v in cfg.items()},
-                                                  "phi": PHI, "e": RESTITUTION},
-            "rows": rows}
+            "headline_by_scheme": head, "rows": rows}

@@ -114,6 +114,38 @@ def test_a_near_miss_is_active_within_the_margin(offset, marked):
     assert flags.tolist() == ([1, 1] if marked else [0, 0])
 
 
+def _chain(spacing, speed_a):
+    """A at -3 R moving along +x at ``speed_a`` towards B at rest at 0; C at rest on the far
+    side of B, ``spacing`` contact distances from it."""
+    law = gf.LinearSpringDashpot(k_n=1e4, restitution=0.5, friction=0.3)
+    sim = gf.Simulation(gf.Domain((-0.02,) * 3, (0.02,) * 3), [gf.Material("glass", 2500.0)],
+                        gf.ContactModel(law, law), threads=1, ordering=None, skin=4 * R)
+    sim.add_particles([[-3 * R, 0, 0], [0, 0, 0], [spacing * 2 * R, 0, 0]], R,
+                      velocities=[[speed_a, 0, 0], [0, 0, 0], [0, 0, 0]])
+    sim.run(steps=1)
+    return sim
+
+
+def _closed_active_set(sim, gap, horizon=2e-3):
+    # A reaches B after 1 ms in free flight (through B, C after 3.6 ms: beyond the horizon)
+    core = sim.backend.mark_active(sim.system, sim.terms, horizon, 0.0)
+    flags, idx, rest = sim.backend.grow_active(sim.system, core, horizon, gap)
+    assert sorted(idx.tolist() + rest.tolist()) == list(range(sim.state.n))
+    return flags.tolist(), idx.tolist()
+
+
+@pytest.mark.parametrize("spacing, speed_a, expect", [
+    (1.2, 0.5, [1, 1, 1]),      # A hits B; C within the gap of B: B may be pushed into C
+    (1.3, 0.5, [1, 1, 0]),      # twin: C beyond the gap of the colliding pair: left flying
+    (1.2, -0.5, [0, 0, 0]),     # nobody collides: B and C fly freely (exactly), none active
+])
+def test_the_active_set_is_the_colliding_core_closed_over_the_gap(spacing, speed_a, expect):
+    sim = _chain(spacing, speed_a)
+    flags, idx = _closed_active_set(sim, 0.25 * 2 * R)
+    assert [int(f != 0) for f in flags] == expect
+    assert idx == [k for k, f in enumerate(expect) if f]
+
+
 def test_a_collision_from_free_flight_is_fixed_eulers():
     free = _pair(0.3, integrator=MultirateIntegrator())
     euler = _pair(0.3)
@@ -186,6 +218,33 @@ def test_every_particle_active_is_fixed_euler_bitwise():
     d.run(time=200 * d.dt)
     assert c.integrator.diagnostics()["coarse_steps"] > 0
     assert not np.array_equal(_state(c)["x"], _state(d)["x"])
+
+
+def _by_id(sim):
+    """Positions in the order of the particles' ids (memory order may differ: the
+    reordering policy times what it does)."""
+    return sim.state.x[np.argsort(sim.state.id)]
+
+
+def _split_run(steps_per_call, nudge=0.0):
+    sim = _gas(MultirateIntegrator(), phi=0.25, threads=1)
+    sim.state.v[0, 0] += nudge
+    sim.steps_per_call = steps_per_call
+    sim.run(time=300 * sim.dt)
+    return sim
+
+
+def test_the_schedule_does_not_depend_on_how_calls_split_the_steps():
+    # a gas dense enough that some coarse steps find every particle active (fixed steps
+    # follow): one step per call and runs of steps give the same run, bitwise
+    a, b = _split_run(1), _split_run(1 << 20)
+    da, db = a.integrator.diagnostics(), b.integrator.diagnostics()
+    assert da["coarse_steps"] > 0 and da["fine_steps"] > 0
+    assert (da["coarse_steps"], da["fine_steps"]) == (db["coarse_steps"], db["fine_steps"])
+    assert np.array_equal(_by_id(a), _by_id(b))
+    # twin: the comparison sees a relative change of 1e-9 in one initial velocity
+    c = _split_run(1 << 20, nudge=1e-9 * abs(_gas(phi=0.25, threads=1).state.v[0, 0]))
+    assert not np.array_equal(_by_id(c), _by_id(b))
 
 
 def test_momentum_is_conserved_in_a_frictional_gas():

@@ -3,14 +3,17 @@ sub-steps for the particles in or near a contact, one exact free-flight step for
 
 Each coarse step of dt_C = ``substeps`` x dt (dt the fixed step t_c / tcoll_ratio):
 
-1. **Active set** (``backend.mark_active``): every particle that touches something now, or
-   that in free flight could come within the contact distance plus a gap
-   ``(1 + margin) 2 v_max dt_C`` of a listed partner or a plane wall within dt_C, and both
-   ends of every such pair (:mod:`grainflow.kernels.onset_body`; a surface of revolution
-   within reach always marks). The gap is the most an active particle's path can leave its
-   free flight in dt_C while no speed exceeds v_max (the largest speed now); ``margin`` is
-   the safety factor on it. Springs of pairs and walls not touching are reset, as any force
-   evaluation would.
+1. **Active set**: the *core*, every particle that touches something now or can touch a
+   listed partner or a plane wall within dt_C in free flight (``backend.mark_active`` with
+   no gap; a surface of revolution within reach always marks), then its closure
+   (``backend.grow_active``): every listed partner of an active particle that could come
+   within the contact distance plus a gap ``(1 + margin) 2 v_max dt_C`` of it within dt_C
+   is active too, and so on. Only an active particle can leave its free flight within dt_C
+   (it collides), by at most the gap while no speed exceeds v_max (the largest speed now; a
+   collision turns a velocity by at most 2 v_max); two inactive particles fly freely,
+   exactly, and cannot touch, so no pair is split and no gap is needed between them.
+   ``margin`` is the safety factor on the gap. Springs of pairs and walls not touching are
+   reset, as any force evaluation would.
 2. **Sub-steps** (``backend.multirate_substeps``): ``substeps`` symplectic Euler steps of dt of
    the active particles, forces from the pairs of two active particles, the walls, gravity;
    the inactive particles wait.
@@ -18,7 +21,9 @@ Each coarse step of dt_C = ``substeps`` x dt (dt the fixed step t_c / tcoll_rati
    x' = x + v dt_C + g dt_C^2 / 2, v' = v + g dt_C.
 4. **Check**: no inactive particle may touch anything at the end, and no particle may have left
    the skin; otherwise the coarse step is undone (state and springs restored) and redone as
-   ``substeps`` fixed Euler steps of every particle (``redos`` counts them).
+   ``substeps`` fixed Euler steps of every particle (``redos`` counts them). The check is
+   the pass that starts the next coarse step's active set (step 1): one pass over the list
+   per coarse step where the state is not changed between coarse steps.
 
 A pair is always evaluated from both sides or not at all, so its forces are equal and
 opposite: momentum is conserved to round-off. With every particle active, the coarse step is
@@ -26,7 +31,11 @@ opposite: momentum is conserved to round-off. With every particle active, the co
 coarse step the list is rebuilt when a coarse step could carry a particle out of the skin,
 with a skin sized for dt_C (at most ``FREE_SKIN_DIAMETERS`` diameters, as the free-flight
 scheme). A coarse step never passes the time a hook must act at or the landing time (then
-fixed steps fill the rest, on the same grid).
+fixed steps fill the rest, on the same grid). Where a coarse step gives way to fixed steps
+(every particle active, or a redo), exactly ``substeps`` fixed steps follow before the next
+coarse step, however the caller splits them into calls (one step per call or runs of
+steps): the schedule, and so the trajectory, does not depend on the wall-time limits that
+size a call (``fixed_left``, checkpointed).
 
 Not yet with a fluid force (not constant over dt_C), mesh walls (their onsets are not
 predicted) or moving walls: :meth:`attach` and the case loader refuse them with a clear
@@ -78,8 +87,10 @@ class MultirateIntegrator(EulerIntegrator):
         self.particle_updates = 0
         self.last_active_fraction = math.nan
         self._base_skin = None
-        self._vmax_after = 0.0
-        self._vmax_key = None         # system version at which _vmax_after is current
+        self._next = (np.zeros(0, dtype=np.int8),)
+        self._next_key = None         # system version at which _next (flags, idx, rest) holds
+        self._next_list = None        # and the list it was marked on
+        self._fixed_left = 0          # fixed steps owed before the next coarse step
 
     def attach(self, system) -> None:
         if system.meshes:
@@ -143,30 +154,37 @@ class MultirateIntegrator(EulerIntegrator):
             st.arrays[k][: st.n] = val
         system.neighbors.history[...] = hist
 
+    def _active_set(self, system, backend, terms, coarse: float):
+        """(flags, sorted active indices, the others) at the committed state (copies): the
+        particles that touch something or can touch it within dt_C in free flight
+        (``backend.mark_active`` with no gap), closed over the list with the gap
+        (``backend.grow_active``) sized from the largest speed now, which the same pass
+        measures."""
+        core = backend.mark_active(system, terms, coarse, 0.0)
+        vmax, _ = backend.last_mark_motion()
+        flags, idx, rest = backend.grow_active(system, core, coarse, self._gap(vmax, coarse))
+        return flags.copy(), idx.copy(), rest.copy()
+
     def _coarse_step(self, system, backend, terms, step: float, fixed) -> StepResult:
         """One coarse step; ``fixed()`` gives the fixed Euler step(s) of every particle that
         replace it where every particle is active or the check fails."""
         coarse = self.substeps * step
         n = system.state.n
-        # the gap is sized from the largest speed now: the last check's (the end state of
-        # the previous coarse step) if nothing changed since, else one pass more
-        vmax = self._vmax_after if self._vmax_key == system.version else None
-        if vmax is None:
-            backend.mark_active(system, terms, coarse, 0.0)
-            vmax, _ = backend.last_mark_motion()
-        flags = backend.mark_active(system, terms, coarse, self._gap(vmax, coarse))
+        if (self._next_key == system.version and self._next[0].shape[0] == n
+                and self._next_list is system.neighbors.partners):
+            # the check of the last coarse step marked this state already
+            flags, idx, rest = self._next
+        else:
+            flags, idx, rest = self._active_set(system, backend, terms, coarse)
+        self._next_key = None
         if self._skin_for(system, backend, coarse):
-            vmax, _ = backend.last_mark_motion()
-            flags = backend.mark_active(system, terms, coarse, self._gap(vmax, coarse))
-        active = np.flatnonzero(flags)
-        self.last_active_fraction = active.size / n
-        if active.size == n:
+            flags, idx, rest = self._active_set(system, backend, terms, coarse)
+        self.last_active_fraction = idx.size / n
+        if idx.size == n:
+            self._fixed_left = self.substeps
             return fixed()
-        mask = flags.copy()
-        idx = active.astype(np.int64)
-        rest = np.flatnonzero(mask == 0).astype(np.int64)
         saved = self._save(system)
-        stats, totals = backend.multirate_substeps(system, terms, step, self.substeps, mask,
+        stats, totals = backend.multirate_substeps(system, terms, step, self.substeps, flags,
                                                    idx)
         stats = stats.copy()
         kin, loads = backend.kinematics(system), backend.loads(system)
@@ -174,33 +192,42 @@ class MultirateIntegrator(EulerIntegrator):
         disp2 = max(float(totals[0]), float(scan[0]))
         bad = bool(totals[1] > 0 or scan[1] > 0)
         outside = bool(totals[2] > 0 or scan[2] > 0)
-        # the check: nothing inactive touches, nothing left the skin
-        touching = backend.mark_active(system, terms, 0.0, 0.0)
-        split = bool(np.any(touching[rest])) if rest.size else False
-        self._vmax_after, _ = backend.last_mark_motion()
-        self._vmax_key = system.version + 1        # the version the commit will give
+        # the check (nothing inactive touches, nothing left the skin), in the pass that
+        # starts the next coarse step's active set
+        core = backend.mark_active(system, terms, coarse, 0.0)
+        split = bool(np.any(backend.last_touching()[rest])) if rest.size else False
         if (split or not disp2 <= (0.5 * system.neighbors.skin) ** 2) and not bad:
             self._restore(system, saved)
             self.redos += 1
+            self._fixed_left = self.substeps
             return fixed()
+        vmax, _ = backend.last_mark_motion()
+        nxt = backend.grow_active(system, core, coarse, self._gap(vmax, coarse))
+        self._next = tuple(a.copy() for a in nxt)
+        self._next_key = system.version + 1        # the version the commit will give
+        self._next_list = system.neighbors.partners
         self.coarse_steps += 1
-        self.active_sum += active.size / n
+        self.active_sum += idx.size / n
         self.force_evaluations += self.substeps
-        self.particle_updates += self.substeps * active.size + rest.size
+        self.particle_updates += self.substeps * idx.size + rest.size
         return StepResult(coarse, kin, loads, stats, disp2, bad, outside,
                           force_evaluations=self.substeps,
-                          extra={"active_fraction": active.size / n}, in_place=True)
+                          extra={"active_fraction": idx.size / n}, in_place=True)
 
     def _fixed_steps(self, system, backend, terms, step, k_max, t, t_stop, t_end, eps_end,
                      disp2_limit, overlap_limit) -> StepResult:
-        """Up to ``k_max`` fixed Euler steps of every particle in one backend call."""
+        """Up to ``k_max`` fixed Euler steps of every particle in one backend call (the
+        list's own skin back first, and the run's displacement limit with it, as a single
+        step's list check would see it)."""
         self._unwiden(system)
+        disp2_limit = min(disp2_limit, (0.5 * system.neighbors.skin) ** 2)
         k, t_new, stats, scan = backend.euler_steps(
             system, terms, step, k_max, t, t_stop, t_end, eps_end, disp2_limit,
             overlap_limit)
         self.fine_steps += k
         self.force_evaluations += k
         self.particle_updates += k * system.state.n
+        self._fixed_left = max(0, self._fixed_left - k)
         return StepResult(step, backend.kinematics(system), backend.loads(system), stats,
                           float(scan[0]), bool(scan[1] > 0), bool(scan[2] > 0),
                           force_evaluations=k, steps=k, end_time=t_new, in_place=True,
@@ -217,10 +244,11 @@ class MultirateIntegrator(EulerIntegrator):
             self.fine_steps += 1
             self.force_evaluations += 1
             self.particle_updates += system.state.n
+            self._fixed_left = max(0, self._fixed_left - 1)
             return result
 
-        if dt_limit is None and dt is None and self._coarse_ready(system, terms, step,
-                                                                 math.inf):
+        if (dt_limit is None and dt is None and not self._fixed_left
+                and self._coarse_ready(system, terms, step, math.inf)):
             return self._coarse_step(system, backend, terms, step, fixed)
         return fixed()
 
@@ -237,17 +265,20 @@ class MultirateIntegrator(EulerIntegrator):
         fixed Euler steps of every particle in one backend call."""
         step = float(dt) if dt is not None else self.next_dt(system)
 
-        def fixed(k=None):
-            return self._fixed_steps(system, backend, terms, step, k or self.substeps, t,
-                                     t_stop, t_end, eps_end, disp2_limit, overlap_limit)
+        def fixed():
+            # after a coarse step's fallback, its fixed steps; at most what the caller allows
+            k = min(k_max, self._fixed_left) if self._fixed_left else k_max
+            return self._fixed_steps(system, backend, terms, step, k, t, t_stop, t_end,
+                                     eps_end, disp2_limit, overlap_limit)
 
-        if dt is None and self._coarse_ready(system, terms, step, t_end - t - eps_end):
+        if (dt is None and not self._fixed_left
+                and self._coarse_ready(system, terms, step, t_end - t - eps_end)):
             return self._coarse_step(system, backend, terms, step, fixed)
-        return fixed(k_max)
+        return fixed()
 
     def invalidate(self) -> None:
-        """Forget the largest speed measured at the end of the last coarse step."""
-        self._vmax_key = None
+        """Forget the active set marked at the end of the last coarse step."""
+        self._next_key = None
 
     def reset(self) -> None:
         """Nothing to forget."""
@@ -258,7 +289,8 @@ class MultirateIntegrator(EulerIntegrator):
     def state_dict(self, system=None) -> dict:
         d = {"scheme": self.name, "substeps": self.substeps, "margin": self.margin,
              "active_sum": self.active_sum,
-             "base_skin": math.nan if self._base_skin is None else self._base_skin}
+             "base_skin": math.nan if self._base_skin is None else self._base_skin,
+             "fixed_left": self._fixed_left}
         d.update({k: getattr(self, k) for k in self.COUNTERS})
         return d
 
@@ -277,6 +309,8 @@ class MultirateIntegrator(EulerIntegrator):
         self.active_sum = float(d["active_sum"])
         base = float(d["base_skin"])
         self._base_skin = base if math.isfinite(base) else None
+        # (checkpoints written before fixed_left existed owe no fixed steps)
+        self._fixed_left = int(d.get("fixed_left", 0))
 
     def diagnostics(self) -> dict:
         """Monitor columns: coarse steps, fixed steps, redos, the mean and last active

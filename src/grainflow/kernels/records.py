@@ -14,12 +14,13 @@ tests/unit/test_backend.py.)
 - properties (RADIUS [m], MASS [kg], INERTIA [kg m^2], TYPE): per-particle constants;
 - contact law (MODEL id, PP table, PW table): the pair parameter tables of
   :mod:`grainflow.materials`;
-- pair list (CHUNKS bounds, PARTNERS, IMAGES, START, SHIFTS [m], ACTIVE): the half
-  neighbour list of the CPU backend, packed by owner (owner i's pairs are the slots START[i]
-  .. START[i+1]-1), cut into chunks balanced by pair count, the particles whose pairs an
-  evaluation covers (:data:`EVERY_PARTICLE`, or a multirate scheme's active mask) and the
-  compile-time variant of the pair body (:data:`LINEAR_SLIDING` or :data:`ANY_LAW`: in this
-  record, which only the pair passes take, so the particle passes compile once per law);
+- pair list (CHUNKS bounds, PARTNERS, IMAGES, START, SHIFTS [m], ACTIVE, VARIANT, OWNERS):
+  the half neighbour list of the CPU backend, packed by owner (owner i's pairs are the slots
+  START[i] .. START[i+1]-1), cut into chunks balanced by pair count, the particles whose
+  pairs an evaluation covers (:data:`EVERY_PARTICLE`, or a multirate scheme's active mask),
+  the compile-time variant of the pair body (:data:`LINEAR_SLIDING` or :data:`ANY_LAW`: in
+  this record, which only the pair passes take, so the particle passes compile once per
+  law) and the owners a pass visits (:data:`EVERY_OWNER`, or the active indices);
 - loads (FORCE [N], TORQUE [N m]): where a particle pass writes the total loads;
 - pair-load accumulator (ACC_BUFFER, ACC_BLOCKS, ACC_SHIFT): the per-chunk contact loads a
   pair pass adds into ``buffer[c]`` ((chunks, n, 6): force [N], torque [N m] per particle)
@@ -50,7 +51,7 @@ it away (a tuple, whose length would do the same, cannot be passed into a parall
 1.13x faster pair pass on the 1e4 bed (docs/benchmarks.md, "Eleventh session")."""
 ANY_LAW = np.zeros((0, 0))
 """``pairs[VARIANT]`` otherwise: the law read from ``law[MODEL]``, rolling where mu_roll > 0."""
-CHUNKS, PARTNERS, IMAGES, START, SHIFTS, ACTIVE, VARIANT = 0, 1, 2, 3, 4, 5, 6
+CHUNKS, PARTNERS, IMAGES, START, SHIFTS, ACTIVE, VARIANT, OWNERS = 0, 1, 2, 3, 4, 5, 6, 7
 EVERY_PARTICLE = np.zeros((0, 0), dtype=np.int8)
 """``pairs[ACTIVE]`` of a force evaluation over every particle (the default). A multirate
 sub-step passes instead a 1-D int8 mask (n,) of the active particles: the pair pass then skips
@@ -70,6 +71,28 @@ def _inactive_overload(active, i):
     if active.ndim == 1:
         return lambda active, i: active[i] == 0
     return lambda active, i: False
+
+
+EVERY_OWNER = np.zeros((0, 0), dtype=np.int64)
+"""``pairs[OWNERS]`` of a pass over every owner of the list (the default): ``pairs[CHUNKS]``
+holds each chunk's range of owner indices. A multirate sub-step passes instead the sorted
+int64 indices of its active particles (1-D), and ``pairs[CHUNKS]`` the positions in them
+where each chunk's owner range starts: the pair pass then visits the active owners only,
+chunk by chunk as the full list cuts them, so its sums are those of a pass over every owner
+that skips the inactive ones (the same order, bitwise)."""
+
+
+def owner_at(owners, k):
+    """The k-th owner of a pair pass: k itself for :data:`EVERY_OWNER`, else ``owners[k]``
+    (as ``np.uint64``). Compiled per type (the overload below), like :func:`inactive`."""
+    return np.uint64(k) if owners.ndim != 1 else np.uint64(owners[k])
+
+
+@overload(owner_at, inline="always")
+def _owner_at_overload(owners, k):
+    if owners.ndim == 1:
+        return lambda owners, k: np.uint64(owners[k])
+    return lambda owners, k: k
 FORCE, TORQUE = 0, 1
 ACC_BUFFER, ACC_BLOCKS, ACC_SHIFT = 0, 1, 2
 ACC_MAX_BLOCKS = 63

@@ -18,8 +18,8 @@ from ...forces.registry import particle_record
 from ...forces.walls import walls_within_reach
 from ...kernels.mesh_body import MESH_SLOTS
 from ...neighbors.verlet import NeighborList, balanced_bounds
-from ...kernels.records import (ANY_LAW, EVERY_PARTICLE, LINEAR_SLIDING, POS, SPIN, VEL,
-                                block_shift)
+from ...kernels.records import (ANY_LAW, EVERY_OWNER, EVERY_PARTICLE, LINEAR_SLIDING, POS,
+                                SPIN, VEL, block_shift)
 from ...physics.pair_parameters import MODEL_LSD, P_MU_ROLL
 from . import launchers as L
 from .workers import WorkerChooser
@@ -72,6 +72,9 @@ class CpuBackend:
         self._empty_stats = np.zeros((0, 0))
         self._all_index = np.zeros(0, dtype=np.int64)
         self._active = np.zeros(0, dtype=np.int8)
+        self._touching = np.zeros(0, dtype=np.int8)
+        self._reverse_of = None                # the partners array the reverse index is of
+        self._queue = np.zeros(0, dtype=np.int64)
         self._multirate_totals = np.zeros(5)
         self._mark_red = np.zeros(2)
         self._flight_counts = np.zeros(5, dtype=np.int64)
@@ -184,14 +187,20 @@ class CpuBackend:
             self._law_key = key
         return self._variant
 
-    def pairs(self, system, active=EVERY_PARTICLE) -> tuple:
+    def pairs(self, system, active=EVERY_PARTICLE, owners=None) -> tuple:
         """The pair-list record; ``active``: every particle, or an int8 mask (n,) of the
-        particles whose pairs a multirate sub-step evaluates; last, the pair body's variant
-        (:meth:`_pair_variant`: in this record, which only the pair passes take, so the
-        particle passes compile once whatever the law)."""
+        particles whose pairs a multirate sub-step evaluates, with ``owners`` their sorted
+        int64 indices (the pair pass then visits only those owners, chunk by chunk as the
+        list's chunks cut them: :data:`~grainflow.kernels.records.EVERY_OWNER`); then the
+        pair body's variant (:meth:`_pair_variant`: in this record, which only the pair
+        passes take, so the particle passes compile once whatever the law)."""
         nl = system.neighbors
-        return (nl.chunk_bounds, nl.partners, nl.images, nl.start, nl.shifts, active,
-                self._pair_variant(system))
+        if owners is None:
+            return (nl.chunk_bounds, nl.partners, nl.images, nl.start, nl.shifts, active,
+                    self._pair_variant(system), EVERY_OWNER)
+        chunks = np.searchsorted(owners, nl.chunk_bounds).astype(np.int64)
+        return (chunks, nl.partners, nl.images, nl.start, nl.shifts, active,
+                self._pair_variant(system), owners)
 
     @staticmethod
     def bounds(system) -> tuple:
@@ -448,17 +457,50 @@ class CpuBackend:
         valid until the next call) of the particles that touch something now or can come
         within the contact distance plus ``gap`` [m] of a listed partner or a wall within
         ``horizon`` [s] in free flight, and both ends of every such pair; the springs of
-        pairs and plane walls not touching now are reset (as any evaluation would)."""
+        pairs and plane walls not touching now are reset (as any evaluation would). The
+        same pass marks the particles touching something now: :meth:`last_touching`."""
         n = system.state.n
         if self._active.shape[0] != n:
             self._active = np.zeros(n, dtype=np.int8)
+            self._touching = np.zeros(n, dtype=np.int8)
         flags = self._active
         flags[:] = 0
+        self._touching[:] = 0
         L.mark_active(self.pairs(system), self.kinematics(system), self.properties(system),
                       self.terms_record(system, terms), float(horizon), float(gap), flags,
-                      system.neighbors.history, system.state.arrays["wall_history"],
-                      system.neighbors.x_ref, self._free_chunks(system), self._mark_red)
+                      self._touching, system.neighbors.history,
+                      system.state.arrays["wall_history"], system.neighbors.x_ref,
+                      self._free_chunks(system), self._mark_red)
         return flags
+
+    def grow_active(self, system, flags: np.ndarray, horizon: float, gap: float):
+        """Close the active set ``flags`` (int8 (n,), changed in place: see
+        :func:`~grainflow.backends.cpu.launchers.grow_active`) over the list with ``gap``
+        [m] and ``horizon`` [s]; returns (flags, sorted active indices, the others) (int64
+        index arrays: backend scratch, valid until the next call). The list's reverse index
+        (each particle's slots as a partner) is built once per list."""
+        nl = system.neighbors
+        n = system.state.n
+        if self._reverse_of is not nl.partners or self._queue.shape[0] != n:
+            owners = np.repeat(np.arange(n, dtype=np.int64), np.diff(nl.start[: n + 1]))
+            rev_start = np.zeros(n + 1, dtype=np.int64)
+            np.cumsum(np.bincount(nl.partners, minlength=n), out=rev_start[1:])
+            self._reverse = (rev_start, np.argsort(nl.partners, kind="stable").astype(np.int64),
+                             owners)
+            self._reverse_of = nl.partners
+            self._queue = np.empty(n, dtype=np.int64)
+            self._idx = np.empty(n, dtype=np.int64)
+            self._rest = np.empty(n, dtype=np.int64)
+        st = system.state
+        na = L.grow_active(flags, self._queue, self._idx, self._rest, nl.start, nl.partners,
+                           nl.images, nl.shifts, *self._reverse, st.x, st.v, st.radius,
+                           float(horizon), float(gap))
+        return flags, self._idx[:na], self._rest[: n - na]
+
+    def last_touching(self) -> np.ndarray:
+        """The int8 mask (n,) of the particles that touched a partner or a wall at the last
+        :meth:`mark_active` (backend scratch, valid until the next call)."""
+        return self._touching
 
     def last_mark_motion(self) -> tuple[float, float]:
         """(largest speed [m/s], largest displacement from the list reference [m]) that the
@@ -477,7 +519,7 @@ class CpuBackend:
         st = system.state
         self._clear_pending_loads()
         self._loads_pending = True
-        L.multirate_substeps(int(n_sub), dt, self.threads, self.pairs(system, active),
+        L.multirate_substeps(int(n_sub), dt, self.threads, self.pairs(system, active, idx),
                              self.kinematics(system), self.properties(system),
                              self.law(system), self.terms_record(system, terms),
                              system.neighbors.history, st.arrays["wall_history"],

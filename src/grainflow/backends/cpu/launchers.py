@@ -39,12 +39,12 @@ from ...forces.registry import (GRAVITY, WALL_REACH, WALL_ROWS, add_particle_ter
 from ...forces.walls import MASKED_WALLS
 from ...geometry.walls import COL_POINT, COL_VELOCITY
 from ...kernels.onset_body import pair_onset, skin_time, wall_onset
-from ...jit import body, cpu_chunk, cpu_step_launcher, cpu_step_sequence
+from ...jit import body, cpu_chunk, cpu_serial, cpu_step_launcher, cpu_step_sequence
 from ...kernels.pair_body import pair_separation, particle_pair
 from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, ACTIVE, C_BAD, C_DISP2,
                                 C_ERR, C_OUT, C_OVERLAP, C_VMAX2, C_VSUM2, CHUNKS, FORCE, IMAGES,
-                                MASS, MODEL, PARTNERS, POS, PP, RADIUS, SHIFTS, SPIN, START,
-                                TORQUE, TYPE, VARIANT, VEL, inactive)
+                                MASS, MODEL, OWNERS, PARTNERS, POS, PP, RADIUS, SHIFTS, SPIN,
+                                START, TORQUE, TYPE, VARIANT, VEL, inactive, owner_at)
 from ...kernels.update_body import (ballistic_update, euler_update, heun_correct_particle,
                                     heun_predict_particle, scan_particle, scan_values,
                                     write_loads)
@@ -63,9 +63,10 @@ N_STATS = 4
 
 @cpu_chunk
 def pair_chunk(c, pairs, kin, props, law, hist_in, hist_out, dt, acc, stats):
-    """Chunk c of :func:`pair_forces`: the pairs of its owners (``pairs[CHUNKS][c]`` ..
-    ``pairs[CHUNKS][c + 1] - 1``)."""
+    """Chunk c of :func:`pair_forces`: the pairs of its owners (``owner_at(pairs[OWNERS],
+    k)`` for k in ``pairs[CHUNKS][c]`` .. ``pairs[CHUNKS][c + 1] - 1``)."""
     chunk_bounds = pairs[CHUNKS]
+    owners = pairs[OWNERS]
     partners = pairs[PARTNERS]
     images = pairs[IMAGES]
     start = pairs[START]
@@ -82,7 +83,8 @@ def pair_chunk(c, pairs, kin, props, law, hist_in, hist_out, dt, acc, stats):
     contacts = 0
     max_ratio = 0.0
     energy = 0.0
-    for i in range(np.uint64(chunk_bounds[c]), np.uint64(chunk_bounds[c + 1])):
+    for k in range(np.uint64(chunk_bounds[c]), np.uint64(chunk_bounds[c + 1])):
+        i = owner_at(owners, k)          # k itself for EVERY_OWNER
         if inactive(active, i):          # no test at all for EVERY_PARTICLE
             continue
         ti = ptype[i]
@@ -150,8 +152,9 @@ def pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, acc, stats):
     each pass was work that does not shrink with more threads.
     Writes the new springs to ``hist_out`` (one per pair slot, (m, 3)) (``hist_in`` is not
     modified) and per-chunk statistics (contacts, max overlap / diameter, elastic energy [J])
-    to ``stats[c]``. With an active mask in ``pairs[ACTIVE]`` (a multirate sub-step), only
-    pairs of two active particles are evaluated; the other slots are left as they are.
+    to ``stats[c]``. With an active mask in ``pairs[ACTIVE]`` and the active indices in
+    ``pairs[OWNERS]`` (a multirate sub-step), only the active owners are visited and only
+    pairs of two active particles evaluated; the other slots are left as they are.
     """
     nchunks = pairs[CHUNKS].shape[0] - 1
     for c in prange(nchunks):
@@ -641,8 +644,8 @@ def ballistic_pass(idx, nchunks, kin, props, terms, dt, loads, bounds, out, res,
 
 
 @cpu_chunk
-def mark_active_chunk(c, pairs, kin, props, terms, horizon, gap, flags, hist, wall_hist, x_ref,
-                      res):
+def mark_active_chunk(c, pairs, kin, props, terms, horizon, gap, flags, touching, hist, wall_hist,
+                      x_ref, res):
     """Chunk c of :func:`mark_active`: the owners of ``pairs[CHUNKS][c]`` ..
     ``pairs[CHUNKS][c + 1] - 1``."""
     chunk_bounds = pairs[CHUNKS]
@@ -676,6 +679,9 @@ def mark_active_chunk(c, pairs, kin, props, terms, horizon, gap, flags, hist, wa
                 hist[s, 0] = 0.0
                 hist[s, 1] = 0.0
                 hist[s, 2] = 0.0
+            if dist2 <= reach * reach:           # (pair_onset at the contact distance: 0)
+                touching[i] = 1
+                touching[j] = 1
             t = pair_onset(dx, dy, dz, dist2, reach + gap, v[j, 0] - v[i, 0],
                            v[j, 1] - v[i, 1], v[j, 2] - v[i, 2])
             if t <= horizon:
@@ -691,6 +697,8 @@ def mark_active_chunk(c, pairs, kin, props, terms, horizon, gap, flags, hist, wa
                     wall_hist[i, w, 0] = 0.0
                     wall_hist[i, w, 1] = 0.0
                     wall_hist[i, w, 2] = 0.0
+                else:
+                    touching[i] = 1
                 t = wall_onset(x[i, 0], x[i, 1], x[i, 2], v[i, 0], v[i, 1], v[i, 2],
                                radius[i] + gap, g[0], g[1], g[2], rows[w])
                 if t <= horizon:
@@ -700,10 +708,12 @@ def mark_active_chunk(c, pairs, kin, props, terms, horizon, gap, flags, hist, wa
 
 
 @cpu_step_launcher
-def mark_active(pairs, kin, props, terms, horizon, gap, flags, hist, wall_hist, x_ref, res,
-                red):
+def mark_active(pairs, kin, props, terms, horizon, gap, flags, touching, hist, wall_hist, x_ref,
+                res, red):
     """The active set of a multirate coarse step into ``flags`` (n,) int8 (1: active; the
-    caller zeroes it): both ends of every listed pair that touches now or can come within a
+    caller zeroes it), and into ``touching`` (n,) int8 (zeroed by the caller) 1 for every
+    particle that touches a listed partner or a wall now (a surface of revolution within
+    reach counts as touching): both ends of every listed pair that touches now or can come within a
     distance R_i + R_j + ``gap`` [m] of each other within ``horizon`` [s] in free flight
     (onset <= horizon: horizon 0 and gap 0 mark the pairs touching now), and every particle
     that touches, or can come within R + ``gap`` of, an analytic wall within reach
@@ -722,13 +732,76 @@ def mark_active(pairs, kin, props, terms, horizon, gap, flags, hist, wall_hist, 
     chunk_bounds = pairs[CHUNKS]
     nchunks = chunk_bounds.shape[0] - 1
     for c in prange(nchunks):
-        mark_active_chunk(np.int64(c), pairs, kin, props, terms, horizon, gap, flags, hist,
-                          wall_hist, x_ref, res)
+        mark_active_chunk(np.int64(c), pairs, kin, props, terms, horizon, gap, flags, touching,
+                          hist, wall_hist, x_ref, res)
     red[0] = 0.0
     red[1] = 0.0
     for c in range(nchunks):
         red[0] = max(red[0], res[c, 0])
         red[1] = max(red[1], res[c, 1])
+
+
+@body
+def pair_within(i, j, code, x, v, radius, shifts, horizon, gap):
+    """Whether particles i and j (j's image ``code``) can come within R_i + R_j + ``gap`` [m]
+    of each other within ``horizon`` [s] in free flight (:func:`pair_onset`)."""
+    dx, dy, dz, dist2 = pair_separation(i, j, x, shifts[code, 0], shifts[code, 1],
+                                        shifts[code, 2])
+    t = pair_onset(dx, dy, dz, dist2, radius[i] + radius[j] + gap, v[j, 0] - v[i, 0],
+                   v[j, 1] - v[i, 1], v[j, 2] - v[i, 2])
+    return t <= horizon
+
+
+@cpu_serial
+def grow_active(flags, queue, idx, rest, start, partners, images, shifts, rev_start, rev_slot,
+                slot_owner, x, v, radius, horizon, gap):
+    """The closure of a multirate active set, in place in ``flags`` (n,) int8: starting from
+    the particles flagged (those that touch or can touch something within ``horizon`` [s]
+    in free flight: :func:`mark_active` with gap 0), every listed partner of a flagged
+    particle that can come within the contact distance plus ``gap`` [m] of it within
+    ``horizon`` in free flight is flagged too, and so on (a breadth-first search over the
+    list, each pair seen from its owner through ``start`` / ``partners`` and from its
+    partner through the reverse index ``rev_start`` / ``rev_slot`` / ``slot_owner``). Only
+    a flagged particle's path can leave its free flight within the horizon (it collides),
+    by at most ``gap``; two unflagged particles fly freely, exactly, and cannot touch. Then
+    the sorted flagged indices go to ``idx`` and the others to ``rest``; returns their
+    number in ``idx``. ``queue`` (n,) int64 is scratch. Serial: its cost is the active
+    set's, not the system's (two passes over the flags aside)."""
+    n = flags.shape[0]
+    tail = 0
+    for i in range(n):
+        if flags[i] != 0:
+            queue[tail] = i
+            tail += 1
+    head = 0
+    while head < tail:
+        q = np.uint64(queue[head])
+        head += 1
+        for s in range(np.uint64(start[q]), np.uint64(start[q + 1])):
+            o = np.uint64(partners[s])
+            if flags[o] == 0 and pair_within(q, o, np.uint64(images[s]), x, v, radius, shifts,
+                                             horizon, gap):
+                flags[o] = 1
+                queue[tail] = o
+                tail += 1
+        for r in range(np.uint64(rev_start[q]), np.uint64(rev_start[q + 1])):
+            s = np.uint64(rev_slot[r])
+            o = np.uint64(slot_owner[s])
+            if flags[o] == 0 and pair_within(o, q, np.uint64(images[s]), x, v, radius, shifts,
+                                             horizon, gap):
+                flags[o] = 1
+                queue[tail] = o
+                tail += 1
+    na = 0
+    nr = 0
+    for i in range(n):
+        if flags[i] != 0:
+            idx[na] = i
+            na += 1
+        else:
+            rest[nr] = i
+            nr += 1
+    return na
 
 
 @cpu_chunk
