@@ -341,7 +341,8 @@ def summarize(fixed, adaptive):
     }
 
 
-def plots_binary(out, directory, name="adaptive_binary.png", ylabel="mean |e' - e|"):
+def plots_binary(out, directory, name="adaptive_binary.png", ylabel="mean |e' - e|",
+                 cost=("wall", "evals")):
     """Work-precision plots of the binary (or cooling-gas) case: error against wall time and
     against force evaluations, one panel per row ((e, gap) or omega_c t_c), every scheme,
     epsilon* marked."""
@@ -354,7 +355,7 @@ def plots_binary(out, directory, name="adaptive_binary.png", ylabel="mean |e' - 
     marks = {"fixed": "o-", "euler-free": "^-", "adaptive": "s-", "adaptive-capped": "x--",
              "multirate-25": "v-", "multirate-50": "d-"}
     for col, (label, row) in enumerate(rows.items()):
-        for k, key in enumerate(("wall", "evals")):
+        for k, key in enumerate(cost):
             ax = axes[k][col]
             for scheme, pts in row["sweeps"].items():
                 pts = [p for p in pts if p["error"] > 0]
@@ -363,7 +364,8 @@ def plots_binary(out, directory, name="adaptive_binary.png", ylabel="mean |e' - 
                               marks.get(scheme, ".-"), label=scheme, ms=4)
             ax.axhline(row["epsilon_star"], color="grey", lw=0.6)
             ax.set_title(label, fontsize=9)
-            ax.set_xlabel("wall time [s]" if key == "wall" else "force evaluations")
+            ax.set_xlabel({"wall": "wall time [s]", "evals": "force evaluations",
+                           "updates": "particle updates"}[key])
             ax.set_ylabel(ylabel)
             ax.legend(fontsize=6)
     fig.tight_layout()
@@ -423,9 +425,10 @@ def main(argv=None):
     out["command"] = " ".join(["python", "benchmarks/adaptive.py"] + (argv or sys.argv[1:]))
     out["threads"] = __import__("numba").get_num_threads()
     if a.plots:
-        out["plot"] = plots_binary(out, a.plots, "adaptive_" + a.case + ".png",
-                                   "mean |e' - e'_exact|") if a.case in ("binary", "hcs") \
-            else plots(a.case, out, a.plots)
+        out["plot"] = (plots_binary(out, a.plots) if a.case == "binary" else
+                       plots_binary(out, a.plots, "adaptive_hcs.png", "mean |e' - e'_exact|",
+                                    ("wall", "updates")) if a.case == "hcs" else
+                       plots(a.case, out, a.plots))
     out["total_wall_s"] = time.perf_counter() - t0
     if a.json:
         print(json.dumps(out, default=float))

@@ -315,3 +315,56 @@ def case_hcs(quick, threads=None, progress=_stderr):
                             for r in rows.values()) if best else False,
             "discriminating": all(r["discriminating"] for r in rows.values()),
             "headline_by_scheme": head, "rows": rows}
+
+
+def equal_dt_cost(n, fraction, states, taus, ratio=50, substeps=(25, 50), repeats=3,
+                  threads=None, progress=_stderr):
+    """Wall seconds of fixed Euler and the multirate scheme at the same fine step t_c /
+    ``ratio`` over the protocol's cooling runs (uninstrumented; best of ``repeats``
+    interleaved rounds, summed over the states). At the same dt the multirate scheme's
+    collision error is fixed Euler's (the quick protocol's rows: equal within the noise
+    floor at every ratio), so this is the cost at equal error, at sizes where logging
+    every contact would take hours."""
+    tau = float(analytic.haff_time_constant(RESTITUTION, PHI, hcs.DIAMETER, hcs.T0))
+    samples = np.linspace(0.0, taus * tau, max(2, int(round(SAMPLES_PER_TAU * taus))) + 1)[1:]
+    seeds = list(range(1, states + 1))
+    init = {s: initial_state(n, s, fraction, threads) for s in seeds}
+    points = [("fixed", 25)] + [(f"multirate-{k}", k) for k in substeps]
+    walls = {p: [math.inf] * states for p, _ in points}
+    extra = {}
+    for _ in range(repeats):
+        for name, sub in points:
+            for k, s in enumerate(seeds):
+                r = one_run(n, init[s], s, fraction, name, ratio, samples[-1], samples,
+                            threads=threads, substeps=sub)
+                walls[name][k] = min(walls[name][k], r["wall"])
+                if "active_fraction" in r:
+                    extra.setdefault(name, []).append(r["active_fraction"])
+        progress(f"  equal-dt cost omega_c t_c {fraction}: round done")
+    base = sum(walls["fixed"])
+    return {"omega_c_t_c": fraction, "n": n, "states": states, "taus": taus, "ratio": ratio,
+            "wall_s": {k: sum(v) for k, v in walls.items()},
+            "speedup": {k: base / sum(v) for k, v in walls.items() if k != "fixed"},
+            "active_fraction": {k: float(np.mean(v)) for k, v in extra.items()}}
+
+
+def main(argv=None):
+    import argparse
+    import json
+    ap = argparse.ArgumentParser(description="cooling-gas cost of the multirate scheme at "
+                                             "equal dt (equal_dt_cost)")
+    ap.add_argument("--n", type=int, default=10000)
+    ap.add_argument("--fraction", type=float, nargs="+", default=list(CONTACT_FRACTIONS))
+    ap.add_argument("--states", type=int, default=2)
+    ap.add_argument("--taus", type=float, nargs="+", default=[0.25, 1.0])
+    ap.add_argument("--repeats", type=int, default=3)
+    a = ap.parse_args(argv)
+    taus = a.taus if len(a.taus) == len(a.fraction) else a.taus[:1] * len(a.fraction)
+    out = {"command": "python benchmarks/hcs_protocol.py " + " ".join(argv or sys.argv[1:]),
+           "rows": [equal_dt_cost(a.n, f, a.states, t, repeats=a.repeats)
+                    for f, t in zip(a.fraction, taus)]}
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()

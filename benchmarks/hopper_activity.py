@@ -54,7 +54,9 @@ def main(argv=None) -> dict:
         coarse = substeps * sim.dt
         vmax = float(np.sqrt((st.v[:n] ** 2).sum(1).max()))
         gap = (1.0 + margin) * 2.0 * vmax * coarse
-        active = int(be.mark_active(system, sim.terms, coarse, gap)[:n].sum())
+        # the scheme's own active set: the colliding core closed over the gap
+        core = be.mark_active(system, sim.terms, coarse, 0.0)
+        active = int(np.count_nonzero(be.grow_active(system, core, coarse, gap)[0][:n]))
         # pair contacts alone (no wall), from the positions: the floor a better wall onset
         # prediction could reach
         from scipy.spatial import cKDTree
