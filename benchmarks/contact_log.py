@@ -45,7 +45,7 @@ def _scan(x, v, x_prev, v_prev, box, radius, start, partners, images, shifts, ac
     n = x.shape[0]
     for i in range(n):
         count[i] = 0
-    # the pairs touching now, and each particle's contact count
+    # per slot: 0 skipped (an inactive end), 1 apart, 2 touching; each particle's contacts
     now = np.zeros(partners.shape[0], dtype=np.int8)
     for i in range(n):
         if use_active and active[i] == 0:
@@ -59,30 +59,27 @@ def _scan(x, v, x_prev, v_prev, box, radius, start, partners, images, shifts, ac
             dy = (x[j, 1] - x[i, 1]) + shifts[c, 1]
             dz = (x[j, 2] - x[i, 2]) + shifts[c, 2]
             reach = radius[i] + radius[j]
+            now[s] = 1
             if dx * dx + dy * dy + dz * dz < reach * reach:
-                now[s] = 1
+                now[s] = 2
                 count[i] += 1
                 count[j] += 1
     k = 0
     for i in range(n):
-        if use_active and active[i] == 0:
-            continue
         for s in range(start[i], start[i + 1]):
+            if now[s] == 0 or (now[s] == 1 and touching[s] == 0):
+                continue
             j = partners[s]
-            if use_active and active[j] == 0:
-                continue
-            if now[s] == 0 and touching[s] == 0:
-                continue
             c = images[s]
             crowded = count[i] > 1 or count[j] > 1
-            if now[s] == 1 and touching[s] == 0:
+            if now[s] == 2 and touching[s] == 0:
                 for a in range(3):
                     d = x_prev[j, a] - x_prev[i, a]
                     onset[s, a] = d - box[a] * np.floor(d / box[a] + 0.5)
                     onset[s, 3 + a] = v_prev[j, a] - v_prev[i, a]
                 multi[s] = 1 if crowded else 0
                 touching[s] = 1
-            elif now[s] == 1:
+            elif now[s] == 2:
                 if crowded:
                     multi[s] = 1
             else:

@@ -752,6 +752,17 @@ def pair_within(i, j, code, x, v, radius, shifts, horizon, gap):
     return t <= horizon
 
 
+@body
+def flag_within(i, j, o, code, flags, queue, tail, x, v, radius, shifts, horizon, gap):
+    """Flag and queue particle o (i or j, not yet flagged) when the pair (i, j) is
+    :func:`pair_within` reach; returns the queue's new length."""
+    if flags[o] == 0 and pair_within(i, j, code, x, v, radius, shifts, horizon, gap):
+        flags[o] = 1
+        queue[tail] = o
+        return tail + 1
+    return tail
+
+
 @cpu_serial
 def grow_active(flags, queue, idx, rest, start, partners, images, shifts, rev_start, rev_slot,
                 slot_owner, x, v, radius, horizon, gap):
@@ -777,21 +788,15 @@ def grow_active(flags, queue, idx, rest, start, partners, images, shifts, rev_st
     while head < tail:
         q = np.uint64(queue[head])
         head += 1
-        for s in range(np.uint64(start[q]), np.uint64(start[q + 1])):
+        for s in range(np.uint64(start[q]), np.uint64(start[q + 1])):      # q the owner
             o = np.uint64(partners[s])
-            if flags[o] == 0 and pair_within(q, o, np.uint64(images[s]), x, v, radius, shifts,
-                                             horizon, gap):
-                flags[o] = 1
-                queue[tail] = o
-                tail += 1
-        for r in range(np.uint64(rev_start[q]), np.uint64(rev_start[q + 1])):
+            tail = flag_within(q, o, o, np.uint64(images[s]), flags, queue, tail, x, v,
+                               radius, shifts, horizon, gap)
+        for r in range(np.uint64(rev_start[q]), np.uint64(rev_start[q + 1])):  # q the partner
             s = np.uint64(rev_slot[r])
             o = np.uint64(slot_owner[s])
-            if flags[o] == 0 and pair_within(o, q, np.uint64(images[s]), x, v, radius, shifts,
-                                             horizon, gap):
-                flags[o] = 1
-                queue[tail] = o
-                tail += 1
+            tail = flag_within(o, q, o, np.uint64(images[s]), flags, queue, tail, x, v,
+                               radius, shifts, horizon, gap)
     na = 0
     nr = 0
     for i in range(n):
