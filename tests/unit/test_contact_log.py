@@ -55,7 +55,7 @@ def _pair(ratio, offset):
     sim = gf.Simulation(gf.Domain((0.0,) * 3, (0.02,) * 3, (True,) * 3),
                         [gf.Material("g", RHO)], gf.ContactModel(law, law), tcoll_ratio=ratio,
                         threads=1, ordering=None)
-    sim.add_particles([[0.008, 0.01, 0.01], [0.012, 0.01 + offset, 0.01]], 0.5 * D,
+    sim.add_particles([[0.0093, 0.01, 0.01], [0.0107, 0.01 + offset, 0.01]], 0.5 * D,
                       velocities=[[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]])
     return sim
 
@@ -65,7 +65,7 @@ def _logged_pair(ratio, offset):
     log = C.ContactLog(sim)
     C.record_fixed_runs(sim.backend, log)
     log()
-    sim.advance_to(0.006, should_stop=log)
+    sim.advance_to(0.0008, should_stop=log)          # contact at 0.4 ms, lasting t_c = 25 us
     return sim, log.contacts()
 
 
@@ -82,8 +82,8 @@ def test_one_contact_is_logged_with_the_outcome_the_run_produced(offset):
     t2 = C._crossing(r, v, D, False)
     n = (r + v * t2[:, None])[0] / D
     u_in = np.array([-1.0, 0.0, 0.0])
-    t1 = C._crossing(np.array([[0.004, offset, 0.0]]), u_in[None, :], D, True)
-    n_in = (np.array([0.004, offset, 0.0]) + u_in * t1[0]) / D
+    t1 = C._crossing(np.array([[0.0014, offset, 0.0]]), u_in[None, :], D, True)
+    n_in = (np.array([0.0014, offset, 0.0]) + u_in * t1[0]) / D
     expect = float(v[0] @ n) / -float(u_in @ n_in)
     assert abs(e_scheme[0] - expect) < 1e-9
     # a first-order scheme at t_c / 50: within 1 % of the exact outcome, not exact
