@@ -32,6 +32,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from grainflow.backends.cpu.launchers import run_step_size
+
 
 @njit(cache=True)
 def _scan(x, v, x_prev, v_prev, box, radius, start, partners, images, shifts, active,
@@ -277,28 +279,21 @@ def collision_restitutions(events, reach, k_n, eta_n, m_eff, t_c, substeps=500):
 
 def record_fixed_runs(backend, log):
     """Make ``backend.euler_steps`` take its run of steps one call each and call ``log``
-    after every step: the same steps (the compiled loop's stop and landing rules,
-    ``launchers.run_must_stop`` and ``next_step_size``, applied between the calls), so the
-    same state, bitwise, and the same rebuild schedule as the uninstrumented run."""
+    after every step: the same steps (the compiled loop's own rule between the calls,
+    ``launchers.run_step_size``), so the same state, bitwise, and the same rebuild schedule
+    as the uninstrumented run."""
     inner = backend.euler_steps
 
     def steps(system, terms, dt, k_max, t, t_stop, t_end, eps_end, disp2_limit,
               overlap_limit, land=False):
         taken = 0
         full = dt * (1.0 + 1e-9)
-        s = dt
-        stats = scan = None
+        stats, scan = np.zeros((0, 4)), np.zeros(4)     # (no step yet: not read)
         while taken < k_max:
-            if taken:
-                if (scan[0] > disp2_limit or scan[1] > 0.0 or scan[2] > 0.0 or scan[3] > 0.0
-                        or backend.max_overlap(stats) > overlap_limit or t >= t_stop):
-                    break
-                if t_end - t > full:
-                    s = dt
-                elif land and t < t_end - eps_end:
-                    s = min(dt, t_end - t)
-                else:
-                    break
+            s = run_step_size(taken, scan, stats, stats.shape[0], disp2_limit, overlap_limit,
+                              t, t_stop, t_end, eps_end, dt, full, land)
+            if s == 0.0:
+                break
             k, t, stats, scan = inner(system, terms, s, 1, t, t_stop, t_end, eps_end,
                                       disp2_limit, overlap_limit, land)
             taken += k

@@ -84,7 +84,7 @@ def law_constants(fraction):
     return k_n, eta, 0.5 * mass, float(analytic.lsd_collision_time(k_n, 0.5 * mass, eta))
 
 
-def one_run(n, state, seed, fraction, scheme, param, t_end, samples, log=False, threads=None,
+def one_run(n, state, seed, fraction, scheme, param, samples, log=False, threads=None,
             substeps=25):
     """One cooling run of ``scheme`` (fixed / multirate: ``param`` the tcoll_ratio of the
     (fine) step; adaptive: the tolerance) from ``state``; returns T at ``samples``, cost and,
@@ -191,7 +191,7 @@ def contact_row(n, fraction, states, taus, ratios, mr_ratios, tols, repeats, thr
     order = [p for p in points if p[:2] == ("fixed", 50)] + \
             [p for p in points if p[:2] != ("fixed", 50)]
     for scheme, param, sub in order:
-        runs = [one_run(n, init[s], s, fraction, scheme, param, samples[-1], samples, log=True,
+        runs = [one_run(n, init[s], s, fraction, scheme, param, samples, log=True,
                         threads=threads, substeps=sub) for s in seeds]
         contacts = np.concatenate([r["contacts"] for r in runs])
         err, half, bias, m, m_iso = restitution_error(contacts, fraction)
@@ -205,7 +205,7 @@ def contact_row(n, fraction, states, taus, ratios, mr_ratios, tols, repeats, thr
     for _ in range(repeats):
         for scheme, param, sub in points:
             for k, s in enumerate(seeds):
-                r = one_run(n, init[s], s, fraction, scheme, param, samples[-1], samples,
+                r = one_run(n, init[s], s, fraction, scheme, param, samples,
                             threads=threads, substeps=sub)
                 walls[(scheme, param)][k] = min(walls[(scheme, param)][k], r["wall"])
                 if k == 0 and (scheme, param) not in same:
@@ -251,7 +251,7 @@ def contact_row(n, fraction, states, taus, ratios, mr_ratios, tols, repeats, thr
     t_ref = np.array([r["T"] for r in logged[("fixed", finest)]["runs"]])
     seeds2 = [s + 100 for s in seeds]
     ref2 = np.array([one_run(n, initial_state(n, s, fraction, threads), s, fraction, "fixed",
-                             0.95 * finest, samples[-1], samples, threads=threads)["T"]
+                             0.95 * finest, samples, threads=threads)["T"]
                      for s in seeds2])
     rng = np.random.default_rng(1)
     t_noise, t_noise_hi = _bootstrap_max_dev(ref2, t_ref, rng)
@@ -335,7 +335,7 @@ def equal_dt_cost(n, fraction, states, taus, ratio=50, substeps=(25, 50), repeat
     for _ in range(repeats):
         for name, sub in points:
             for k, s in enumerate(seeds):
-                r = one_run(n, init[s], s, fraction, name, ratio, samples[-1], samples,
+                r = one_run(n, init[s], s, fraction, name, ratio, samples,
                             threads=threads, substeps=sub)
                 walls[name][k] = min(walls[name][k], r["wall"])
                 if "active_fraction" in r:

@@ -34,8 +34,8 @@ def main(argv=None):
     state = H.initial_state(a.n, 1, a.fraction)
     tau = float(H.analytic.haff_time_constant(H.RESTITUTION, H.PHI, H.hcs.DIAMETER, H.hcs.T0))
     samples = np.linspace(0.0, a.taus * tau, 3)[1:]
-    H.one_run(a.n, state, 1, a.fraction, "multirate", 50, samples[0] / 20, samples[:1] / 20)
-    fixed = H.one_run(a.n, state, 1, a.fraction, "fixed", 50, samples[-1], samples)
+    H.one_run(a.n, state, 1, a.fraction, "multirate", 50, samples[:1] / 20)
+    fixed = H.one_run(a.n, state, 1, a.fraction, "fixed", 50, samples)
     seconds, calls = collections.defaultdict(float), collections.Counter()
 
     def timed(owner, name):
@@ -54,7 +54,7 @@ def main(argv=None):
     saved = [(B.CpuBackend, n, timed(B.CpuBackend, n)) for n in BACKEND_CALLS]
     saved += [(MultirateIntegrator, n, timed(MultirateIntegrator, n)) for n in SCHEME_CALLS]
     try:
-        m = H.one_run(a.n, state, 1, a.fraction, "multirate", 50, samples[-1], samples,
+        m = H.one_run(a.n, state, 1, a.fraction, "multirate", 50, samples,
                       substeps=a.substeps)
     finally:
         for owner, name, fn in saved:

@@ -104,9 +104,9 @@ def test_logging_a_multirate_run_leaves_its_trajectory_bitwise():
     from hcs_protocol import initial_state, one_run
     state = initial_state(150, 1, 0.04, threads=1)
     samples = np.array([2e-4, 4e-4])
-    a = one_run(150, state, 1, 0.04, "multirate", 50, samples[-1], samples, log=True,
+    a = one_run(150, state, 1, 0.04, "multirate", 50, samples, log=True,
                 threads=1)
-    b = one_run(150, state, 1, 0.04, "multirate", 50, samples[-1], samples, threads=1)
+    b = one_run(150, state, 1, 0.04, "multirate", 50, samples, threads=1)
     assert a["contacts"].shape[0] > 0 and math.isfinite(a["active_fraction"])  # coarse steps
     order_a, order_b = np.argsort(a["end_id"]), np.argsort(b["end_id"])
     assert np.array_equal(a["end_x"][order_a], b["end_x"][order_b])

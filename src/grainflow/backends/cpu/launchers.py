@@ -347,6 +347,21 @@ def next_step_size(t, t_end, eps_end, dt, full, land):
 
 
 @body
+def run_step_size(k, red, stats, nchunks, disp2_limit, overlap_limit, t, t_stop, t_end,
+                  eps_end, dt, full, land):
+    """Size [s] of step k of a run of steps in one call: dt for the first (the caller checked
+    it); after it 0 where the run must stop for Python (:func:`run_must_stop`, on the last
+    step's scan ``red`` and ``stats``) or no step is left before ``t_end``
+    (:func:`next_step_size`). Callable from Python too (``benchmarks/contact_log.py`` splits a
+    run into single calls by it)."""
+    if k == 0:
+        return dt
+    if run_must_stop(red, stats, nchunks, disp2_limit, overlap_limit, t, t_stop):
+        return 0.0
+    return next_step_size(t, t_end, eps_end, dt, full, land)
+
+
+@body
 def time_after(t, s, t_end):
     """The time after a step of s [s] from t [s]: exactly ``t_end`` where the step is the
     remainder (a landing step), else t + s (the Simulation's ``land_on`` rule)."""
@@ -392,13 +407,10 @@ def euler_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_limit
     k = 0
     full = dt * (1.0 + 1e-9)
     while k < k_max:
-        s = dt
-        if k > 0:
-            if run_must_stop(red, stats, nchunks, disp2_limit, overlap_limit, t, t_stop):
-                break
-            s = next_step_size(t, t_end, eps_end, dt, full, land)
-            if s == 0.0:
-                break
+        s = run_step_size(k, red, stats, nchunks, disp2_limit, overlap_limit, t, t_stop,
+                          t_end, eps_end, dt, full, land)
+        if s == 0.0:
+            break
         pair_forces(pairs, kin, props, law, hist, hist, s, acc, stats)
         euler_pass(n, nchunks, kin, props, law, terms, wall_hist, wall_hist, s, acc, loads,
                    stats, bounds, kin, res, red)
@@ -463,13 +475,10 @@ def euler_free_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_
     fewest = flight[FLIGHT_MIN_STEPS]
     full = dt * (1.0 + 1e-9)
     while k < k_max:
-        s = dt
-        if k > 0:
-            if run_must_stop(red, stats, nchunks, disp2_limit, overlap_limit, t, t_stop):
-                break
-            s = next_step_size(t, t_end, eps_end, dt, full, land)
-            if s == 0.0:
-                break
+        s = run_step_size(k, red, stats, nchunks, disp2_limit, overlap_limit, t, t_stop,
+                          t_end, eps_end, dt, full, land)
+        if s == 0.0:
+            break
         if free and s == dt:
             free_flight_scan(pairs, kin, props, terms, x_ref, free_res, free_red)
             scans += 1
