@@ -50,7 +50,7 @@ SECTIONS = [
      "  { face = \"y-\", type = \"inflow\", velocity = [0, 0.6, 0], ramp = [[0.0, 0.3], "
      "[1.0, 0.6]] },\n  { face = \"y+\", type = \"outlet\", pressure = 0.0 } ]\n```\n\n"
      "An inflow face needs a particle wall on it (e.g. `[box_walls]`); a case with [fluid] "
-     "needs `time.scheme = \"euler\"`."),
+     "takes `time.scheme` \"euler\", \"multirate\" or \"adaptive\" (not \"euler-free\")."),
     ("[fluid.averaging]", cs.FluidAveragingSpec, None),
     ("boundaries (of [fluid])", cs.FluidBoundarySpec,
      "Inline tables in the list `fluid.boundaries`; unlisted faces of non-periodic axes are "

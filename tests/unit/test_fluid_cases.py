@@ -116,6 +116,7 @@ BAD = [
      "fluid.boundaries[1].pressure"),
     ("[box_walls]", '[[walls]]\ntype = "plane"\npoint = [0.0, 0.02, 0.0]\nnormal = [0.0, -1.0, '
      '0.0]\n\n[box_walls]', "ignore_internal_walls"),
+    ("tcoll_ratio = 20", 'tcoll_ratio = 20\nscheme = "euler-free"', "time.scheme"),
 ]
 
 
@@ -140,6 +141,12 @@ def test_twin_the_good_case_is_accepted():
     with pytest.raises(CaseError):
         build_simulation(load_case_text(BED.replace("[box_walls]", "[box_walls]\naxes = "
                                                                    "[\"x\"]")), threads=1)
+    # the multirate scheme takes a gas (its flights under the frozen fluid force are exact)
+    multirate = build_simulation(load_case_text(BED.replace(
+        "tcoll_ratio = 20", 'tcoll_ratio = 20\nscheme = "multirate"\nsubsteps = 10')), threads=1)
+    assert multirate.integrator.name == "multirate" and multirate.integrator.substeps == 10
+    multirate.run(time=2e-3)
+    assert multirate.time == pytest.approx(2e-3, abs=1e-12)
 
 
 def test_fluid_frames_need_a_fluid(tmp_path):

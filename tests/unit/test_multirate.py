@@ -186,6 +186,68 @@ def test_a_free_particle_follows_the_exact_parabola_over_coarse_steps():
     assert np.abs(euler.state.x[0] - exact).max() > 100 * tol
 
 
+def _relaxing(integrator, rate_times_coarse):
+    """One sphere in a frozen fluid force F = C - B v (no coupling step runs: the coupling's
+    frozen fields are set by hand), its impulse collected, run for three relaxation times
+    1 / k; returns the simulation and the closed form (x, v, fluid impulse) at the end."""
+    from grainflow.fluid.coupling import FluidCoupling
+    law = gf.LinearSpringDashpot(k_n=1e4, restitution=0.5)
+    sim = gf.Simulation(gf.Domain((-0.05,) * 3, (0.05,) * 3), [gf.Material("glass", 2500.0)],
+                        gf.ContactModel(law, law), gravity=G, threads=1,
+                        integrator=integrator,
+                        fluid=FluidCoupling(cells=[2, 2, 2], pressure_solver="direct"))
+    x0, v0 = np.array([0.0, 0.0, 0.02]), np.array([0.3, -0.1, 0.5])
+    sim.add_particles([x0], R, velocities=[v0])
+    st = sim.state
+    m = float(st.mass[0])
+    k = rate_times_coarse / (25 * sim.dt)           # [1/s]: k dt_C at 25 sub-steps
+    c = np.array([2e-7, -1e-7, 1.5e-7])             # [N]
+    st.fluid_coefficient[0] = k * m
+    st.fluid_force[0] = c
+    next(t for t in sim.terms if t.name == "fluid").collect[0] = 1.0
+    coarse = 25 * sim.dt
+    # whole coarse steps (one is taken where it fits with the run's 1e-12 s landing
+    # tolerance to spare) and a landing step of 1e-6 dt_C, whose Euler error is ~1e-25 m
+    t_end = (round(3.0 / (k * coarse)) + 1e-6) * coarse
+    sim.advance_particles_to(t_end)
+    g = np.array(G)
+    v_inf = g / k + c / (k * m)
+    decay = math.exp(-k * t_end)
+    v = v_inf + (v0 - v_inf) * decay
+    x = x0 + v_inf * t_end + (v0 - v_inf) * (1.0 - decay) / k
+    return sim, x, v, m * (v - v0) - m * g * t_end
+
+
+@pytest.mark.parametrize("rate_times_coarse", [0.05, 0.6])
+def test_a_free_particle_relaxes_exactly_under_a_frozen_fluid_force(rate_times_coarse):
+    """k dt_C 0.05 and 0.6 take the series and the closed form of the relaxation weights;
+    the fluid impulse booked is m (v - v0) - m g t exactly. Twin: fixed Euler's position
+    misses the closed form by O(dt) (its velocity lag of (v - v_inf) k dt per step)."""
+    sim, x, v, impulse = _relaxing(MultirateIntegrator(), rate_times_coarse)
+    d = sim.integrator.diagnostics()
+    assert d["coarse_steps"] >= 4 and d["redos"] == 0 and d["fine_steps"] <= 1
+    st = sim.state
+    # round-off of the sums of ~1e3 coarse steps, each exact to an ulp
+    assert np.abs(st.x[0] - x).max() <= 1e-14
+    assert np.abs(st.v[0] - v).max() <= 1e-13
+    assert np.abs(st.fluid_impulse[0] - impulse).max() <= 1e-13 * float(st.mass[0])
+    euler, *_ = _relaxing(None, rate_times_coarse)
+    assert np.abs(euler.state.x[0] - x).max() > 100 * 1e-14
+
+
+def test_a_fluid_gives_the_active_set_the_fluid_deviation():
+    """The fluid's deviation |b| t^2 / 2 + |g| k t^3 / 6 widens the gap; no fluid, none."""
+    sim, *_ = _relaxing(MultirateIntegrator(), 0.05)
+    st = sim.state
+    m, b = float(st.mass[0]), float(st.fluid_coefficient[0])
+    h = 1e-3
+    accel = np.linalg.norm(st.fluid_force[0] - b * st.v[0]) / m
+    expect = 0.5 * h * h * accel + 9.81 * h ** 3 / 6.0 * b / m
+    got = MultirateIntegrator.fluid_deviation(sim.system, sim.terms, h)
+    assert got == pytest.approx(expect, rel=1e-12) and got > 0.0
+    assert MultirateIntegrator.fluid_deviation(_gas(n=20).system, (), h) == 0.0
+
+
 # -- the scheme on a gas ---------------------------------------------------------------------------
 def _packed(integrator=None):
     """A periodic simple-cubic packing, each sphere overlapping its six neighbours by 1 % of a

@@ -476,6 +476,69 @@ def test_twin_adaptive_impulse_booked_at_the_start_velocity_breaks_momentum(monk
     assert np.abs(total_momentum(sim) - start).max() > 1e-10 * scale
 
 
+# -- the multirate scheme with a gas ------------------------------------------------------------
+def _multirate_suspension(substeps=10):
+    from grainflow.integrators.multirate import MultirateIntegrator
+    sim = periodic_suspension()
+    sim.integrator = MultirateIntegrator(substeps=substeps)
+    return sim
+
+
+def test_multirate_scheme_conserves_momentum_and_follows_the_terminal_ode():
+    """Multirate coarse steps inside the fluid steps: the active set sub-steps with the fluid
+    term collecting, the inactive particles fly exactly under the frozen force and book
+    m (v' - v) - m g dt_C, a redo restores the impulse field; momentum of the periodic
+    suspension to 1e-10 over 50 fluid steps, and the lone falling sphere (inactive: its
+    flights are exact) within 1 % of the terminal ODE at 0.12 s."""
+    from grainflow.integrators.multirate import MultirateIntegrator
+    sim = _multirate_suspension()
+    scale = float(np.sum(sim.state.mass * np.linalg.norm(sim.state.v, axis=1)))
+    start = total_momentum(sim)
+    for _ in range(50):
+        sim.fluid.step(sim, math.inf)
+    assert np.abs(total_momentum(sim) - start).max() <= 1e-10 * scale
+    d = sim.integrator.diagnostics()
+    assert d["coarse_steps"] > 20 and d["active_fraction"] < 0.5
+    one = terminal_simulation()
+    one.integrator = MultirateIntegrator(substeps=5)
+    one.advance_to(0.12)
+    assert one.integrator.diagnostics()["coarse_steps"] > 100
+    ode, _ = ode_slip(np.array([0.0, 0.12]))
+    assert abs(slip_of(one) - ode[-1]) < 0.01 * ode[-1]
+
+
+def test_twin_multirate_flights_without_their_impulse_break_momentum(monkeypatch):
+    """The same suspension with the flights' fluid impulse not collected (the collect flag
+    off during the free-flight pass): the gas never gets it back."""
+    from grainflow.backends.cpu.backend import CpuBackend
+    flight = CpuBackend.ballistic_step
+
+    def without_impulse(self, system, terms, dt, out, loads, idx=None):
+        term = next(t for t in terms if t.name == "fluid")
+        was = term.collect[0]
+        term.collect[0] = 0.0
+        try:
+            return flight(self, system, terms, dt, out, loads, idx=idx)
+        finally:
+            term.collect[0] = was
+    monkeypatch.setattr(CpuBackend, "ballistic_step", without_impulse)
+    sim = _multirate_suspension()
+    scale = float(np.sum(sim.state.mass * np.linalg.norm(sim.state.v, axis=1)))
+    start = total_momentum(sim)
+    for _ in range(50):
+        sim.fluid.step(sim, math.inf)
+    assert sim.integrator.diagnostics()["coarse_steps"] > 20
+    assert np.abs(total_momentum(sim) - start).max() > 1e-8 * scale
+
+
+def test_euler_free_with_a_gas_is_refused():
+    from grainflow.integrators.free_flight import EulerFreeIntegrator
+    sim = periodic_suspension()
+    sim.integrator = EulerFreeIntegrator()
+    with pytest.raises(ValueError, match="euler-free"):
+        sim.fluid.step(sim, math.inf)
+
+
 def test_twin_adaptive_scheme_with_a_reused_start_force_is_refused():
     from grainflow.integrators.adaptive import AdaptiveIntegrator
     sim = periodic_suspension()

@@ -332,12 +332,18 @@ class FluidCoupling:
 
     @staticmethod
     def _check_scheme(integrator) -> bool:
-        """True for the Euler scheme (the fluid term collects its impulse in the kernel:
-        every evaluation is an accepted step), False for the adaptive scheme without a
-        reused start force (its accepted steps are booked by :meth:`book_step`); ValueError
-        otherwise."""
+        """True for the Euler and multirate schemes (the fluid term collects its impulse in
+        the kernels: every evaluation is an accepted step, and a multirate flight books its
+        exact impulse; a multirate redo restores the impulse field), False for the adaptive
+        scheme without a reused start force (its accepted steps are booked by
+        :meth:`book_step`); ValueError otherwise (euler-free among them)."""
         from ..integrators.adaptive import AdaptiveIntegrator
         from ..integrators.euler import EulerIntegrator
+        from ..integrators.free_flight import EulerFreeIntegrator
+        if isinstance(integrator, EulerFreeIntegrator):
+            raise ValueError("scheme: 'euler-free' does not take a fluid (its free-flight "
+                             "steps predict contact onsets under gravity alone); use "
+                             "'euler', 'multirate' or 'adaptive'")
         if isinstance(integrator, EulerIntegrator):
             return True
         if isinstance(integrator, AdaptiveIntegrator) and not integrator.reuse_force:

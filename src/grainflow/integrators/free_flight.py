@@ -70,13 +70,15 @@ MIN_FREE_STEPS = 2
 """Fewest fixed steps a free-flight step must replace (one would cost as much as the step)."""
 
 
-def free_flight_allowed(system, terms) -> bool:
+def free_flight_allowed(system, terms, fluid: bool = False) -> bool:
     """Whether the free-flight prediction holds for ``system``: no mesh wall (its onsets are
-    not predicted), no wall that moves or will move, no fluid force (not constant in free
-    flight). Shared by the free-flight, multirate and adaptive schemes."""
+    not predicted), no wall that moves or will move, and no fluid force unless ``fluid``
+    (a scheme that flies under the frozen fluid force exactly and widens its predictions by
+    the fluid's deviation: the multirate scheme). Shared by the free-flight, multirate and
+    adaptive schemes."""
     if system.meshes or system.walls_moving:
         return False
-    if any(getattr(t, "name", "") == "fluid" for t in terms):
+    if not fluid and any(getattr(t, "name", "") == "fluid" for t in terms):
         return False
     return not any(any(getattr(w, "velocity", (0.0,))) for w in system.walls)
 

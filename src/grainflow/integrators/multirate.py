@@ -37,9 +37,20 @@ coarse step, however the caller splits them into calls (one step per call or run
 steps): the schedule, and so the trajectory, does not depend on the wall-time limits that
 size a call (``fixed_left``, checkpointed).
 
-Not yet with a fluid force (not constant over dt_C), mesh walls (their onsets are not
-predicted) or moving walls: :meth:`attach` and the case loader refuse them with a clear
-error.
+With a gas (CFD-DEM, :mod:`grainflow.fluid.coupling`): the fluid force F = C - B v is frozen
+over each fluid step (B and C fixed, :mod:`grainflow.forces.fluid`), so the sub-steps see it at
+every sub-step's velocity, as fixed Euler does, and the free flight of an inactive particle is
+the exact solution of m dv/dt = m g + C - B v over dt_C
+(:func:`~grainflow.kernels.update_body.relaxed_flight_update`), its fluid impulse
+m (v' - v) - m g dt_C booked exactly. The flight then leaves the gravity parabola the onset
+predictions assume by at most |b| dt_C^2 / 2 + |g| k dt_C^3 / 6 (b the fluid's acceleration,
+k = B / m: :meth:`MultirateIntegrator.fluid_deviation`); twice the largest such distance widens
+both the core's and the closure's gap and the skin's travel. A coarse step never crosses the
+end of a fluid step (its landing time). The check and the redo are as without a gas (a redo
+restores the impulse field too).
+
+Not yet with mesh walls (their onsets are not predicted) or moving walls: :meth:`attach` and
+the case loader refuse them with a clear error.
 
 Counters (:meth:`diagnostics`, checkpoint): coarse steps, fixed steps, redos, the mean
 active fraction, force evaluations of the active set, particle updates.
@@ -91,6 +102,7 @@ class MultirateIntegrator(EulerIntegrator):
         self._next_key = None         # system version at which _next (flags, idx, rest) holds
         self._next_list = None        # and the list it was marked on
         self._fixed_left = 0          # fixed steps owed before the next coarse step
+        self._deviation = 0.0         # the fluid's deviation over dt_C at the last marking [m]
 
     def attach(self, system) -> None:
         if system.meshes:
@@ -104,10 +116,7 @@ class MultirateIntegrator(EulerIntegrator):
     # -- one coarse step ----------------------------------------------------------------------
     def _coarse_ready(self, system, terms, step: float, remaining: float) -> bool:
         coarse = self.substeps * step
-        if any(getattr(t, "name", "") == "fluid" for t in terms):
-            raise ValueError("scheme 'multirate' does not take a fluid force yet (it is not "
-                             "constant over a coarse step); use 'euler' or 'adaptive'")
-        if not free_flight_allowed(system, terms):
+        if not free_flight_allowed(system, terms, fluid=True):
             return False
         nl = system.neighbors
         if system.state.n == 0 or not (nl.valid and nl.x_ref.shape[0] == system.state.n):
@@ -118,8 +127,34 @@ class MultirateIntegrator(EulerIntegrator):
     def _gap(self, vmax: float, coarse: float) -> float:
         """The active set's distance margin [m]: (1 + margin) 2 v_max dt_C, the most a
         particle's path can leave its free flight in a coarse step if no speed exceeds
-        v_max (a collision turns a velocity by at most 2 v_max)."""
-        return (1.0 + self.margin) * 2.0 * vmax * coarse
+        v_max (a collision turns a velocity by at most 2 v_max), plus twice the fluid's
+        deviation (:meth:`fluid_deviation`) where a gas acts."""
+        return (1.0 + self.margin) * 2.0 * vmax * coarse + 2.0 * self._deviation
+
+    @staticmethod
+    def fluid_deviation(system, terms, horizon: float) -> float:
+        """The largest distance [m] by which a particle's free flight under the frozen fluid
+        force (F = C - B v; :mod:`grainflow.forces.fluid`) can leave its flight under
+        gravity alone within ``horizon`` [s] (0 without a fluid): with b = (C - B v) / m the
+        fluid's acceleration now and k = B / m, the flight is x + v t + (g + b) phi2(t)
+        with t^2 / 2 - k t^3 / 6 <= phi2 <= t^2 / 2 (:func:`~grainflow.kernels.
+        update_body.relaxation_weights`), so it is within
+        |b| t^2 / 2 + |g| k t^3 / 6 of x + v t + g t^2 / 2. A pair's separation leaves
+        its free-flight line by at most twice the largest such distance; the onset
+        predictions (``mark_active``, ``grow_active``) take it as a gap."""
+        if not any(getattr(t, "name", "") == "fluid" for t in terms):
+            return 0.0
+        st = system.state
+        n = st.n
+        if n == 0:
+            return 0.0
+        m = st.mass[:n]
+        k = st.fluid_coefficient[:n] / m
+        b = np.linalg.norm(st.fluid_force[:n] - st.fluid_coefficient[:n, None] * st.v[:n],
+                           axis=1) / m
+        g = float(np.linalg.norm(system.gravity))
+        h = float(horizon)
+        return float(np.max(0.5 * h * h * b + g * h * h * h / 6.0 * k))
 
     def _skin_for(self, system, backend, coarse: float) -> bool:
         """After :meth:`mark_active`: rebuild the list if a coarse step could carry a
@@ -128,8 +163,8 @@ class MultirateIntegrator(EulerIntegrator):
         nl = system.neighbors
         vmax, disp = backend.last_mark_motion()
         gmag = float(np.linalg.norm(system.gravity))
-        # speeds may grow in contacts: twice the largest speed now
-        travel = 2.0 * vmax * coarse + 0.5 * gmag * coarse * coarse
+        # speeds may grow in contacts: twice the largest speed now (and the fluid's pull)
+        travel = 2.0 * vmax * coarse + 0.5 * gmag * coarse * coarse + self._deviation
         if travel <= SKIN_MARGIN * (0.5 * nl.skin - disp):
             return False
         if self._base_skin is None:
@@ -143,7 +178,8 @@ class MultirateIntegrator(EulerIntegrator):
         steps that redo it)."""
         st = system.state
         a = st.arrays
-        keys = ("x", "v", "omega") + (("wall_history",) if len(system.walls) else ())
+        keys = (("x", "v", "omega") + (("wall_history",) if len(system.walls) else ())
+                + (("fluid_impulse",) if "fluid_impulse" in a else ()))
         return ({k: a[k][: st.n].copy() for k in keys}, system.neighbors.history.copy())
 
     @staticmethod
@@ -160,7 +196,8 @@ class MultirateIntegrator(EulerIntegrator):
         (``backend.mark_active`` with no gap), closed over the list with the gap
         (``backend.grow_active``) sized from the largest speed now, which the same pass
         measures."""
-        core = backend.mark_active(system, terms, coarse, 0.0)
+        self._deviation = self.fluid_deviation(system, terms, coarse)
+        core = backend.mark_active(system, terms, coarse, 2.0 * self._deviation)
         vmax, _ = backend.last_mark_motion()
         flags, idx, rest = backend.grow_active(system, core, coarse, self._gap(vmax, coarse))
         return flags.copy(), idx.copy(), rest.copy()
@@ -194,7 +231,8 @@ class MultirateIntegrator(EulerIntegrator):
         outside = bool(totals[2] > 0 or scan[2] > 0)
         # the check (nothing inactive touches, nothing left the skin), in the pass that
         # starts the next coarse step's active set
-        core = backend.mark_active(system, terms, coarse, 0.0)
+        self._deviation = self.fluid_deviation(system, terms, coarse)
+        core = backend.mark_active(system, terms, coarse, 2.0 * self._deviation)
         split = bool(np.any(backend.last_touching()[rest])) if rest.size else False
         if (split or not disp2 <= (0.5 * system.neighbors.skin) ** 2) and not bad:
             self._restore(system, saved)

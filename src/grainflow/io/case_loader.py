@@ -511,10 +511,10 @@ def build_simulation(case: Case, threads: int | None = None, particles: bool = T
                                         norm=t.norm or "absolute", dt_min=t.dt_min,
                                         dt_max=t.dt_max, reuse_force=case.fluid is None)
     elif t.scheme in ("euler-free", "multirate"):
-        if case.fluid is not None:
-            raise CaseError([f"{name}: time.scheme: {t.scheme!r} does not take a [fluid] "
-                             f"yet (the gas's force on a free particle is not constant, so "
-                             f"its free flight is not exact); use 'euler' or 'adaptive'"])
+        if case.fluid is not None and t.scheme == "euler-free":
+            raise CaseError([f"{name}: time.scheme: 'euler-free' does not take a [fluid] "
+                             f"(its free-flight steps predict contact onsets under gravity "
+                             f"alone); use 'euler', 'multirate' or 'adaptive'"])
         if t.scheme == "euler-free":
             from ..integrators.free_flight import EulerFreeIntegrator
             sim.integrator = EulerFreeIntegrator()

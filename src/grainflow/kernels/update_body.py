@@ -95,6 +95,65 @@ def ballistic_update(i, gx, gy, gz, kin, dt, out):
 
 
 @body
+def relaxation_weights(k, dt):
+    """(phi1 [s], phi2 [s^2]) of a velocity relaxing at the rate k [1/s] over dt [s]:
+
+        phi1 = (1 - exp(-k dt)) / k,   phi2 = (dt - phi1) / k
+
+    (dt and dt^2 / 2 at k = 0), so that dv/dt = a0 - k (v - v0) from v0 gives
+    v(dt) = v0 + a0 phi1 and x(dt) = x0 + v0 dt + a0 phi2. For k dt < 1/2 from their
+    series, phi1 = dt sum (-k dt)^n / (n + 1)!, phi2 = dt^2 sum (-k dt)^n / (n + 2)!
+    (18 terms: the truncation is below 1e-20 relative), where the closed forms would
+    subtract nearly equal numbers."""
+    z = k * dt
+    if z < 0.5:
+        s1 = 0.0
+        s2 = 0.0
+        term = 1.0                       # (-z)^n / n!
+        for n in range(18):
+            s1 += term / (n + 1)
+            s2 += term / ((n + 1) * (n + 2))
+            term *= -z / (n + 1)
+        return dt * s1, dt * dt * s2
+    p1 = -math.expm1(-z) / k
+    return p1, (dt - p1) / k
+
+
+@body
+def relaxed_flight_update(i, ax, ay, az, k, kin, dt, out):
+    """The exact free flight of particle i over dt [s] under a force linear in its velocity,
+    F / m = g + (C - B v) / m, frozen over the step (the fluid force of CFD-DEM,
+    :mod:`grainflow.forces.fluid`), into ``out``: with a0 = (ax, ay, az) [m/s^2] the
+    acceleration at the start and k = B / m [1/s],
+
+        v' = v + a0 phi1(k, dt),   x' = x + v dt + a0 phi2(k, dt),   w' = w
+
+    (:func:`relaxation_weights`; at k = 0 this is :func:`ballistic_update`'s flight).
+    ``out`` may be ``kin`` (each particle's values are read before they are written).
+    Returns (x', v') (six values) for :func:`scan_values`."""
+    x = kin[POS]
+    v = kin[VEL]
+    w = kin[SPIN]
+    p1, p2 = relaxation_weights(k, dt)
+    px = x[i, 0] + v[i, 0] * dt + ax * p2
+    py = x[i, 1] + v[i, 1] * dt + ay * p2
+    pz = x[i, 2] + v[i, 2] * dt + az * p2
+    vx = v[i, 0] + ax * p1
+    vy = v[i, 1] + ay * p1
+    vz = v[i, 2] + az * p1
+    out[POS][i, 0] = px
+    out[POS][i, 1] = py
+    out[POS][i, 2] = pz
+    out[VEL][i, 0] = vx
+    out[VEL][i, 1] = vy
+    out[VEL][i, 2] = vz
+    out[SPIN][i, 0] = w[i, 0]
+    out[SPIN][i, 1] = w[i, 1]
+    out[SPIN][i, 2] = w[i, 2]
+    return px, py, pz, vx, vy, vz
+
+
+@body
 def euler_particle(i, kin, loads, props, dt, out):
     """:func:`euler_update` of particle i with its loads read from ``loads``."""
     f = loads[FORCE]

@@ -34,7 +34,8 @@ import math
 import numpy as np
 from numba import prange
 
-from ...forces.registry import (GRAVITY, WALL_REACH, WALL_ROWS, add_particle_terms,
+from ...forces.registry import (FLUID_COEFFICIENT, FLUID_COLLECT, FLUID_FORCE, FLUID_IMPULSE,
+                                GRAVITY, WALL_REACH, WALL_ROWS, add_particle_terms,
                                 particle_term_stage)
 from ...forces.walls import MASKED_WALLS
 from ...geometry.walls import COL_POINT, COL_VELOCITY
@@ -46,8 +47,8 @@ from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, ACTIVE, C_BAD
                                 MASS, MODEL, OWNERS, PARTNERS, POS, PP, RADIUS, SHIFTS, SPIN,
                                 START, TORQUE, TYPE, VARIANT, VEL, inactive, owner_at)
 from ...kernels.update_body import (ballistic_update, euler_update, heun_correct_particle,
-                                    heun_predict_particle, scan_particle, scan_values,
-                                    write_loads)
+                                    heun_predict_particle, relaxed_flight_update, scan_particle,
+                                    scan_values, write_loads)
 
 RATIO_SLACK = 1.0 - 1e-12
 """Factor on the pair pass's test ``delta > max_ratio * size`` before it divides: the test then
@@ -615,6 +616,12 @@ def free_flight_scan(pairs, kin, props, terms, x_ref, res, red):
 def ballistic_chunk(c, step, idx, kin, props, terms, dt, loads, bounds, out, res):
     """Chunk c of :func:`ballistic_pass`: ``idx[c step .. min(n, (c + 1) step) - 1]``."""
     g = terms[GRAVITY]
+    coefficient = terms[FLUID_COEFFICIENT]
+    constant = terms[FLUID_FORCE]
+    impulse = terms[FLUID_IMPULSE]
+    collect = terms[FLUID_COLLECT][0] != 0.0
+    fluid = coefficient.shape[0] != 0
+    v = kin[VEL]
     mass = props[MASS]
     n = idx.shape[0]
     lo = np.uint64(c * step)
@@ -625,9 +632,27 @@ def ballistic_chunk(c, step, idx, kin, props, terms, dt, loads, bounds, out, res
     crossings = 0
     for k in range(lo, hi):
         i = np.uint64(idx[k])
-        write_loads(i, loads, mass[i] * g[0], mass[i] * g[1], mass[i] * g[2], 0.0, 0.0,
-                    0.0)
-        px, py, pz, vx, vy, vz = ballistic_update(i, g[0], g[1], g[2], kin, dt, out)
+        m = mass[i]
+        if fluid:
+            # the frozen fluid force F = C - B v: exact relaxation (forces.fluid)
+            b = coefficient[i]
+            fx = m * g[0] + constant[i, 0] - b * v[i, 0]
+            fy = m * g[1] + constant[i, 1] - b * v[i, 1]
+            fz = m * g[2] + constant[i, 2] - b * v[i, 2]
+            write_loads(i, loads, fx, fy, fz, 0.0, 0.0, 0.0)
+            ux = v[i, 0]
+            uy = v[i, 1]
+            uz = v[i, 2]
+            px, py, pz, vx, vy, vz = relaxed_flight_update(i, fx / m, fy / m, fz / m, b / m,
+                                                           kin, dt, out)
+            if collect:
+                # the fluid's impulse: m (v' - v) less gravity's m g dt [N s]
+                impulse[i, 0] += m * (vx - ux) - m * g[0] * dt
+                impulse[i, 1] += m * (vy - uy) - m * g[1] * dt
+                impulse[i, 2] += m * (vz - uz) - m * g[2] * dt
+        else:
+            write_loads(i, loads, m * g[0], m * g[1], m * g[2], 0.0, 0.0, 0.0)
+            px, py, pz, vx, vy, vz = ballistic_update(i, g[0], g[1], g[2], kin, dt, out)
         d2, bad, outside, crossed = scan_values(i, px, py, pz, vx, vy, vz, bounds)
         worst, first_bad, first_out, crossings = tally_scan(
             i, d2, bad, outside, crossed, worst, first_bad, first_out, crossings)
@@ -639,9 +664,13 @@ def ballistic_chunk(c, step, idx, kin, props, terms, dt, loads, bounds, out, res
 
 @cpu_step_launcher
 def ballistic_pass(idx, nchunks, kin, props, terms, dt, loads, bounds, out, res, red):
-    """The exact free flight over dt [s] under gravity alone of the particles ``idx``
-    (int64 indices; :func:`~grainflow.kernels.update_body.ballistic_update`, ``kin`` ->
-    ``out``; loads m g and no torque into ``loads``) fused with the post-step scan: ``red``
+    """The exact free flight over dt [s] of the particles ``idx`` (int64 indices), ``kin``
+    -> ``out``, under gravity alone (:func:`~grainflow.kernels.update_body.
+    ballistic_update`; loads m g and no torque into ``loads``) or, where the record holds a
+    fluid force, under gravity and the frozen fluid force F = C - B v (:func:`~grainflow.
+    kernels.update_body.relaxed_flight_update`; loads m g + F at the start; the fluid's
+    impulse m (v' - v) - m g dt added to its impulse field while it collects), fused with
+    the post-step scan: ``red``
     (length 4) as in :func:`euler_pass`, over these particles. The caller has established
     that none of them touches anything within dt (:func:`free_flight_scan`,
     :func:`mark_active`)."""
