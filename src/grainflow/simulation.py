@@ -501,13 +501,15 @@ class Simulation:
 
     def _step_horizon(self) -> float:
         """How far [s] the coming step may end ahead of the current time before a hook must
-        act (``system.step_horizon``): 0 when a hook must see every step (no trigger known
-        in advance), else the time to the earliest hook due (inf if none)."""
+        act or a wall's motion starts (``system.step_horizon``): 0 when a hook must see
+        every step (no trigger known in advance), else the time to the earliest of the two
+        (inf if none)."""
         for h in self.hooks:
             if (h.every_steps is None and h.every_time is None and not h.only_at_rebuilds
                     and h.watch_planes is None):
                 return 0.0
-        return max(self._hook_stop_time() - self.time, 0.0)
+        stop = min(self._hook_stop_time(), next_motion_start(self.walls, self.time))
+        return max(stop - self.time, 0.0)
 
     def step(self, dt: float | None = None, dt_limit: float | None = None,
              land_on: float | None = None) -> float:

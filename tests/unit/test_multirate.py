@@ -186,6 +186,51 @@ def test_a_free_particle_follows_the_exact_parabola_over_coarse_steps():
     assert np.abs(euler.state.x[0] - exact).max() > 100 * tol
 
 
+def _piston(integrator=None, dt_scale=1.0):
+    """A sphere at rest in a gravity-free box, a plane piston 3 mm away that starts moving
+    toward it at 0.5 m/s at t = 1 ms (not on a coarse-step boundary): it hits the sphere,
+    which leaves at about twice the piston's speed."""
+    law = gf.LinearSpringDashpot(k_n=1e4, restitution=0.5, friction=0.3)
+    piston = gf.PlaneWall((-R - 3e-3, 0, 0), (1, 0, 0), velocity=(0.5, 0.0, 0.0),
+                          motion_start=1.0e-3, name="piston")
+    sim = gf.Simulation(gf.Domain((-0.02,) * 3, (0.02,) * 3), [gf.Material("glass", 2500.0)],
+                        gf.ContactModel(law, law), threads=1, integrator=integrator,
+                        ordering=None, walls=[piston])
+    sim.add_particles([[0.0, 0.0, 0.0]], R)
+    sim.fixed_dt = dt_scale * sim.dt
+    return sim, piston
+
+
+def test_a_moving_plane_wall_hits_a_free_particle_as_in_fixed_euler():
+    """The piston's onset is predicted at its velocity, the sub-steps move its row with
+    each sub-step as fixed Euler's steps do, no coarse step crosses its motion start; the
+    rebound equals fixed Euler's. Twin: another fixed step gives another rebound."""
+    free, p_free = _piston(MultirateIntegrator())
+    euler, p_euler = _piston()
+    free.run(time=1.2e-2)
+    euler.run(time=1.2e-2)
+    d = free.integrator.diagnostics()
+    assert d["coarse_steps"] > 20 and d["redos"] == 0
+    assert free.state.v[0, 0] > 0.5                          # it was hit
+    # the same steps moved it (one step more or less is 0.5 m/s x dt ~ 1e-7 m; the sums of
+    # ~2e4 increments are grouped differently by the two schedules' calls: round-off)
+    assert abs(p_free.point[0] - p_euler.point[0]) <= 1e-12
+    assert np.abs(free.state.v - euler.state.v).max() <= 1e-9
+    other, _ = _piston(dt_scale=0.8)
+    other.run(time=1.2e-2)
+    assert np.abs(other.state.v - euler.state.v).max() > 1e3 * 1e-9
+
+
+def test_multirate_refuses_a_moving_surface_of_revolution():
+    law = gf.LinearSpringDashpot(k_n=1e4, restitution=0.5)
+    cyl = gf.RevolvedWall.cylinder((0, 0, -0.01), (0, 0, 1), 0.01, 0.02,
+                                   velocity=(0, 0, 0.1))
+    with pytest.raises(ValueError, match="surfaces of revolution"):
+        gf.Simulation(gf.Domain((-0.02,) * 3, (0.02,) * 3), [gf.Material("glass", 2500.0)],
+                      gf.ContactModel(law, law), threads=1, walls=[cyl],
+                      integrator=MultirateIntegrator())
+
+
 def _relaxing(integrator, rate_times_coarse):
     """One sphere in a frozen fluid force F = C - B v (no coupling step runs: the coupling's
     frozen fields are set by hand), its impulse collected, run for three relaxation times

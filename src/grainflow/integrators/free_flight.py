@@ -51,6 +51,7 @@ import math
 
 import numpy as np
 
+from ..forces.walls import runs_can_move
 from ..kernels.onset_body import skin_time
 from .base import StepResult
 from .euler import EulerIntegrator
@@ -70,15 +71,23 @@ MIN_FREE_STEPS = 2
 """Fewest fixed steps a free-flight step must replace (one would cost as much as the step)."""
 
 
-def free_flight_allowed(system, terms, fluid: bool = False) -> bool:
+def free_flight_allowed(system, terms, fluid: bool = False,
+                        moving_planes: bool = False) -> bool:
     """Whether the free-flight prediction holds for ``system``: no mesh wall (its onsets are
-    not predicted), no wall that moves or will move, and no fluid force unless ``fluid``
-    (a scheme that flies under the frozen fluid force exactly and widens its predictions by
-    the fluid's deviation: the multirate scheme). Shared by the free-flight, multirate and
+    not predicted), no fluid force unless ``fluid`` (a scheme that flies under the frozen
+    fluid force exactly and widens its predictions by the fluid's deviation: the multirate
+    scheme), and no wall that moves or will move unless ``moving_planes`` and every such
+    wall is a plane (its onset is predicted at its constant velocity, and a scheme's
+    sub-steps move it: the multirate scheme; a moving surface of revolution needs its rim
+    joints re-marked from Python every step). Shared by the free-flight, multirate and
     adaptive schemes."""
-    if system.meshes or system.walls_moving:
+    if system.meshes:
         return False
     if not fluid and any(getattr(t, "name", "") == "fluid" for t in terms):
+        return False
+    if moving_planes:
+        return runs_can_move(system.walls)
+    if system.walls_moving:
         return False
     return not any(any(getattr(w, "velocity", (0.0,))) for w in system.walls)
 

@@ -49,8 +49,12 @@ both the core's and the closure's gap and the skin's travel. A coarse step never
 end of a fluid step (its landing time). The check and the redo are as without a gas (a redo
 restores the impulse field too).
 
-Not yet with mesh walls (their onsets are not predicted) or moving walls: :meth:`attach` and
-the case loader refuse them with a clear error.
+Moving plane walls: their onsets are predicted at their constant velocity (the onset
+bodies take the wall's velocity), the sub-steps move their rows by dt with each sub-step (the
+sums of fixed Euler's steps), a redo restores the rows, and no coarse step crosses a wall's
+motion start (``system.step_horizon`` ends there). Not yet with mesh walls (their onsets are
+not predicted) or moving surfaces of revolution (their rim joints are re-marked from Python
+every step): :meth:`attach` refuses them with a clear error.
 
 Counters (:meth:`diagnostics`, checkpoint): coarse steps, fixed steps, redos, the mean
 active fraction, force evaluations of the active set, particle updates.
@@ -62,6 +66,7 @@ import math
 
 import numpy as np
 
+from ..forces.walls import runs_can_move
 from .base import StepResult
 from .euler import EulerIntegrator
 from .free_flight import SKIN_MARGIN, capped_skin, free_flight_allowed
@@ -79,7 +84,7 @@ class MultirateIntegrator(EulerIntegrator):
     the safety factor on the active set's gap, (1 + margin) 2 v_max dt_C."""
 
     name = "multirate"
-    runs_move_walls = False       # (its coarse steps take moving walls one step at a time)
+    runs_move_walls = True        # (its runs of fixed steps and its sub-steps move the rows)
 
     def __init__(self, dt: float | None = None, substeps: int = DEFAULT_SUBSTEPS,
                  margin: float = DEFAULT_MARGIN):
@@ -109,14 +114,15 @@ class MultirateIntegrator(EulerIntegrator):
             raise ValueError("scheme 'multirate' does not support triangle-mesh walls yet "
                              "(their contact onsets are not predicted); use 'euler' or "
                              "'euler-free', or analytic walls")
-        if any(any(getattr(w, "velocity", (0.0,))) for w in system.walls):
-            raise ValueError("scheme 'multirate' does not support moving walls yet; use "
-                             "'euler' or 'adaptive'")
+        if not runs_can_move(system.walls):
+            raise ValueError("scheme 'multirate' does not support moving surfaces of "
+                             "revolution yet (their rim joints are re-marked every step); "
+                             "use 'euler' or 'adaptive', or a moving plane wall")
 
     # -- one coarse step ----------------------------------------------------------------------
     def _coarse_ready(self, system, terms, step: float, remaining: float) -> bool:
         coarse = self.substeps * step
-        if not free_flight_allowed(system, terms, fluid=True):
+        if not free_flight_allowed(system, terms, fluid=True, moving_planes=True):
             return False
         nl = system.neighbors
         if system.state.n == 0 or not (nl.valid and nl.x_ref.shape[0] == system.state.n):
@@ -180,15 +186,18 @@ class MultirateIntegrator(EulerIntegrator):
         a = st.arrays
         keys = (("x", "v", "omega") + (("wall_history",) if len(system.walls) else ())
                 + (("fluid_impulse",) if "fluid_impulse" in a else ()))
-        return ({k: a[k][: st.n].copy() for k in keys}, system.neighbors.history.copy())
+        rows = system.wall_rows.copy() if system.walls_moving else None
+        return ({k: a[k][: st.n].copy() for k in keys}, system.neighbors.history.copy(), rows)
 
     @staticmethod
     def _restore(system, saved) -> None:
-        arrays, hist = saved
+        arrays, hist, rows = saved
         st = system.state
         for k, val in arrays.items():
             st.arrays[k][: st.n] = val
         system.neighbors.history[...] = hist
+        if rows is not None:                # the sub-steps moved the walls' rows
+            system.wall_rows[...] = rows
 
     def _active_set(self, system, backend, terms, coarse: float):
         """(flags, sorted active indices, the others) at the committed state (copies): the
@@ -250,7 +259,8 @@ class MultirateIntegrator(EulerIntegrator):
         self.particle_updates += self.substeps * idx.size + rest.size
         return StepResult(coarse, kin, loads, stats, disp2, bad, outside,
                           force_evaluations=self.substeps,
-                          extra={"active_fraction": idx.size / n}, in_place=True)
+                          extra={"active_fraction": idx.size / n}, in_place=True,
+                          walls_moved=True)
 
     def _fixed_steps(self, system, backend, terms, step, k_max, t, t_stop, t_end, eps_end,
                      disp2_limit, overlap_limit) -> StepResult:

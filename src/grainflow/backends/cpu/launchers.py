@@ -730,8 +730,9 @@ def mark_active_chunk(c, pairs, kin, props, terms, horizon, gap, flags, touching
                 if w < MASKED_WALLS and (reach_mask[i] >> w) & 1 == 0:
                     continue
                 if wall_onset(x[i, 0], x[i, 1], x[i, 2], 0.0, 0.0, 0.0, radius[i], 0.0,
-                              0.0, 0.0, rows[w]) == np.inf:
-                    # a plane it does not touch (revolved walls give 0: evaluated)
+                              0.0, 0.0, rows[w]) != 0.0:
+                    # a plane it does not touch now (0: touching, or a revolved wall,
+                    # evaluated; a moving plane's own velocity gives a finite onset)
                     wall_hist[i, w, 0] = 0.0
                     wall_hist[i, w, 1] = 0.0
                     wall_hist[i, w, 2] = 0.0
@@ -900,8 +901,9 @@ def multirate_substeps(n_sub, dt, nchunks, pairs, kin, props, law, terms, hist, 
                        acc, loads, stats, bounds, idx, res, red, total):
     """``n_sub`` symplectic Euler sub-steps of dt [s] of the active set (``pairs[ACTIVE]``
     the mask, ``idx`` its indices), in place: each is :func:`pair_forces` over the pairs of
-    two active particles, then :func:`euler_pass_subset`; the inactive particles do not
-    move here. Writes into ``total`` (length 5): the largest squared displacement from the
+    two active particles, then :func:`euler_pass_subset`, then the moving plane walls'
+    rows advance by dt (:func:`advance_wall_rows`, as in :func:`euler_steps`); the
+    inactive particles do not move here. Writes into ``total`` (length 5): the largest squared displacement from the
     list reference [m^2], non-finite, outside and watch-plane flags (any sub-step), the
     largest overlap / diameter of any sub-step; ``stats`` and ``red`` hold the last
     sub-step's."""
@@ -911,6 +913,7 @@ def multirate_substeps(n_sub, dt, nchunks, pairs, kin, props, law, terms, hist, 
         pair_forces(pairs, kin, props, law, hist, hist, dt, acc, stats)
         euler_pass_subset(idx, nchunks, kin, props, law, terms, wall_hist, wall_hist, dt,
                           acc, loads, stats, bounds, kin, res, red)
+        advance_wall_rows(terms[WALL_ROWS], dt)
         total[0] = max(total[0], red[0])
         for k in range(1, 4):
             if red[k] > 0.0:
