@@ -43,9 +43,9 @@ from ...kernels.onset_body import pair_onset, skin_time, wall_onset
 from ...jit import body, cpu_chunk, cpu_serial, cpu_step_launcher, cpu_step_sequence
 from ...kernels.pair_body import pair_separation, particle_pair
 from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, ACTIVE, C_BAD, C_DISP2,
-                                C_ERR, C_OUT, C_OVERLAP, C_VMAX2, C_VSUM2, CHUNKS, FORCE, IMAGES,
+                                C_ERR, C_OUT, C_OVERLAP, C_VMAX2, C_VSUM2, CHUNKS, IMAGES,
                                 MASS, MODEL, OWNERS, PARTNERS, POS, PP, RADIUS, SHIFTS, SPIN,
-                                START, TORQUE, TYPE, VARIANT, VEL, inactive, owner_at)
+                                START, TYPE, VARIANT, VEL, inactive, owner_at)
 from ...kernels.update_body import (ballistic_update, euler_update, heun_correct_particle,
                                     heun_predict_particle, relaxed_flight_update, scan_particle,
                                     scan_values, write_loads)
