@@ -54,7 +54,7 @@ def test_pair_onset_head_on_oblique_and_miss():
     assert pair_onset(d, b, 0.0, d * d + b * b, reach, -speed, 0.0, 0.0) == math.inf
     assert pair_onset(d, 0.0, 0.0, d * d, reach, speed, 0.0, 0.0) == math.inf
     # touching now
-    assert pair_onset(0.99 * reach, 0.0, 0.0, (0.99 * reach) ** 2, reach, speed, 0, 0) == 0.0
+    assert pair_onset(0.99 * reach, 0.0, 0.0, (0.99 * reach) ** 2, reach, speed, 0.0, 0.0) == 0.0
 
 
 def test_wall_onset_of_a_falling_sphere():

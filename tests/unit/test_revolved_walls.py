@@ -236,16 +236,19 @@ def test_gate_closes_orifice_then_opens_at_motion_start():
     and the particle falls through."""
     z = (0.0, 0.0, 1.0)
     plate = RevolvedWall.disk((0, 0, 0), z, 0.02, 3e-3)
-    gate = RevolvedWall.disk((0, 0, 0), z, 3e-3, velocity=(0.0, 0.0, -0.5), motion_start=0.05)
+    # (a moving surface of revolution takes one step per call from Python: the run is kept
+    # short: rest by 0.01 s, the gate away from 0.012 s, the centre sphere through the
+    # hole (a 2 mm fall, 20 ms) by 0.035 s)
+    gate = RevolvedWall.disk((0, 0, 0), z, 3e-3, velocity=(0.0, 0.0, -0.5), motion_start=0.012)
     sim = _sim([plate, gate], (0.0, 0.0, -9.81))
     sim.add_particles([[3e-3, 0.0, RADIUS + 1e-4], [0.0, 0.0, RADIUS + 1e-4]], RADIUS)
     assert plate.rim_edges == (False, True) and gate.rim_edges == (True, False)
-    sim.run(time=0.04)
+    sim.run(time=0.01)
     m = sim.state.mass[0]
     # both rest at depth m g / k_n; the one on the seam does not feel a double force
     assert np.allclose(sim.state.x[:, 2], RADIUS - m * 9.81 / 1.0e4, rtol=0, atol=1e-3 * RADIUS)
     assert gate.point == (0.0, 0.0, 0.0)
-    sim.run(time=0.06)
+    sim.run(time=0.025)
     assert plate.rim_edges == (True, True)
     assert gate.point[2] < -0.004
     centre = sim.state.index_of_id[1]                 # memory may have been reordered

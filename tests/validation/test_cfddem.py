@@ -448,7 +448,9 @@ def test_adaptive_scheme_conserves_momentum_and_follows_the_terminal_ode():
     assert np.abs(total_momentum(sim) - start).max() <= 1e-10 * scale
     assert sim.integrator.accepted > 50
     one = terminal_simulation()
-    one.integrator = AdaptiveIntegrator(tol=1e-3, reuse_force=False)
+    # dt_max the case's fixed step: the default cap t_c / 5 (contact time of this soft,
+    # 100 um sphere) holds without contacts when a gas acts (83,520 steps, 34 s)
+    one.integrator = AdaptiveIntegrator(tol=1e-3, reuse_force=False, dt_max=1e-4)
     one.advance_to(0.12)
     ode, _ = ode_slip(np.array([0.0, 0.12]))
     assert abs(slip_of(one) - ode[-1]) < 0.01 * ode[-1]

@@ -52,6 +52,10 @@ it away (a tuple, whose length would do the same, cannot be passed into a parall
 ANY_LAW = np.zeros((0, 0))
 """``pairs[VARIANT]`` otherwise: the law read from ``law[MODEL]``, rolling where mu_roll > 0."""
 CHUNKS, PARTNERS, IMAGES, START, SHIFTS, ACTIVE, VARIANT, OWNERS = 0, 1, 2, 3, 4, 5, 6, 7
+LIST_GEOMETRY = 5
+"""``pairs[:LIST_GEOMETRY]`` (CHUNKS .. SHIFTS): the list's geometry, the record the scans
+take (``free_flight_scan``, ``mark_active``): they read no law, so they compile once whatever
+the pair body's variant."""
 EVERY_PARTICLE = np.zeros((0, 0), dtype=np.int8)
 """``pairs[ACTIVE]`` of a force evaluation over every particle (the default). A multirate
 sub-step passes instead a 1-D int8 mask (n,) of the active particles: the pair pass then skips

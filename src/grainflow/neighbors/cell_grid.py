@@ -8,6 +8,16 @@ import numpy as np
 from ..jit import cpu_serial
 
 
+def read_only(a: np.ndarray) -> np.ndarray:
+    """``a`` itself if it is read-only, else a read-only view of it (the kernels are compiled
+    for the read-only box arrays a Domain holds; a writable array would compile them again)."""
+    if not a.flags.writeable:
+        return a
+    view = a.view()
+    view.setflags(write=False)
+    return view
+
+
 def grid_shape(box_len: np.ndarray, cutoff: float, n: int) -> np.ndarray:
     """Number of cells per axis [-]: as many as fit with cell size >= cutoff [m], at least 1,
     coarsened so that there are at most max(4 n, 64) cells (a dilute system in a large box

@@ -23,7 +23,7 @@ import numpy as np
 from numba import prange
 
 from ..jit import body, cpu_launcher, cpu_serial
-from .cell_grid import bin_particles, grid_shape, neighbor_cell_offsets
+from .cell_grid import bin_particles, grid_shape, neighbor_cell_offsets, read_only
 
 INITIAL_CAPACITY = 8
 GROWTH = 1.5
@@ -447,6 +447,9 @@ class NeighborList:
                 raise ValueError(f"neighbor skin must be > 0 m, got {skin}")
             self.skin = float(skin)
         n = x.shape[0]
+        # the runs pass the Domain's read-only arrays: the same types for every caller, so
+        # the build compiles once
+        box_lo, box_len, periodic = (read_only(a) for a in (box_lo, box_len, periodic))
         cutoff = 2.0 * float(radius.max()) + self.skin if n else self.skin
         for a in range(3):
             if n and periodic[a] and box_len[a] < 2.0 * cutoff:

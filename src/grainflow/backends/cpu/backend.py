@@ -18,8 +18,8 @@ from ...forces.registry import particle_record
 from ...forces.walls import walls_within_reach
 from ...kernels.mesh_body import MESH_SLOTS
 from ...neighbors.verlet import NeighborList, balanced_bounds
-from ...kernels.records import (ANY_LAW, EVERY_OWNER, EVERY_PARTICLE, LINEAR_SLIDING, POS,
-                                SPIN, VEL, block_shift)
+from ...kernels.records import (ANY_LAW, EVERY_OWNER, EVERY_PARTICLE, LINEAR_SLIDING,
+                                LIST_GEOMETRY, POS, SPIN, VEL, block_shift)
 from ...physics.pair_parameters import MODEL_LSD, P_MU_ROLL
 from . import launchers as L
 from .workers import WorkerChooser
@@ -411,7 +411,7 @@ class CpuBackend:
         [m/s], largest displacement from the list's reference positions [m])."""
         kin = self.kinematics(system) if kin is None else kin
         red = self._free_scan
-        L.free_flight_scan(self.pairs(system), kin, self.properties(system),
+        L.free_flight_scan(self.pairs(system)[:LIST_GEOMETRY], kin, self.properties(system),
                            self.terms_record(system, terms), system.neighbors.x_ref,
                            self._free_chunks(system), red)
         return int(red[0]), float(red[1]), float(np.sqrt(red[2])), float(np.sqrt(red[3]))
@@ -466,7 +466,8 @@ class CpuBackend:
         flags = self._active
         flags[:] = 0
         self._touching[:] = 0
-        L.mark_active(self.pairs(system), self.kinematics(system), self.properties(system),
+        L.mark_active(self.pairs(system)[:LIST_GEOMETRY], self.kinematics(system),
+                      self.properties(system),
                       self.terms_record(system, terms), float(horizon), float(gap), flags,
                       self._touching, system.neighbors.history,
                       system.state.arrays["wall_history"], system.neighbors.x_ref,

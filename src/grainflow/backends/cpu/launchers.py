@@ -481,7 +481,9 @@ def euler_free_steps(k_max, t, dt, t_stop, t_end, eps_end, disp2_limit, overlap_
         if s == 0.0:
             break
         if free and s == dt:
-            free_flight_scan(pairs, kin, props, terms, x_ref, free_res, free_red)
+            # the list's geometry only (records.LIST_GEOMETRY slots): the scan compiles
+            # once whatever the law variant
+            free_flight_scan(pairs[0:5], kin, props, terms, x_ref, free_res, free_red)
             scans += 1
             if free_red[0] == 0.0 and free_red[1] > fewest * dt:
                 other = min(free_red[1] * flight[FLIGHT_ONSET_MARGIN],
