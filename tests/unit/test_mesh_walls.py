@@ -74,7 +74,8 @@ def forces(p: Particles, arrays: MeshArrays, velocity=(0.0, 0.0, 0.0), commit=Tr
     hout = np.full_like(p.hist, 7.0)            # garbage: the launcher must overwrite it all
     hin = p.hist.copy()
     stats = np.zeros((NCHUNKS, MESH_N_STATS))
-    mesh_forces(n, NCHUNKS, p.x, p.v, p.w, p.r, p.m, np.zeros(n, np.int32), PW, MODEL, 0,
+    mesh_forces(np.arange(n, dtype=np.int64), NCHUNKS, p.x, p.v, p.w, p.r, p.m,
+                np.zeros(n, np.int32), PW, MODEL, 0,
                 np.asarray(velocity, float), *arrays, p.hist, hout, DT, acc, stats)
     np.testing.assert_array_equal(p.hist, hin)  # hist_in untouched
     if commit:
@@ -542,3 +543,52 @@ def test_mesh_motion_start():
     assert float(floor.vertices[:, 2].max()) == z0            # at rest before motion_start
     sim.run(time=1.1e-3)
     assert float(floor.vertices[:, 2].max()) < z0 - 0.9e-5     # then it moves
+
+
+def _drops_on_mesh(integrator=None, dt_scale=1.0):
+    """Four spheres thrown at a meshed floor from different heights (no two can meet; no
+    gravity, so fixed Euler's free flight is exact too): while one bounces, the others
+    fly."""
+    import grainflow as gf
+    size = 0.01
+    mat = gf.Material("glass", 2500.0)
+    cm = gf.ContactModel(gf.LinearSpringDashpot(k_n=50.0, restitution=0.5, friction=0.5))
+    dom = gf.Domain((0, 0, -0.002), (size, size, size), (True, True, False))
+    sim = gf.Simulation(dom, [mat], cm, walls=[_box_floor_mesh(size)], threads=1,
+                        ordering=None, integrator=integrator)
+    x = [[0.002, 0.002, 0.001], [0.007, 0.002, 0.002], [0.002, 0.007, 0.003],
+         [0.007, 0.007, 0.004]]
+    sim.add_particles(x, 0.4e-3, velocities=[[0.01, 0.0, -0.1]] * 4)
+    sim.fixed_dt = dt_scale * sim.dt
+    return sim
+
+
+def test_multirate_on_a_mesh_floor_is_fixed_eulers():
+    """Multirate with a static mesh: the particles within a coarse step's free flight of the
+    mesh (their gap to it, launchers mesh_gaps) are active and sub-stepped with the mesh
+    pass, the others fly; every bounce is fixed Euler's (issue 14). Twin: another fixed step
+    gives other bounces."""
+    from grainflow.integrators.multirate import MultirateIntegrator
+    free = _drops_on_mesh(MultirateIntegrator())
+    euler = _drops_on_mesh()
+    free.run(time=0.05)
+    euler.run(time=0.05)
+    d = free.integrator.diagnostics()
+    assert d["coarse_steps"] > 50 and d["redos"] == 0 and d["active_fraction"] < 0.5
+    assert np.all(euler.state.v[:, 2] > 0.02)                 # each has bounced
+    assert np.abs(free.state.v - euler.state.v).max() <= 1e-9
+    assert np.abs(free.state.x - euler.state.x).max() <= 1e-12
+    other = _drops_on_mesh(dt_scale=0.8)
+    other.run(time=0.05)
+    assert np.abs(other.state.v - euler.state.v).max() > 1e3 * 1e-9
+
+
+def test_multirate_refuses_a_moving_mesh():
+    import grainflow as gf
+    from grainflow.integrators.multirate import MultirateIntegrator
+    mat = gf.Material("glass", 2500.0)
+    cm = gf.ContactModel(gf.LinearSpringDashpot(k_n=50.0, restitution=0.5))
+    dom = gf.Domain((0, 0, -0.01), (0.01, 0.01, 0.01), (True, True, False))
+    with pytest.raises(ValueError, match="moving triangle-mesh"):
+        gf.Simulation(dom, [mat], cm, threads=1, integrator=MultirateIntegrator(),
+                      walls=[_box_floor_mesh(0.01, velocity=(0.0, 0.0, -0.01))])

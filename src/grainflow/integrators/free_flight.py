@@ -71,17 +71,19 @@ MIN_FREE_STEPS = 2
 """Fewest fixed steps a free-flight step must replace (one would cost as much as the step)."""
 
 
-def free_flight_allowed(system, terms, fluid: bool = False,
-                        moving_planes: bool = False) -> bool:
+def free_flight_allowed(system, terms, fluid: bool = False, moving_planes: bool = False,
+                        static_meshes: bool = False) -> bool:
     """Whether the free-flight prediction holds for ``system``: no mesh wall (its onsets are
-    not predicted), no fluid force unless ``fluid`` (a scheme that flies under the frozen
+    not predicted) unless ``static_meshes`` and none moves (a scheme that measures each
+    particle's gap to the meshes: the multirate scheme), no fluid force unless ``fluid`` (a scheme that flies under the frozen
     fluid force exactly and widens its predictions by the fluid's deviation: the multirate
     scheme), and no wall that moves or will move unless ``moving_planes`` and every such
     wall is a plane (its onset is predicted at its constant velocity, and a scheme's
     sub-steps move it: the multirate scheme; a moving surface of revolution needs its rim
     joints re-marked from Python every step). Shared by the free-flight, multirate and
     adaptive schemes."""
-    if system.meshes:
+    if system.meshes and not (static_meshes and not any(system.mesh_moving)
+                              and not any(any(m.velocity) for m in system.meshes)):
         return False
     if not fluid and any(getattr(t, "name", "") == "fluid" for t in terms):
         return False

@@ -52,9 +52,17 @@ restores the impulse field too).
 Moving plane walls: their onsets are predicted at their constant velocity (the onset
 bodies take the wall's velocity), the sub-steps move their rows by dt with each sub-step (the
 sums of fixed Euler's steps), a redo restores the rows, and no coarse step crosses a wall's
-motion start (``system.step_horizon`` ends there). Not yet with mesh walls (their onsets are
-not predicted) or moving surfaces of revolution (their rim joints are re-marked from Python
-every step): :meth:`attach` refuses them with a clear error.
+motion start (``system.step_horizon`` ends there).
+
+Static mesh walls: a particle joins the core where its gap to a mesh (``backend.mesh_gaps``:
+centre distance to the nearest triangle, less its radius) is within its free flight's reach
+over dt_C, |v| dt_C + |g| dt_C^2 / 2 (plus the fluid's deviation); the meshes' grids list
+every triangle within that reach. The sub-steps then run from Python with the mesh pass of
+the active particles between the pair pass and the particle pass
+(``backend.multirate_substeps_with_meshes``); the inactive particles' mesh springs are emptied
+(they touch no mesh), and an inactive particle touching a mesh at the end is a redo. Not yet
+with moving meshes or moving surfaces of revolution (their rim joints are re-marked from
+Python every step): :meth:`attach` refuses them with a clear error.
 
 Counters (:meth:`diagnostics`, checkpoint): coarse steps, fixed steps, redos, the mean
 active fraction, force evaluations of the active set, particle updates.
@@ -110,10 +118,9 @@ class MultirateIntegrator(EulerIntegrator):
         self._deviation = 0.0         # the fluid's deviation over dt_C at the last marking [m]
 
     def attach(self, system) -> None:
-        if system.meshes:
-            raise ValueError("scheme 'multirate' does not support triangle-mesh walls yet "
-                             "(their contact onsets are not predicted); use 'euler' or "
-                             "'euler-free', or analytic walls")
+        if any(any(m.velocity) for m in system.meshes):
+            raise ValueError("scheme 'multirate' does not support moving triangle-mesh walls "
+                             "yet; use 'euler' or a static mesh")
         if not runs_can_move(system.walls):
             raise ValueError("scheme 'multirate' does not support moving surfaces of "
                              "revolution yet (their rim joints are re-marked every step); "
@@ -122,7 +129,8 @@ class MultirateIntegrator(EulerIntegrator):
     # -- one coarse step ----------------------------------------------------------------------
     def _coarse_ready(self, system, terms, step: float, remaining: float) -> bool:
         coarse = self.substeps * step
-        if not free_flight_allowed(system, terms, fluid=True, moving_planes=True):
+        if not free_flight_allowed(system, terms, fluid=True, moving_planes=True,
+                                   static_meshes=True):
             return False
         nl = system.neighbors
         if system.state.n == 0 or not (nl.valid and nl.x_ref.shape[0] == system.state.n):
@@ -185,7 +193,8 @@ class MultirateIntegrator(EulerIntegrator):
         st = system.state
         a = st.arrays
         keys = (("x", "v", "omega") + (("wall_history",) if len(system.walls) else ())
-                + (("fluid_impulse",) if "fluid_impulse" in a else ()))
+                + (("fluid_impulse",) if "fluid_impulse" in a else ())
+                + (("mesh_history",) if system.meshes else ()))
         rows = system.wall_rows.copy() if system.walls_moving else None
         return ({k: a[k][: st.n].copy() for k in keys}, system.neighbors.history.copy(), rows)
 
@@ -205,11 +214,47 @@ class MultirateIntegrator(EulerIntegrator):
         (``backend.mark_active`` with no gap), closed over the list with the gap
         (``backend.grow_active``) sized from the largest speed now, which the same pass
         measures."""
-        self._deviation = self.fluid_deviation(system, terms, coarse)
-        core = backend.mark_active(system, terms, coarse, 2.0 * self._deviation)
+        core, _ = self._core(system, backend, terms, coarse)
         vmax, _ = backend.last_mark_motion()
         flags, idx, rest = backend.grow_active(system, core, coarse, self._gap(vmax, coarse))
         return flags.copy(), idx.copy(), rest.copy()
+
+    def _core(self, system, backend, terms, coarse: float):
+        """The core of the active set (``backend.mark_active``: pairs and analytic walls),
+        with mesh walls the particles whose gap to a mesh (``backend.mesh_gaps``) their free
+        flight can close within dt_C, |v| dt_C + |g| dt_C^2 / 2 plus the fluid's deviation;
+        returns (core flags, the mesh gaps [m] or None without meshes)."""
+        self._deviation = self.fluid_deviation(system, terms, coarse)
+        core = backend.mark_active(system, terms, coarse, 2.0 * self._deviation)
+        if not system.meshes:
+            return core, None
+        st = system.state
+        vmax, _ = backend.last_mark_motion()
+        gmag = float(np.linalg.norm(system.gravity))
+        fall = 0.5 * gmag * coarse * coarse + self._deviation
+        reach = vmax * coarse + fall
+        # the meshes' grids list every triangle within r_max + reach; reach is rounded up to
+        # a power of two of r_max / 4 so the grids are rebuilt only as it grows
+        r_max = float(st.radius[: st.n].max())
+        quantum = 0.25 * r_max * 2.0 ** max(0, math.ceil(math.log2(max(reach, 1e-300)
+                                                                   / (0.25 * r_max))))
+        gaps = backend.mesh_gaps(system, quantum)
+        speed = np.sqrt(np.einsum("ij,ij->i", st.v[: st.n], st.v[: st.n]))
+        core[gaps <= speed * coarse + fall] = 1
+        return core, gaps
+
+    @staticmethod
+    def _empty_mesh_slots(system, backend, rest) -> None:
+        """Empty the mesh springs of the inactive particles ``rest`` (they touch no mesh, so
+        any evaluation would), in both buffers: the sub-steps' mesh pass writes only the
+        active particles' rows."""
+        if not system.meshes or rest.size == 0:
+            return
+        for h in (system.state.arrays["mesh_history"], backend.mesh_history_next):
+            rows = rest[h[rest, :, 0].max(axis=1) >= 0.0]
+            if rows.size:
+                h[rows, :, 0] = -1.0
+                h[rows, :, 1:] = 0.0
 
     def _coarse_step(self, system, backend, terms, step: float, fixed) -> StepResult:
         """One coarse step; ``fixed()`` gives the fixed Euler step(s) of every particle that
@@ -230,8 +275,13 @@ class MultirateIntegrator(EulerIntegrator):
             self._fixed_left = self.substeps
             return fixed()
         saved = self._save(system)
-        stats, totals = backend.multirate_substeps(system, terms, step, self.substeps, flags,
-                                                   idx)
+        if system.meshes:
+            self._empty_mesh_slots(system, backend, rest)
+            stats, totals = backend.multirate_substeps_with_meshes(system, terms, step,
+                                                                   self.substeps, flags, idx)
+        else:
+            stats, totals = backend.multirate_substeps(system, terms, step, self.substeps,
+                                                       flags, idx)
         stats = stats.copy()
         kin, loads = backend.kinematics(system), backend.loads(system)
         scan = backend.ballistic_step(system, terms, coarse, kin, loads, idx=rest)
@@ -240,9 +290,10 @@ class MultirateIntegrator(EulerIntegrator):
         outside = bool(totals[2] > 0 or scan[2] > 0)
         # the check (nothing inactive touches, nothing left the skin), in the pass that
         # starts the next coarse step's active set
-        self._deviation = self.fluid_deviation(system, terms, coarse)
-        core = backend.mark_active(system, terms, coarse, 2.0 * self._deviation)
+        core, gaps = self._core(system, backend, terms, coarse)
         split = bool(np.any(backend.last_touching()[rest])) if rest.size else False
+        if gaps is not None and rest.size:
+            split = split or bool(np.any(gaps[rest] <= 0.0))
         if (split or not disp2 <= (0.5 * system.neighbors.skin) ** 2) and not bad:
             self._restore(system, saved)
             self.redos += 1

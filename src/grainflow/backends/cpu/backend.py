@@ -16,6 +16,7 @@ import numpy as np
 from ... import runtime
 from ...forces.registry import particle_record
 from ...forces.walls import walls_within_reach
+from ...geometry.walls import COL_POINT, COL_VELOCITY
 from ...kernels.mesh_body import MESH_SLOTS
 from ...neighbors.verlet import NeighborList, balanced_bounds
 from ...kernels.records import (ANY_LAW, EVERY_OWNER, EVERY_PARTICLE, LINEAR_SLIDING,
@@ -24,7 +25,7 @@ from ...physics.pair_parameters import MODEL_LSD, P_MU_ROLL
 from . import launchers as L
 from .workers import WorkerChooser
 from .mesh_launchers import (MESH_N_STATS, MESH_STAT_CONTACTS, MESH_STAT_ENERGY,
-                             MESH_STAT_MAX_OVERLAP, MESH_STAT_OVERFLOW, mesh_forces)
+                             MESH_STAT_MAX_OVERLAP, MESH_STAT_OVERFLOW, mesh_forces, mesh_gaps)
 
 
 class MeshSlotOverflow(RuntimeError):
@@ -71,6 +72,7 @@ class CpuBackend:
         self._free_res = np.zeros((0, 4))
         self._empty_stats = np.zeros((0, 0))
         self._all_index = np.zeros(0, dtype=np.int64)
+        self._gaps = np.zeros(0)
         self._active = np.zeros(0, dtype=np.int8)
         self._touching = np.zeros(0, dtype=np.int8)
         self._reverse_of = None                # the partners array the reverse index is of
@@ -378,8 +380,7 @@ class CpuBackend:
             raise ValueError("euler_free_steps: mesh walls need their pass from Python")
         st = system.state
         nl = system.neighbors
-        if self._all_index.shape[0] != st.n:
-            self._all_index = np.arange(st.n, dtype=np.int64)
+        self._every_index(st.n)
         flight = self._flight
         flight[L.FLIGHT_HALF_SKIN] = 0.5 * nl.skin
         flight[L.FLIGHT_GMAG] = float(np.linalg.norm(system.gravity))
@@ -442,14 +443,83 @@ class CpuBackend:
         :meth:`euler_step`'s, over those particles)."""
         st = system.state
         if idx is None:
-            if self._all_index.shape[0] != st.n:
-                self._all_index = np.arange(st.n, dtype=np.int64)
-            idx = self._all_index
+            idx = self._every_index(st.n)
         scan = self._euler_scan
         L.ballistic_pass(idx, self.threads, self.kinematics(system), self.properties(system),
                          self.terms_record(system, terms), dt, loads, self.bounds(system), out,
                          self._chunk_scan, scan)
         return scan
+
+    def _every_index(self, n: int) -> np.ndarray:
+        """0 .. n - 1 as int64 (cached): the index set of a pass over every particle."""
+        if self._all_index.shape[0] != n:
+            self._all_index = np.arange(n, dtype=np.int64)
+        return self._all_index
+
+    def mesh_gaps(self, system, reach: float) -> np.ndarray:
+        """Each particle's gap [m] to the nearest mesh triangle (centre distance less its
+        radius; <= 0: touching), inf where no triangle is within ``reach`` [m] of its
+        surface (the meshes' grids are coarsened to list every triangle within at least
+        r_max + ``reach``; :func:`~grainflow.backends.cpu.mesh_launchers.mesh_gaps`).
+        Backend scratch, valid until the next call."""
+        st = system.state
+        if self._gaps.shape[0] != st.n:
+            self._gaps = np.empty(st.n)
+        out = self._gaps
+        out[:] = np.inf
+        if st.n == 0:
+            return out
+        cell = float(st.radius[: st.n].max()) + float(reach)
+        for mesh in system.meshes:
+            arrays = mesh.kernel_arrays(max(cell, getattr(mesh, "_cell_size", None) or 0.0))
+            mesh_gaps(st.n, self.threads, st.x, st.radius, arrays.tri_xyz, arrays.grid_origin,
+                      arrays.grid_cell, arrays.grid_shape, arrays.cell_start,
+                      arrays.cell_triangles, out)
+        return out
+
+    def multirate_substeps_with_meshes(self, system, terms, dt, n_sub, active, idx):
+        """:meth:`multirate_substeps` for a system with (static) mesh walls: each sub-step
+        from Python, the mesh pass of the active particles (:meth:`_mesh_pass` with ``idx``)
+        between the pair pass and the particle pass, as a full evaluation orders them, the
+        mesh springs double-buffered by swapping after each sub-step. The inactive
+        particles' mesh slots must be empty in both buffers (the scheme resets them: they
+        touch no mesh). Returns the same (last sub-step's stats, totals)."""
+        st = system.state
+        arr = st.arrays
+        nl = system.neighbors
+        pairs = self.pairs(system, active, idx)
+        kin, props, law = self.kinematics(system), self.properties(system), self.law(system)
+        record = self.terms_record(system, terms)
+        loads, bounds = self.loads(system), self.bounds(system)
+        totals = self._multirate_totals
+        totals[:] = 0.0
+        rows = system.wall_rows
+        v = slice(COL_VELOCITY, COL_VELOCITY + 3)
+        p = slice(COL_POINT, COL_POINT + 3)
+        moving = [k for k in range(rows.shape[0]) if rows[k, v].any()]
+        for _ in range(int(n_sub)):
+            self._clear_pending_loads()
+            self._loads_pending = True
+            L.pair_forces(pairs, kin, props, law, nl.history, nl.history, dt, self.accumulator,
+                          self.stats)
+            self._mesh_pass(system, dt, kin, idx)
+            L.euler_pass_subset(idx, self.threads, kin, props, law, record,
+                                arr["wall_history"], arr["wall_history"], dt, self.accumulator,
+                                loads, self.stats, bounds, kin, self._chunk_scan,
+                                self._euler_scan)
+            self._particle_stage_done()
+            arr["mesh_history"], self.mesh_history_next = (self.mesh_history_next,
+                                                           arr["mesh_history"])
+            for k in moving:            # launchers.advance_wall_rows' sums
+                rows[k, p] = rows[k, p] + dt * rows[k, v]
+            red = self._euler_scan
+            totals[0] = max(totals[0], red[0])
+            for k in range(1, 4):
+                if red[k] > 0.0:
+                    totals[k] = 1.0
+            self._merge_mesh_stats(system, self.stats)
+            totals[4] = max(totals[4], float(self.stats[:, L.STAT_MAX_OVERLAP].max()))
+        return self.stats, totals
 
     def mark_active(self, system, terms, horizon: float, gap: float) -> np.ndarray:
         """The active set of a multirate coarse step (:func:`~grainflow.backends.cpu.
@@ -568,14 +638,16 @@ class CpuBackend:
                                                            arr["mesh_history"])
 
     # -- meshes ----------------------------------------------------------------------------------
-    def _mesh_pass(self, system, dt, kin) -> None:
-        """Mesh-wall contacts added into the first pair buffer (so the particle pass sums
-        them; its block mask then covers every particle), springs from the committed
-        ``mesh_history`` into the scratch copy."""
+    def _mesh_pass(self, system, dt, kin, idx=None) -> None:
+        """Mesh-wall contacts of every particle (or of the indices ``idx``) added into the
+        first pair buffer (so the particle pass sums them; its block mask then covers every
+        particle), springs from the committed ``mesh_history`` into the scratch copy."""
         st = system.state
         self._mesh_stats[:] = 0.0
         if st.n == 0:
             return
+        if idx is None:
+            idx = self._every_index(st.n)
         self.buffer_blocks[0] = -1                     # every block
         cell = float(st.radius.max())
         hist_in = st.arrays["mesh_history"]
@@ -585,7 +657,7 @@ class CpuBackend:
             sl = slice(m * MESH_SLOTS, (m + 1) * MESH_SLOTS)
             velocity = (np.asarray(mesh.velocity, dtype=np.float64) if system.mesh_moving[m]
                         else np.zeros(3))
-            mesh_forces(st.n, self.threads, kin[POS], kin[VEL], kin[SPIN], st.radius, st.mass,
+            mesh_forces(idx, self.threads, kin[POS], kin[VEL], kin[SPIN], st.radius, st.mass,
                         st.type, system.pw_table, system.contacts.model,
                         system.contacts.wall_material_index(mesh.material), velocity,
                         *arrays, hist_in[:, sl], self.mesh_history_next[:, sl], dt,
