@@ -75,9 +75,9 @@ def free_flight_allowed(system, terms, fluid: bool = False, moving_planes: bool 
                         static_meshes: bool = False) -> bool:
     """Whether the free-flight prediction holds for ``system``: no mesh wall (its onsets are
     not predicted) unless ``static_meshes`` and none moves (a scheme that measures each
-    particle's gap to the meshes: the multirate scheme), no fluid force unless ``fluid`` (a scheme that flies under the frozen
-    fluid force exactly and widens its predictions by the fluid's deviation: the multirate
-    scheme), and no wall that moves or will move unless ``moving_planes`` and every such
+    particle's gap to the meshes: the multirate scheme), no fluid force unless ``fluid`` (a
+    scheme that flies under the frozen fluid force exactly and widens its predictions by
+    the fluid's deviation: the multirate scheme), and no wall that moves or will move unless ``moving_planes`` and every such
     wall is a plane (its onset is predicted at its constant velocity, and a scheme's
     sub-steps move it: the multirate scheme; a moving surface of revolution needs its rim
     joints re-marked from Python every step). Shared by the free-flight, multirate and
