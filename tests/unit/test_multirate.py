@@ -245,12 +245,12 @@ def _relaxing(integrator, rate_times_coarse):
     sim.add_particles([x0], R, velocities=[v0])
     st = sim.state
     m = float(st.mass[0])
-    k = rate_times_coarse / (25 * sim.dt)           # [1/s]: k dt_C at 25 sub-steps
+    coarse = 25 * sim.dt                            # the tests' multirate: 25 sub-steps
+    k = rate_times_coarse / coarse                  # [1/s]: k dt_C
     c = np.array([2e-7, -1e-7, 1.5e-7])             # [N]
     st.fluid_coefficient[0] = k * m
     st.fluid_force[0] = c
     next(t for t in sim.terms if t.name == "fluid").collect[0] = 1.0
-    coarse = 25 * sim.dt
     # whole coarse steps (one is taken where it fits with the run's 1e-12 s landing
     # tolerance to spare) and a landing step of 1e-6 dt_C, whose Euler error is ~1e-25 m
     t_end = (round(3.0 / (k * coarse)) + 1e-6) * coarse
@@ -268,7 +268,7 @@ def test_a_free_particle_relaxes_exactly_under_a_frozen_fluid_force(rate_times_c
     """k dt_C 0.05 and 0.6 take the series and the closed form of the relaxation weights;
     the fluid impulse booked is m (v - v0) - m g t exactly. Twin: fixed Euler's position
     misses the closed form by O(dt) (its velocity lag of (v - v_inf) k dt per step)."""
-    sim, x, v, impulse = _relaxing(MultirateIntegrator(), rate_times_coarse)
+    sim, x, v, impulse = _relaxing(MultirateIntegrator(substeps=25), rate_times_coarse)
     d = sim.integrator.diagnostics()
     assert d["coarse_steps"] >= 4 and d["redos"] == 0 and d["fine_steps"] <= 1
     st = sim.state
@@ -282,7 +282,7 @@ def test_a_free_particle_relaxes_exactly_under_a_frozen_fluid_force(rate_times_c
 
 def test_a_fluid_gives_the_active_set_the_fluid_deviation():
     """The fluid's deviation |b| t^2 / 2 + |g| k t^3 / 6 widens the gap; no fluid, none."""
-    sim, *_ = _relaxing(MultirateIntegrator(), 0.05)
+    sim, *_ = _relaxing(MultirateIntegrator(substeps=25), 0.05)
     st = sim.state
     m, b = float(st.mass[0]), float(st.fluid_coefficient[0])
     h = 1e-3

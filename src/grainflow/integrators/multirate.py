@@ -79,9 +79,12 @@ from .base import StepResult
 from .euler import EulerIntegrator
 from .free_flight import SKIN_MARGIN, capped_skin, free_flight_allowed
 
-DEFAULT_SUBSTEPS = 25
-"""Default sub-steps per coarse step: dt_C = t_c / 2 at tcoll_ratio 50; 1.13-1.27x faster than 10
-sub-steps on the 1e4 gas (benchmarks/multirate_cost.py, docs/adaptive.md)."""
+DEFAULT_SUBSTEPS = 50
+"""Default sub-steps per coarse step: dt_C = t_c at tcoll_ratio 50. With the closure marking,
+50 beat 25 in six of seven measured rows (docs/adaptive.md: the 1e4 frictional gas 3.43x /
+4.16x against 2.72x / 3.00x; the cooling gas at N = 1e4, omega_c t_c = 0.005, 3.74x against
+3.43x; the quick protocol's cost at epsilon* 2.43x against 1.73x and 1.33x against 1.29x) and
+lost 6 % in one (the N = 1e4 cooling gas at omega_c t_c = 0.04: 2.20x against 2.33x)."""
 DEFAULT_MARGIN = 0.25
 """Default safety factor on the active set's gap: 1.25 x 2 v_max dt_C."""
 

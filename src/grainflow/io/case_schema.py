@@ -551,7 +551,7 @@ class TimeSpec(_Model):
                                      "each bitwise. Default: 'euler'.")
     substeps: int | None = Field(default=None, ge=2, description="Multirate scheme: fine "
                                  "steps per coarse step (integer >= 2). Only with scheme = "
-                                 "'multirate'. Default: 25.")
+                                 "'multirate'. Default: 50.")
     tolerance: Positive | None = Field(default=None, description="Adaptive scheme: error "
                                        "tolerance on max |v_Heun - v_Euler| [m/s] (norm "
                                        "'absolute': scaled by the initial largest speed, so "
