@@ -64,6 +64,22 @@ def euler_update(i, fx, fy, fz, tx, ty, tz, kin, props, dt, out):
 
 
 @body
+def write_flight(i, px, py, pz, vx, vy, vz, kin, out):
+    """Store a free flight's end of particle i in ``out``: position (px, py, pz) [m],
+    velocity (vx, vy, vz) [m/s], and its spin unchanged from ``kin`` (no torque acts)."""
+    w = kin[SPIN]
+    out[POS][i, 0] = px
+    out[POS][i, 1] = py
+    out[POS][i, 2] = pz
+    out[VEL][i, 0] = vx
+    out[VEL][i, 1] = vy
+    out[VEL][i, 2] = vz
+    out[SPIN][i, 0] = w[i, 0]
+    out[SPIN][i, 1] = w[i, 1]
+    out[SPIN][i, 2] = w[i, 2]
+
+
+@body
 def ballistic_update(i, gx, gy, gz, kin, dt, out):
     """The exact free flight of particle i over dt [s] under the constant acceleration
     (gx, gy, gz) [m/s^2], into ``out``:
@@ -74,7 +90,6 @@ def ballistic_update(i, gx, gy, gz, kin, dt, out):
     (six values) for :func:`scan_values`."""
     x = kin[POS]
     v = kin[VEL]
-    w = kin[SPIN]
     h = 0.5 * dt * dt
     px = x[i, 0] + v[i, 0] * dt + gx * h
     py = x[i, 1] + v[i, 1] * dt + gy * h
@@ -82,15 +97,7 @@ def ballistic_update(i, gx, gy, gz, kin, dt, out):
     vx = v[i, 0] + gx * dt
     vy = v[i, 1] + gy * dt
     vz = v[i, 2] + gz * dt
-    out[POS][i, 0] = px
-    out[POS][i, 1] = py
-    out[POS][i, 2] = pz
-    out[VEL][i, 0] = vx
-    out[VEL][i, 1] = vy
-    out[VEL][i, 2] = vz
-    out[SPIN][i, 0] = w[i, 0]
-    out[SPIN][i, 1] = w[i, 1]
-    out[SPIN][i, 2] = w[i, 2]
+    write_flight(i, px, py, pz, vx, vy, vz, kin, out)
     return px, py, pz, vx, vy, vz
 
 
@@ -133,7 +140,6 @@ def relaxed_flight_update(i, ax, ay, az, k, kin, dt, out):
     Returns (x', v') (six values) for :func:`scan_values`."""
     x = kin[POS]
     v = kin[VEL]
-    w = kin[SPIN]
     p1, p2 = relaxation_weights(k, dt)
     px = x[i, 0] + v[i, 0] * dt + ax * p2
     py = x[i, 1] + v[i, 1] * dt + ay * p2
@@ -141,15 +147,7 @@ def relaxed_flight_update(i, ax, ay, az, k, kin, dt, out):
     vx = v[i, 0] + ax * p1
     vy = v[i, 1] + ay * p1
     vz = v[i, 2] + az * p1
-    out[POS][i, 0] = px
-    out[POS][i, 1] = py
-    out[POS][i, 2] = pz
-    out[VEL][i, 0] = vx
-    out[VEL][i, 1] = vy
-    out[VEL][i, 2] = vz
-    out[SPIN][i, 0] = w[i, 0]
-    out[SPIN][i, 1] = w[i, 1]
-    out[SPIN][i, 2] = w[i, 2]
+    write_flight(i, px, py, pz, vx, vy, vz, kin, out)
     return px, py, pz, vx, vy, vz
 
 
