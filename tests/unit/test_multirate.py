@@ -355,7 +355,7 @@ def test_the_schedule_does_not_depend_on_how_calls_split_the_steps():
 
 
 def test_momentum_is_conserved_in_a_frictional_gas():
-    sim = _gas(MultirateIntegrator(), n=1000, phi=0.1)
+    sim = _gas(MultirateIntegrator(substeps=25), n=1000, phi=0.1)     # 12 coarse steps
     st = sim.state
     p0 = (st.mass[:, None] * st.v[: st.n]).sum(0)
     sim.run(time=300 * sim.dt)
