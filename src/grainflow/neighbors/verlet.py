@@ -118,11 +118,18 @@ def _build_half_stencil(x, radius, n, skin, box_len, ncell, periodic, cell_of, c
                         sorted_index, stencil, partners, images, count):
     """Like :func:`_build_half_list`, visiting only the own cell (partners j > i) and the 13
     forward cells (all partners), so each pair is found once from the owner's side. Needs at
-    least 3 cells along every periodic axis. Image codes as in :func:`_build_half_list`."""
+    least 3 cells along every periodic axis. Image codes as in :func:`_build_half_list`.
+    A particle in an interior cell (no stencil cell across a face of the grid) takes the
+    stencil as flat cell offsets without the per-cell face and image tests: the same cells in
+    the same order, so the same list."""
     cap = partners.shape[1]
     nx = ncell[0]
     ny = ncell[1]
     nz = ncell[2]
+    ns = stencil.shape[0]
+    flat = np.empty(ns, dtype=np.int64)
+    for s_ in range(ns):
+        flat[s_] = (stencil[s_, 2] * ny + stencil[s_, 1]) * nx + stencil[s_, 0]
     for owner in prange(n):
         i = np.uint64(owner)       # unsigned indices: no negative-index wraparound
         ci = cell_of[i]
@@ -134,7 +141,28 @@ def _build_half_stencil(x, radius, n, skin, box_len, ncell, periodic, cell_of, c
         zi = x[i, 2]
         reach_i = radius[i] + skin
         k = 0
-        for s_ in range(stencil.shape[0]):
+        if 0 < c0 < nx - 1 and 0 < c1 < ny - 1 and 0 < c2 < nz - 1:
+            # an interior cell: every stencil cell is cell + flat offset, no image (code 13);
+            # the same cells in the same order as the general loop below
+            for s_ in range(ns):
+                cell = ci + flat[s_]
+                own = s_ == 0
+                for s in range(np.uint64(cell_start[cell]), np.uint64(cell_start[cell + 1])):
+                    j = np.uint64(sorted_index[s])
+                    if own and j <= i:
+                        continue
+                    dx = x[j, 0] - xi
+                    dy = x[j, 1] - yi
+                    dz = x[j, 2] - zi
+                    cut = reach_i + radius[j]
+                    if dx * dx + dy * dy + dz * dz < cut * cut:
+                        if k < cap:
+                            partners[i, k] = j
+                            images[i, k] = 13
+                        k += 1
+            count[i] = k
+            continue
+        for s_ in range(ns):
             q0 = c0 + stencil[s_, 0]
             q1 = c1 + stencil[s_, 1]
             q2 = c2 + stencil[s_, 2]
