@@ -82,7 +82,7 @@ def free_flight_allowed(system, terms, fluid: bool = False, moving_planes: bool 
     sub-steps move it: the multirate scheme; a moving surface of revolution needs its rim
     joints re-marked from Python every step). Shared by the free-flight, multirate and
     adaptive schemes."""
-    if system.meshes and not (static_meshes and not any(system.mesh_moving)
+    if system.meshes and not (static_meshes
                               and not any(any(m.velocity) for m in system.meshes)):
         return False
     if not fluid and any(getattr(t, "name", "") == "fluid" for t in terms):
