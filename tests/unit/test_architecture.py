@@ -106,4 +106,4 @@ def test_every_per_step_launcher_runs_without_reference_counting():
 
 def test_twin_a_plain_cpu_launcher_is_seen_as_reference_counted():
     from grainflow.neighbors import verlet
-    assert not _compiled_without_refcounting(verlet._transfer_history)
+    assert not _compiled_without_refcounting(verlet._pack_rows)

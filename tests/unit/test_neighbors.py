@@ -206,3 +206,50 @@ def test_twin_shared_spring_buffers_are_detected():
     nl = sim.neighbors
     nl.history_next = nl.history[:]           # a view of the same memory
     assert np.shares_memory(nl.history, nl.history_next)
+
+
+def _reverse_by_sorting(nl):
+    """The reverse index built independently: a stable sort of the slots by partner."""
+    n = nl.count.shape[0]
+    rev_start = np.concatenate([[0], np.cumsum(np.bincount(nl.partners, minlength=n))])
+    return rev_start, np.argsort(nl.partners, kind="stable"), nl.owners()
+
+
+def test_reverse_index_matches_a_stable_sort_and_follows_permutations_and_removals():
+    sim = sheared_bed()
+    nl = sim.neighbors
+    rng = np.random.default_rng(7)
+    for k in range(3):
+        got = nl.reverse_index()
+        want = _reverse_by_sorting(nl)
+        for g, w in zip(got, want):
+            assert np.array_equal(g, w)
+        if k == 0:
+            sim.permute(rng.permutation(sim.state.n))
+        else:
+            keep = np.ones(sim.state.n, bool)
+            keep[rng.integers(0, sim.state.n, 5)] = False
+            sim.backend.remove(sim.system, keep)
+
+
+def test_twin_a_stale_reverse_index_is_detected():
+    sim = sheared_bed()
+    nl = sim.neighbors
+    stale = nl.reverse_index()
+    sim.permute(np.random.default_rng(8).permutation(sim.state.n))
+    want = _reverse_by_sorting(nl)
+    assert not all(np.array_equal(g, w) for g, w in zip(stale, want))
+    assert all(np.array_equal(g, w) for g, w in zip(nl.reverse_index(), want))
+
+
+def test_wrap_moves_only_coordinates_outside_the_box():
+    d = gf.Domain((-0.1, 0.0, 0.3), (0.2, 1.0, 0.9), (True, False, True))
+    x = np.array([[0.0333, 0.5, 0.61],          # inside on every axis: left bitwise as it is
+                  [0.25, 1.5, 0.2],             # outside on x and z (and y, not periodic)
+                  [-0.1, 0.0, 0.3]])            # on the lower faces: inside
+    before = x.copy()
+    d.wrap(x)
+    assert np.array_equal(x[0], before[0]) and np.array_equal(x[2], before[2])
+    assert x[1, 1] == 1.5
+    assert abs(x[1, 0] - (-0.05)) < 1e-12 and abs(x[1, 2] - 0.8) < 1e-12
+    assert np.all(x[:, [0, 2]] >= d.lo_array[[0, 2]]) and np.all(x[:, [0, 2]] < d.hi_array[[0, 2]])

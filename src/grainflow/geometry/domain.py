@@ -59,17 +59,20 @@ class Domain:
 
     def wrap(self, x: np.ndarray) -> None:
         """Map positions on periodic axes back into [lo, hi), in place:
-        x = lo + mod(x - lo, L) (:func:`wrap_positions`)."""
+        x = lo + mod(x - lo, L) where x is outside (:func:`wrap_positions`)."""
         if self.periodic_array.any() and x.shape[0]:
             wrap_positions(x, self.lo_array, self.length, self.periodic_array)
 
 
 @cpu_launcher
 def wrap_positions(x, lo, length, periodic):
-    """x[i, a] = lo[a] + mod(x[i, a] - lo[a], length[a]) [m] on the periodic axes, in place
-    (NumPy's floating mod: the result has the sign of the divisor; bitwise the same as the
-    array expression, 1.8x faster on one thread)."""
+    """x[i, a] = lo[a] + mod(x[i, a] - lo[a], length[a]) [m] on the periodic axes, in place,
+    for the coordinates outside [lo, lo + length) (NumPy's floating mod: the result has the
+    sign of the divisor); a coordinate inside is left as it is: the formula would move some by
+    an ulp, and the floating mod cost most of a rebuild's wrap (0.3 ms of 4.5 at N = 1e4)."""
     for i in prange(x.shape[0]):
         for a in range(3):
             if periodic[a]:
-                x[i, a] = lo[a] + np.mod(x[i, a] - lo[a], length[a])
+                v = x[i, a]
+                if not (lo[a] <= v < lo[a] + length[a]):
+                    x[i, a] = lo[a] + np.mod(v - lo[a], length[a])

@@ -4,8 +4,9 @@ import functools
 import math
 
 import numpy as np
+from numba import prange
 
-from ..jit import cpu_serial
+from ..jit import cpu_launcher, cpu_serial
 
 
 def read_only(a: np.ndarray) -> np.ndarray:
@@ -38,27 +39,41 @@ def _grid_cells(b0: float, b1: float, b2: float, cutoff: float, limit: int) -> t
     return tuple(cells)
 
 
-@cpu_serial
 def bin_particles(x, n, box_lo, box_len, ncell):
     """Counting sort of particle centres into cells.
 
     Returns (cell_of [n], cell_start [ncells + 1], sorted_index [n]): the particles of cell c are
     sorted_index[cell_start[c]:cell_start[c+1]], in increasing index order. Positions outside the
     box are clamped into the edge cells (periodic axes are wrapped by the caller before binning).
-    """
-    total = ncell[0] * ncell[1] * ncell[2]
+    The cells are found in parallel (:func:`cells_of`, three divisions per particle: most of
+    the serial binning's time), the sort is serial (:func:`counting_sort`)."""
     cell_of = np.empty(n, dtype=np.int64)
-    counts = np.zeros(total + 1, dtype=np.int64)
-    for i in range(n):
+    cells_of(x, n, box_lo, box_len, ncell, cell_of)
+    cell_start, sorted_index = counting_sort(cell_of, ncell[0] * ncell[1] * ncell[2])
+    return cell_of, cell_start, sorted_index
+
+
+@cpu_launcher
+def cells_of(x, n, box_lo, box_len, ncell, cell_of):
+    """cell_of[i] = the cell [-] (x fastest) holding centre x[i] [m], clamped into the grid."""
+    for i in prange(n):
         c0 = int(math.floor((x[i, 0] - box_lo[0]) / box_len[0] * ncell[0]))
         c1 = int(math.floor((x[i, 1] - box_lo[1]) / box_len[1] * ncell[1]))
         c2 = int(math.floor((x[i, 2] - box_lo[2]) / box_len[2] * ncell[2]))
         c0 = min(max(c0, 0), ncell[0] - 1)
         c1 = min(max(c1, 0), ncell[1] - 1)
         c2 = min(max(c2, 0), ncell[2] - 1)
-        c = (c2 * ncell[1] + c1) * ncell[0] + c0
-        cell_of[i] = c
-        counts[c + 1] += 1
+        cell_of[i] = (c2 * ncell[1] + c1) * ncell[0] + c0
+
+
+@cpu_serial
+def counting_sort(cell_of, total):
+    """(cell_start [total + 1], sorted_index [n]) of the particles by cell, in increasing index
+    order inside a cell."""
+    n = cell_of.shape[0]
+    counts = np.zeros(total + 1, dtype=np.int64)
+    for i in range(n):
+        counts[cell_of[i] + 1] += 1
     for c in range(total):
         counts[c + 1] += counts[c]
     fill = counts[:-1].copy()
@@ -67,7 +82,7 @@ def bin_particles(x, n, box_lo, box_len, ncell):
         c = cell_of[i]
         sorted_index[fill[c]] = i
         fill[c] += 1
-    return cell_of, counts, sorted_index
+    return counts, sorted_index
 
 
 @cpu_serial

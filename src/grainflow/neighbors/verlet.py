@@ -22,10 +22,12 @@ import math
 import numpy as np
 from numba import prange
 
-from ..jit import body, cpu_launcher, cpu_serial
+from ..jit import body, cpu_chunk, cpu_launcher, cpu_serial
 from .cell_grid import bin_particles, grid_shape, neighbor_cell_offsets, read_only
 
 INITIAL_CAPACITY = 8
+_NO_IDS = np.zeros(0, dtype=np.int64)
+"""The id map of a first build (no old list to carry springs from)."""
 GROWTH = 1.5
 
 
@@ -106,104 +108,148 @@ def _build_half_list(x, radius, n, skin, box_len, ncell, periodic, cell_of, cell
         count[i] = k
 
 
-HALF_STENCIL = np.array([(0, 0, 0)] + [(dx, dy, dz) for dz in (-1, 0, 1) for dy in (-1, 0, 1)
-                                          for dx in (-1, 0, 1)
-                                          if dz > 0 or (dz == 0 and (dy > 0 or (dy == 0 and dx > 0)))],
-                        dtype=np.int64)
-"""The own cell and the 13 'forward' neighbour cells: every pair of cells is visited once."""
+HALF_STENCIL_ROWS = np.array([(0, 0, 0), (1, 0, -1), (-1, 1, -1), (0, 1, -1), (1, 1, -1)],
+                             dtype=np.int64)
+"""The own cell and the 13 'forward' neighbour cells (every pair of cells visited once) as
+five rows of cells consecutive along x: (dy, dz, first dx), each row running to dx = +1.
+Row 0 is the own cell (partners after the owner) and its +x neighbour; in this order the
+cells are the half stencil's (0, 0, 0), (1, 0, 0), (-1..1, 1, 0), (-1..1, -1..1, 1)."""
 
 
-@cpu_launcher
-def _build_half_stencil(x, radius, n, skin, box_len, ncell, periodic, cell_of, cell_start,
-                        sorted_index, stencil, partners, images, count):
-    """Like :func:`_build_half_list`, visiting only the own cell (partners j > i) and the 13
-    forward cells (all partners), so each pair is found once from the owner's side. Needs at
-    least 3 cells along every periodic axis. Image codes as in :func:`_build_half_list`.
-    A particle in an interior cell (no stencil cell across a face of the grid) takes the
-    stencil as flat cell offsets without the per-cell face and image tests: the same cells in
-    the same order, so the same list."""
+@body
+def _scan_slots(q_lo, q_hi, spheres, sorted_index, xi, yi, zi, reach_i, sx, sy, sz, code, i, k,
+                partners, images):
+    """Append to row i (k entries so far; returns the new k) the particles of sorted slots
+    q_lo .. q_hi - 1 whose centre, shifted by (sx, sy, sz) [m], is closer to (xi, yi, zi) [m]
+    than reach_i + r_j [m] (``spheres[q]`` = x, y, z, r of slot q), with image ``code``. Slots
+    past the row's capacity are counted, not written (the build grows it and redoes)."""
     cap = partners.shape[1]
+    for q in range(np.uint64(q_lo), np.uint64(q_hi)):
+        dx = spheres[q, 0] + sx - xi
+        dy = spheres[q, 1] + sy - yi
+        dz = spheres[q, 2] + sz - zi
+        cut = reach_i + spheres[q, 3]
+        if dx * dx + dy * dy + dz * dz < cut * cut:
+            if k < cap:
+                partners[i, k] = sorted_index[q]
+                images[i, k] = code
+            k += 1
+    return k
+
+
+@cpu_chunk
+def _half_rows_chunk(r_lo, r_hi, spheres, sorted_index, cell_start, ncell, periodic, box_len,
+                     rows, skin, partners, images, count):
+    """The rows of the grid (cells with the same y and z) r_lo .. r_hi - 1 of
+    :func:`_build_half_rows`: every particle in them, in cell order."""
     nx = ncell[0]
     ny = ncell[1]
     nz = ncell[2]
-    ns = stencil.shape[0]
-    flat = np.empty(ns, dtype=np.int64)
-    for s_ in range(ns):
-        flat[s_] = (stencil[s_, 2] * ny + stencil[s_, 1]) * nx + stencil[s_, 0]
-    for owner in prange(n):
-        i = np.uint64(owner)       # unsigned indices: no negative-index wraparound
-        ci = cell_of[i]
-        c0 = ci % nx
-        c1 = (ci // nx) % ny
-        c2 = ci // (nx * ny)
-        xi = x[i, 0]
-        yi = x[i, 1]
-        zi = x[i, 2]
-        reach_i = radius[i] + skin
-        k = 0
-        if 0 < c0 < nx - 1 and 0 < c1 < ny - 1 and 0 < c2 < nz - 1:
-            # an interior cell: every stencil cell is cell + flat offset, no image (code 13);
-            # the same cells in the same order as the general loop below
-            for s_ in range(ns):
-                cell = ci + flat[s_]
-                own = s_ == 0
-                for s in range(np.uint64(cell_start[cell]), np.uint64(cell_start[cell + 1])):
-                    j = np.uint64(sorted_index[s])
-                    if own and j <= i:
+    for r in range(r_lo, r_hi):
+        c1 = r % ny
+        c2 = r // ny
+        for c0 in range(nx):
+            cell = r * nx + c0
+            for p in range(np.uint64(cell_start[cell]), np.uint64(cell_start[cell + 1])):
+                i = np.uint64(sorted_index[p])
+                xi = spheres[p, 0]
+                yi = spheres[p, 1]
+                zi = spheres[p, 2]
+                reach_i = spheres[p, 3] + skin
+                k = 0
+                for w in range(rows.shape[0]):
+                    q1 = c1 + rows[w, 0]
+                    q2 = c2 + rows[w, 1]
+                    w1 = 0
+                    w2 = 0
+                    if q1 < 0 or q1 >= ny:
+                        if not periodic[1]:
+                            continue
+                        w1 = -1 if q1 < 0 else 1
+                        q1 -= w1 * ny
+                    if q2 < 0 or q2 >= nz:
+                        if not periodic[2]:
+                            continue
+                        w2 = -1 if q2 < 0 else 1
+                        q2 -= w2 * nz
+                    base = (q2 * ny + q1) * nx
+                    sy = w1 * box_len[1]
+                    sz = w2 * box_len[2]
+                    dx_lo = rows[w, 2]
+                    own = w == 0
+                    if c0 + dx_lo >= 0 and c0 + 1 < nx:
+                        # no cell of the row across an x face: its slots are one range
+                        q_lo = p + 1 if own else cell_start[base + c0 + dx_lo]
+                        k = _scan_slots(q_lo, cell_start[base + c0 + 2], spheres, sorted_index,
+                                        xi, yi, zi, reach_i, 0.0, sy, sz,
+                                        1 + 3 * (w1 + 1) + 9 * (w2 + 1), i, k, partners, images)
                         continue
-                    dx = x[j, 0] - xi
-                    dy = x[j, 1] - yi
-                    dz = x[j, 2] - zi
-                    cut = reach_i + radius[j]
-                    if dx * dx + dy * dy + dz * dz < cut * cut:
-                        if k < cap:
-                            partners[i, k] = j
-                            images[i, k] = 13
-                        k += 1
-            count[i] = k
-            continue
-        for s_ in range(ns):
-            q0 = c0 + stencil[s_, 0]
-            q1 = c1 + stencil[s_, 1]
-            q2 = c2 + stencil[s_, 2]
-            w0 = 0
-            w1 = 0
-            w2 = 0
-            if q0 < 0 or q0 >= nx:
-                if not periodic[0]:
-                    continue
-                w0 = -1 if q0 < 0 else 1
-                q0 -= w0 * nx
-            if q1 < 0 or q1 >= ny:
-                if not periodic[1]:
-                    continue
-                w1 = -1 if q1 < 0 else 1
-                q1 -= w1 * ny
-            if q2 < 0 or q2 >= nz:
-                if not periodic[2]:
-                    continue
-                w2 = -1 if q2 < 0 else 1
-                q2 -= w2 * nz
-            cell = (q2 * ny + q1) * nx + q0
-            sx = w0 * box_len[0]
-            sy = w1 * box_len[1]
-            sz = w2 * box_len[2]
-            code = (w0 + 1) + 3 * (w1 + 1) + 9 * (w2 + 1)
-            own = s_ == 0
-            for s in range(np.uint64(cell_start[cell]), np.uint64(cell_start[cell + 1])):
-                j = np.uint64(sorted_index[s])
-                if own and j <= i:
-                    continue
-                dx = x[j, 0] + sx - xi
-                dy = x[j, 1] + sy - yi
-                dz = x[j, 2] + sz - zi
-                cut = reach_i + radius[j]
-                if dx * dx + dy * dy + dz * dz < cut * cut:
-                    if k < cap:
-                        partners[i, k] = j
-                        images[i, k] = code
-                    k += 1
-        count[i] = k
+                    for dxc in range(dx_lo, 2):
+                        q0 = c0 + dxc
+                        w0 = 0
+                        if q0 < 0 or q0 >= nx:
+                            if not periodic[0]:
+                                continue
+                            w0 = -1 if q0 < 0 else 1
+                            q0 -= w0 * nx
+                        q_lo = p + 1 if (own and dxc == 0) else cell_start[base + q0]
+                        k = _scan_slots(q_lo, cell_start[base + q0 + 1], spheres, sorted_index,
+                                        xi, yi, zi, reach_i, w0 * box_len[0], sy, sz,
+                                        (w0 + 1) + 3 * (w1 + 1) + 9 * (w2 + 1), i, k, partners,
+                                        images)
+                count[i] = k
+
+
+@cpu_launcher
+def _build_half_rows(row_bounds, spheres, sorted_index, cell_start, ncell, periodic, box_len,
+                     rows, skin, partners, images, count):
+    """Pairs (i, j) closer than r_i + r_j + skin [m], each found once from its owner's side:
+    the own cell's later particles (j > i: a cell's slots are in increasing index order) and
+    the 13 forward cells (:data:`HALF_STENCIL_ROWS`), chunk c taking the grid rows
+    row_bounds[c] .. row_bounds[c + 1] - 1. ``spheres[q]`` holds x, y, z, r of sorted slot q
+    (positions wrapped into the box). Needs at least 3 cells along every periodic axis.
+    Image codes as in :func:`_build_half_list`.
+
+    Why rows: at phi 0.3 a cell holds 0.8 particles on average, so the per-cell loop heads
+    (14 per particle) cost as much as the candidates; three cells consecutive along x are one
+    range of sorted slots, five ranges per particle in the grid's interior. The cells and the
+    slots are visited in the half stencil's order, so a row lists its partners in the same
+    order as a per-cell loop would."""
+    for c in prange(row_bounds.shape[0] - 1):
+        _half_rows_chunk(row_bounds[c], row_bounds[c + 1], spheres, sorted_index, cell_start,
+                         ncell, periodic, box_len, rows, skin, partners, images, count)
+
+
+@cpu_launcher
+def _gather_spheres(x, radius, sorted_index, spheres):
+    """spheres[q] = (x, y, z, r) [m] of particle sorted_index[q]: the build's candidates in
+    cell order, contiguous."""
+    for q in prange(sorted_index.shape[0]):
+        i = sorted_index[q]
+        spheres[q, 0] = x[i, 0]
+        spheres[q, 1] = x[i, 1]
+        spheres[q, 2] = x[i, 2]
+        spheres[q, 3] = radius[i]
+
+
+@cpu_serial
+def row_bounds(cell_start, ncell, nchunks):
+    """(nchunks + 1,) first grid row [-] of each chunk of :func:`_build_half_rows`: chunk c
+    starts at the first row whose first cell's slot (the particles before it) exceeds
+    c n / nchunks, so the chunks hold about equal numbers of particles."""
+    nx = ncell[0]
+    nrows = ncell[1] * ncell[2]
+    n = cell_start[cell_start.shape[0] - 1]
+    out = np.empty(nchunks + 1, dtype=np.int64)
+    out[0] = 0
+    r = 0
+    for c in range(1, nchunks):
+        target = n * c / nchunks
+        while r < nrows and cell_start[r * nx] <= target:
+            r += 1
+        out[c] = r
+    out[nchunks] = nrows
+    return out
 
 
 @body
@@ -226,31 +272,30 @@ def image_shifts(box_len: np.ndarray) -> np.ndarray:
     return _IMAGE_CODES * box_len
 
 
+
 @cpu_launcher
-def _compress_rows(start, partners_rows, images_rows, partners, images):
-    """Copy the first count slots of each padded build row into the packed (CSR) arrays:
-    row i goes to slots start[i] .. start[i + 1] - 1."""
+def _pack_rows(start, partners_rows, images_rows, partners, images, hist, carry, ids,
+               old_index_of_id, old_ids, old_start, old_partners, old_hist):
+    """Copy the first count slots of each padded build row into the packed (CSR) arrays (row
+    i to slots start[i] .. start[i + 1] - 1) and give each pair its spring: with ``carry``, the
+    pair's spring in the old list, looked up by persistent id under either owner (negated when
+    the owner changed), 0 for a new pair; without, 0. One pass for both (they were two
+    parallel regions)."""
+    n_old_map = old_index_of_id.shape[0]
     for i in prange(start.shape[0] - 1):
         s0 = start[i]
         for k in range(start[i + 1] - s0):
             partners[s0 + k] = partners_rows[i, k]
             images[s0 + k] = images_rows[i, k]
-
-
-@cpu_launcher
-def _transfer_history(n, ids, start, partners, hist, old_index_of_id, old_ids, old_start,
-                      old_partners, old_hist):
-    """Springs of the new list's pairs looked up by persistent id in the old list, under
-    either owner (negated when the owner changed); 0 for a new pair."""
-    n_old_map = old_index_of_id.shape[0]
-    for i in prange(n):
         pi = ids[i]
-        io = old_index_of_id[pi] if pi < n_old_map else -1
+        io = old_index_of_id[pi] if carry and pi < n_old_map else -1
         for s in range(start[i], start[i + 1]):
-            pj = ids[partners[s]]
             hist[s, 0] = 0.0
             hist[s, 1] = 0.0
             hist[s, 2] = 0.0
+            if not carry:
+                continue
+            pj = ids[partners[s]]
             found = False
             if io >= 0:
                 for q in range(old_start[io], old_start[io + 1]):
@@ -352,12 +397,43 @@ def _index_by_id(old_ids, ids):
 def row_starts(count: np.ndarray) -> np.ndarray:
     """(n + 1,) int64 offsets of the packed rows: row i holds slots start[i] .. start[i+1]-1."""
     start = np.empty(count.shape[0] + 1, dtype=np.int64)
-    start[0] = 0
-    start[1:] = count
-    # an in-place int64 cumsum of the counts (about as fast as a cumsum of the int32 counts
-    # into an int64 output: benchmarks/small_overheads.py)
-    start.cumsum(out=start)
+    _prefix_sum(count, start)
     return start
+
+
+@cpu_serial
+def _prefix_sum(count, start):
+    """start[0] = 0, start[i + 1] = start[i] + count[i] (int64): a compiled loop, 5-10x
+    NumPy's cumsum on 1e4 counts (benchmarks/small_overheads.py)."""
+    total = 0
+    start[0] = 0
+    for i in range(count.shape[0]):
+        total += count[i]
+        start[i + 1] = total
+
+
+@cpu_serial
+def _reverse_slots(start, partners, n):
+    """The list seen from the partners' side: (rev_start (n + 1,), rev_slot (m,), slot_owner
+    (m,)), int64: the slots where particle j is the partner are rev_slot[rev_start[j] ..
+    rev_start[j + 1] - 1], in increasing slot order, and slot s belongs to owner
+    slot_owner[s]. A counting sort, O(n + m)."""
+    m = start[n]
+    rev_start = np.zeros(n + 1, dtype=np.int64)
+    slot_owner = np.empty(m, dtype=np.int64)
+    for i in range(n):
+        for s in range(start[i], start[i + 1]):
+            slot_owner[s] = i
+            rev_start[partners[s] + 1] += 1
+    for j in range(n):
+        rev_start[j + 1] += rev_start[j]
+    fill = rev_start[:n].copy()
+    rev_slot = np.empty(m, dtype=np.int64)
+    for s in range(m):
+        j = partners[s]
+        rev_slot[fill[j]] = s
+        fill[j] += 1
+    return rev_start, rev_slot, slot_owner
 
 
 def packed_from_rows(count, rows_partners, rows_images, rows_history):
@@ -368,17 +444,42 @@ def packed_from_rows(count, rows_partners, rows_images, rows_history):
     return [np.asarray(a)[used] for a in (rows_partners, rows_images, rows_history)]
 
 
-def balanced_bounds(count: np.ndarray, nchunks: int) -> np.ndarray:
-    """Chunk boundaries over particle indices with about equal numbers of pairs per chunk."""
+def balanced_bounds(count: np.ndarray, nchunks: int,
+                    start: np.ndarray | None = None) -> np.ndarray:
+    """Chunk boundaries over particle indices with about equal work (pairs + 1) per chunk;
+    ``start`` (:func:`row_starts` of ``count``), when given, saves its cumulative sum."""
     n = count.shape[0]
     if n == 0:
         return np.zeros(nchunks + 1, dtype=np.int64)
     if nchunks == 1:
         return np.array([0, n], dtype=np.int64)     # what the general case gives, 10x sooner
-    work = np.cumsum(count.astype(np.int64) + 1)
-    targets = work[-1] * np.arange(1, nchunks) / nchunks
-    inner = np.searchsorted(work, targets, side="left") + 1
-    return np.concatenate([[0], np.minimum(inner, n), [n]]).astype(np.int64)
+    if start is None:
+        start = row_starts(count)
+    return _balanced_cuts(start, nchunks)
+
+
+@cpu_serial
+def _balanced_cuts(start, nchunks):
+    """Chunk boundaries [0, b_1, .., n]: b_k = 1 + the first i with work(i) >= k W / nchunks,
+    work(i) = start[i + 1] + i + 1 (pairs and particles up to i) and W = work(n - 1), capped at
+    n; a binary search per cut."""
+    n = start.shape[0] - 1
+    out = np.empty(nchunks + 1, dtype=np.int64)
+    out[0] = 0
+    out[nchunks] = n
+    total = start[n] + n
+    for c in range(1, nchunks):
+        target = total * c / nchunks
+        lo = 0
+        hi = n          # work(n - 1) = total >= target: the answer is in [0, n - 1]
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if start[mid + 1] + mid + 1 >= target:
+                hi = mid
+            else:
+                lo = mid + 1
+        out[c] = min(lo + 1, n)
+    return out
 
 
 def _allocation(a: np.ndarray) -> np.ndarray:
@@ -434,6 +535,8 @@ class NeighborList:
         self.ids_at_build = np.zeros(0, dtype=np.int64)
         self.chunk_bounds = np.zeros(2, dtype=np.int64)
         self.valid = False
+        self._reverse = ()
+        self._reverse_version = -1
         self.layout_version = 0
         """Bumped whenever the list's rows, reference positions or validity change (build,
         removal, permutation, invalidation, load): data derived from a build is keyed on it."""
@@ -486,8 +589,13 @@ class NeighborList:
                     f"twice the neighbour cutoff (2 r_max + skin = {cutoff:.4g} m): enlarge the box")
         ncell = grid_shape(box_len, cutoff, n)
         cell_of, cell_start, sorted_index = bin_particles(x, n, box_lo, box_len, ncell)
-        offsets = neighbor_cell_offsets(ncell, periodic)
         half_stencil = all(int(c) >= 3 or not bool(p) for c, p in zip(ncell, periodic))
+        if half_stencil:
+            spheres = np.empty((n, 4))
+            _gather_spheres(x, radius, sorted_index, spheres)
+            chunks = row_bounds(cell_start, ncell, nchunks)
+        else:
+            offsets = neighbor_cell_offsets(ncell, periodic)
         count = np.empty(n, dtype=np.int32)
         while True:
             # padded build rows, packed below and dropped (5 x capacity bytes per particle
@@ -495,9 +603,8 @@ class NeighborList:
             rows_p = np.empty((n, self.capacity), dtype=np.int32)
             rows_i = np.empty((n, self.capacity), dtype=np.int8)
             if half_stencil:
-                _build_half_stencil(x, radius, n, self.skin, box_len, ncell, periodic, cell_of,
-                                    cell_start, sorted_index, HALF_STENCIL, rows_p, rows_i,
-                                    count)
+                _build_half_rows(chunks, spheres, sorted_index, cell_start, ncell, periodic,
+                                 box_len, HALF_STENCIL_ROWS, self.skin, rows_p, rows_i, count)
             else:
                 _build_half_list(x, radius, n, self.skin, box_len, ncell, periodic, cell_of,
                                  cell_start, sorted_index, offsets, rows_p, rows_i, count)
@@ -510,22 +617,19 @@ class NeighborList:
         m = int(start[-1])
         partners = np.empty(m, dtype=np.int32)
         images = np.empty(m, dtype=np.int8)
-        _compress_rows(start, rows_p, rows_i, partners, images)
         # the springs go into the stale history_next buffer when it is large enough (no
-        # allocation, no page faults); the transfer writes every slot
+        # allocation, no page faults); the packing writes every slot
         history = _spring_slots(self.history_next, m)
-        if self.ids_at_build.shape[0]:
-            old_ids = self.ids_at_build
-            old_map = _index_by_id(old_ids, ids)
-            _transfer_history(n, ids, start, partners, history, old_map, old_ids,
-                              self.start, self.partners, self.history)
-        else:
-            history[:] = 0.0
+        old_ids = self.ids_at_build
+        carry = old_ids.shape[0] > 0
+        old_map = _index_by_id(old_ids, ids) if carry else _NO_IDS
+        _pack_rows(start, rows_p, rows_i, partners, images, history, carry, ids, old_map,
+                   old_ids, self.start, self.partners, self.history)
         self._set_pairs(start, count, partners, images, history)
         self.shifts = image_shifts(box_len)
         self.x_ref = x.copy()
         self.ids_at_build = ids.copy()
-        self.chunk_bounds = balanced_bounds(count, nchunks)
+        self.chunk_bounds = balanced_bounds(count, nchunks, start)
         self.rebuilds += 1
         self.valid = True
 
@@ -584,6 +688,16 @@ class NeighborList:
     def owners(self) -> np.ndarray:
         """(m,) owner index of every slot."""
         return np.repeat(np.arange(self.count.shape[0]), self.count)
+
+    def reverse_index(self) -> tuple:
+        """(rev_start, rev_slot, slot_owner) of :func:`_reverse_slots` for the current rows,
+        computed once per layout (:attr:`layout_version`): each particle's slots as a partner,
+        for searches that walk the half list in both directions (the multirate closure)."""
+        if self._reverse_version != self.layout_version:
+            n = self.count.shape[0]
+            self._reverse = _reverse_slots(self.start, self.partners, n)
+            self._reverse_version = self.layout_version
+        return self._reverse
 
     def commit_history(self) -> None:
         """Make the springs written by the last force evaluation the current ones (swap)."""

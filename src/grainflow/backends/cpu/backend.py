@@ -75,7 +75,6 @@ class CpuBackend:
         self._gaps = np.zeros(0)
         self._active = np.zeros(0, dtype=np.int8)
         self._touching = np.zeros(0, dtype=np.int8)
-        self._reverse_of = None                # the partners array the reverse index is of
         self._queue = np.zeros(0, dtype=np.int64)
         self._multirate_totals = np.zeros(5)
         self._mark_red = np.zeros(2)
@@ -549,22 +548,17 @@ class CpuBackend:
         :func:`~grainflow.backends.cpu.launchers.grow_active`) over the list with ``gap``
         [m] and ``horizon`` [s]; returns (flags, sorted active indices, the others) (int64
         index arrays: backend scratch, valid until the next call). The list's reverse index
-        (each particle's slots as a partner) is built once per list."""
+        (each particle's slots as a partner: ``NeighborList.reverse_index``) is built once
+        per list layout."""
         nl = system.neighbors
         n = system.state.n
-        if self._reverse_of is not nl.partners or self._queue.shape[0] != n:
-            owners = np.repeat(np.arange(n, dtype=np.int64), np.diff(nl.start[: n + 1]))
-            rev_start = np.zeros(n + 1, dtype=np.int64)
-            np.cumsum(np.bincount(nl.partners, minlength=n), out=rev_start[1:])
-            self._reverse = (rev_start, np.argsort(nl.partners, kind="stable").astype(np.int64),
-                             owners)
-            self._reverse_of = nl.partners
+        if self._queue.shape[0] != n:
             self._queue = np.empty(n, dtype=np.int64)
             self._idx = np.empty(n, dtype=np.int64)
             self._rest = np.empty(n, dtype=np.int64)
         st = system.state
         na = L.grow_active(flags, self._queue, self._idx, self._rest, nl.start, nl.partners,
-                           nl.images, nl.shifts, *self._reverse, st.x, st.v, st.radius,
+                           nl.images, nl.shifts, *nl.reverse_index(), st.x, st.v, st.radius,
                            float(horizon), float(gap))
         return flags, self._idx[:na], self._rest[: n - na]
 
