@@ -95,3 +95,38 @@ def test_mask_bits_near_far_spring_and_moving():
     sim.system.walls_moving = True
     sim.compute_forces()
     assert np.all(sim.system.wall_reach == -1)
+
+
+def _stale_scratch(monkeypatch=None, keep_scratch=False):
+    """Three spheres of the silo, particle 0 far from every wall; a stale spring on the lid
+    is left in the backend's scratch buffer for it before the mask is recomputed. Returns
+    (its mask, its committed lid spring after the evaluation's commit)."""
+    if keep_scratch:
+        # the twin: the mask rule without the scratch's zeros (the bits from the committed
+        # springs and the geometry only)
+        def no_zeros(n, x_ref, radius, rows, travel, hist_a, hist_b, all_walls, out):
+            walls_module.walls_within_reach(n, x_ref, radius, rows, travel, hist_a,
+                                            hist_b.copy(), all_walls, out)
+        monkeypatch.setattr(cpu_backend, "walls_within_reach", no_zeros)
+    sim = silo(n=3)
+    st = sim.state
+    st.x[:] = [[0.0, 0.0, 0.02], [0.0058, 0.0, 0.02], [0.002, 0.002, 0.02]]
+    st.v[:] = 0.0
+    sim.neighbors.invalidate()
+    sim.compute_forces()
+    sim.backend.wall_history_next[0, 3] = (1e-7, 0.0, 0.0)
+    sim.neighbors.invalidate()
+    sim.compute_forces()
+    sim.backend.commit_springs(sim.system)
+    return int(sim.system.wall_reach[0]), sim.state.arrays["wall_history"][0, 3].copy()
+
+
+def test_a_stale_scratch_spring_neither_sets_a_bit_nor_becomes_current():
+    # the mask depends on the state alone (a multirate scheme's marking reads it)
+    mask, spring = _stale_scratch()
+    assert mask == 0 and np.all(spring == 0.0)
+
+
+def test_twin_a_stale_scratch_spring_left_in_place_becomes_current(monkeypatch):
+    mask, spring = _stale_scratch(monkeypatch, keep_scratch=True)
+    assert mask == 0 and spring[0] == 1e-7

@@ -25,12 +25,17 @@ def main() -> None:
     ap.add_argument("--filter-width", type=float, default=0.0)
     ap.add_argument("--out", default=str(Path(__file__).parent))
     ap.add_argument("--load", default=None)
+    ap.add_argument("--t-end", type=float, default=None,
+                    help="[s] end of the run (default the mode's: 18 full, 1.5 quick); the "
+                         "window still starts at the mode's averaging start")
     args = ap.parse_args()
     from grainflow.cases import muller
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     mode = "quick" if args.quick else "full"
     tag = mode + (f"_filter{args.filter_width * 1e3:g}mm" if args.filter_width else "")
+    if args.t_end is not None:
+        tag += f"_{args.t_end:g}s"
     if args.load:
         with open(args.load, "rb") as fh:
             data = pickle.load(fh)
@@ -38,7 +43,7 @@ def main() -> None:
     else:
         started = time.time()
         data = muller.measure(quick=args.quick, threads=args.threads,
-                              filter_width=args.filter_width)
+                              filter_width=args.filter_width, t_end=args.t_end)
         data["wall_time_s"] = time.time() - started
         with open(out / f"muller_{tag}.pkl", "wb") as fh:
             pickle.dump(data, fh)
@@ -48,7 +53,24 @@ def main() -> None:
               "wall_time_s": data.get("wall_time_s"),
               "command": "python docs/validation/muller/make_report.py"
                          + (" --quick" if args.quick else "")
-                         + (f" --filter-width {args.filter_width:g}" if args.filter_width else "")}
+                         + (f" --filter-width {args.filter_width:g}" if args.filter_width else "")
+                         + (f" --t-end {args.t_end:g}" if args.t_end is not None else "")}
+    if data.get("blocks"):
+        # the halves of every window of whole 15 s (the issue's) and of the whole run
+        per = round(15.0 / muller.BLOCK)
+        total = max(data["blocks"]) + 1
+        windows = [(a, a + per) for a in range(0, total - per + 1, per)]
+        if total % 2 == 0 and (0, total) not in windows:
+            windows.append((0, total))
+        report["window_halves"] = {}
+        for a, b in windows:
+            void_gap, vel_gap = muller.block_halves_gaps(data, a, b)
+            t0 = data["mode"]["average_from"] + a * muller.BLOCK
+            t1 = data["mode"]["average_from"] + b * muller.BLOCK
+            report["window_halves"][f"{t0:g}-{t1:g} s"] = {"void_fraction": void_gap,
+                                                         "velocity_m_per_s": vel_gap}
+            print(f"window {t0:g}-{t1:g} s: halves differ by {void_gap:.4f} (void fraction, "
+                  f"gate 0.02) and {vel_gap:.4f} m/s (velocity, gate 0.015)")
     (out / f"muller_{tag}.json").write_text(json.dumps(report, indent=1, default=float))
     plot(data, res, out, tag)
     for m in res.metrics:

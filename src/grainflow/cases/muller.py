@@ -133,10 +133,24 @@ def slab_profiles(x, v, mass, heights, thickness, bins):
     return out
 
 
+BLOCK = 0.5
+"""Length [s] of the blocks of the averaging window whose sums :func:`measure` also keeps
+(``blocks``), so that the halves of any window made of whole blocks can be compared
+(:func:`block_halves_gaps`)."""
+
+
 def measure(quick: bool = True, threads: int | None = None, u_final: float = U_FINAL,
-            filter_width: float = 0.0, bed: dict | None = None) -> dict:
-    """Settle the bed (unless ``bed`` is given), then run the coupled bed and sample it."""
-    mode = QUICK if quick else FULL
+            filter_width: float = 0.0, bed: dict | None = None,
+            t_end: float | None = None) -> dict:
+    """Settle the bed (unless ``bed`` is given), then run the coupled bed and sample it;
+    ``t_end`` [s] replaces the mode's end time (a longer averaging window, from the mode's
+    ``average_from``)."""
+    mode = dict(QUICK if quick else FULL)
+    if t_end is not None:
+        if not t_end > mode["average_from"]:
+            raise ValueError(f"t_end: must exceed the averaging start "
+                             f"{mode['average_from']} s, got {t_end}")
+        mode["t_end"] = float(t_end)
     bed = bed or settle(threads)
     gas = fluid(u_final, filter_width=filter_width)
     sim = simulation(threads, gas)
@@ -152,6 +166,8 @@ def measure(quick: bool = True, threads: int | None = None, u_final: float = U_F
     worst_residual = 0.0
     eps_integral_0 = float(gas.gas.eps.sum()) * gas.grid.cell_volume
     count = [0, 0]
+    blocks = {}
+    n_blocks = max(1, math.ceil((mode["t_end"] - mode["average_from"]) / BLOCK - 1e-9))
     t_mid = 0.5 * (mode["average_from"] + mode["t_end"])
     first = True
     while sim.time < mode["t_end"] - 1e-12:
@@ -173,11 +189,16 @@ def measure(quick: bool = True, threads: int | None = None, u_final: float = U_F
         if sim.time >= mode["average_from"] - 1e-12:
             prof = slab_profiles(st.x, st.v, st.mass, heights, thickness, bins)
             half = 0 if sim.time < t_mid else 1
+            block = min(int((sim.time - mode["average_from"]) // BLOCK), n_blocks - 1)
+            if block not in blocks:
+                blocks[block] = [[np.zeros(len(bins) - 1) for _ in range(9)], 0]
             for k, (phi, m, mv) in enumerate(prof):
                 for j, a in enumerate((phi, m, mv)):
                     sums[3 * k + j] += a
                     halves[half][3 * k + j] += a
+                    blocks[block][0][3 * k + j] += a
             count[half] += 1
+            blocks[block][1] += 1
     volume_change = (float(gas.gas.eps.sum()) * gas.grid.cell_volume - eps_integral_0)
     n_avg = count[0] + count[1]
     return {"samples": {k: np.array(v) for k, v in samples.items()}, "bins": bins,
@@ -187,7 +208,27 @@ def measure(quick: bool = True, threads: int | None = None, u_final: float = U_F
             "particles": sim.state.n, "worst_residual": worst_residual,
             "volume_in": volume_in, "volume_change": volume_change, "gross_in": gross_in,
             "fluid_steps": gas.steps, "steps": sim.step_count, "u_final": u_final,
-            "filter_width": filter_width}
+            "filter_width": filter_width, "blocks": blocks}
+
+
+def block_halves_gaps(data: dict, first: int, last: int) -> tuple[float, float]:
+    """(void fraction gap [-], velocity gap [m/s]) between the halves of the window made of
+    the blocks ``first`` .. ``last`` - 1 of :func:`measure` (BLOCK seconds each from the
+    averaging start; an even number of blocks), as :func:`evaluate` compares the halves of
+    the whole window."""
+    if (last - first) % 2 or last <= first:
+        raise ValueError(f"need an even, positive number of blocks, got {first} .. {last}")
+    mid = (first + last) // 2
+
+    def summed(lo, hi):
+        sums = [sum(data["blocks"][b][0][k] for b in range(lo, hi)) for k in range(9)]
+        return sums, sum(data["blocks"][b][1] for b in range(lo, hi))
+
+    a = _profiles(data, *summed(first, mid))
+    b = _profiles(data, *summed(mid, last))
+    void_gap = max(float(np.nanmax(np.abs(a[1] - b[1]))), float(np.nanmax(np.abs(a[2] - b[2]))))
+    vel_gap = float(np.nanmax(np.abs(np.nan_to_num(a[3]) - np.nan_to_num(b[3]))))
+    return void_gap, vel_gap
 
 
 def wen_yu_minimum_fluidization() -> float:

@@ -96,13 +96,17 @@ def analytic_wall_forces(i, kin, props, law, rows, reach, hist_in, hist_out, dt)
 @cpu_launcher
 def walls_within_reach(n, x_ref, radius, rows, travel, hist_a, hist_b, all_walls, out):
     """Per particle, the bit mask of the walls it may touch before the next neighbour
-    rebuild, into ``out`` (n,) int64: bit w is set when wall w's spring is non-zero in either
-    buffer ``hist_a``, ``hist_b`` (n, n_walls, 3), or when the wall is within r + ``travel``
-    [m] of the particle's position at the build ``x_ref`` (travel = skin / 2, the most a
-    particle moves before the rebuild; r and travel grown by ``REACH_MARGIN``): not
-    :func:`wall_out_of_reach` with that reach. A gap and t, rho change by at most the displacement, so an unset wall has a gap
-    above r at every force evaluation until the rebuild. ``all_walls`` (moving walls, or
-    more than ``MASKED_WALLS``): every bit set (-1)."""
+    rebuild, into ``out`` (n,) int64: bit w is set when wall w's committed spring ``hist_a``
+    (n, n_walls, 3) is non-zero, or when the wall is within r + ``travel`` [m] of the
+    particle's position at the build ``x_ref`` (travel = skin / 2, the most a particle moves
+    before the rebuild; r and travel grown by ``REACH_MARGIN``): not :func:`wall_out_of_reach`
+    with that reach. A gap and t, rho change by at most the displacement, so an unset wall has
+    a gap above r at every force evaluation until the rebuild. The scratch buffer ``hist_b``,
+    which the evaluations write only at set walls, gets zeros at the unset ones (its stale
+    springs would otherwise become current at a commit): so the mask depends only on the
+    state, not on what an earlier evaluation left in the scratch, and a multirate scheme's
+    marking, which reads it, does not depend on how the steps were split into calls.
+    ``all_walls`` (moving walls, or more than ``MASKED_WALLS``): every bit set (-1)."""
     nw = rows.shape[0]
     for i in prange(n):
         if all_walls or nw > MASKED_WALLS:
@@ -113,13 +117,16 @@ def walls_within_reach(n, x_ref, radius, rows, travel, hist_a, hist_b, all_walls
         for w in range(nw):
             near = False
             for a in range(3):
-                if hist_a[i, w, a] != 0.0 or hist_b[i, w, a] != 0.0:
+                if hist_a[i, w, a] != 0.0:
                     near = True
             if not near:
                 near = not wall_out_of_reach(x_ref[i, 0], x_ref[i, 1], x_ref[i, 2], reach,
                                              rows[w])
             if near:
                 mask |= np.int64(1) << np.int64(w)
+            else:
+                for a in range(3):
+                    hist_b[i, w, a] = 0.0
         out[i] = mask
 
 

@@ -30,12 +30,16 @@ opposite: momentum is conserved to round-off. With every particle active, the co
 ``substeps`` fixed Euler steps (``backend.euler_steps``): bitwise fixed Euler. Before the
 coarse step the list is rebuilt when a coarse step could carry a particle out of the skin,
 with a skin sized for dt_C (at most ``FREE_SKIN_DIAMETERS`` diameters, as the free-flight
-scheme). A coarse step never passes the time a hook must act at or the landing time (then
-fixed steps fill the rest, on the same grid). Where a coarse step gives way to fixed steps
-(every particle active, or a redo), exactly ``substeps`` fixed steps follow before the next
-coarse step, however the caller splits them into calls (one step per call or runs of
-steps): the schedule, and so the trajectory, does not depend on the wall-time limits that
-size a call (``fixed_left``, checkpointed).
+scheme). A coarse step never passes the time a hook must act at or the landing time: where a
+full one does not fit before it, a *partial* coarse step of the k whole fine steps that fit
+runs instead (k >= ``min_partial``; the rest, less than a fine step, or fewer than
+``min_partial`` of them, are fixed steps on the same grid); its active set is the one marked
+for a full coarse step where that is at hand (valid for a shorter horizon), and the check at
+its end marks for a full one. Where a coarse step of k sub-steps gives way to fixed steps
+(every particle active, or a redo), exactly k fixed steps follow before the next coarse step,
+however the caller splits them into calls (one step per call or runs of steps): the schedule,
+and so the trajectory, does not depend on the wall-time limits that size a call
+(``fixed_left``, checkpointed).
 
 With a gas (CFD-DEM, :mod:`grainflow.fluid.coupling`): the fluid force F = C - B v is frozen
 over each fluid step (B and C fixed, :mod:`grainflow.forces.fluid`), so the sub-steps see it at
@@ -64,8 +68,9 @@ the active particles between the pair pass and the particle pass
 with moving meshes or moving surfaces of revolution (their rim joints are re-marked from
 Python every step): :meth:`attach` refuses them with a clear error.
 
-Counters (:meth:`diagnostics`, checkpoint): coarse steps, fixed steps, redos, the mean
-active fraction, force evaluations of the active set, particle updates.
+Counters (:meth:`diagnostics`, checkpoint): coarse steps (partial ones among them), fixed
+steps, redos, the mean active fraction, force evaluations of the active set, particle
+updates.
 """
 
 from __future__ import annotations
@@ -87,26 +92,40 @@ DEFAULT_SUBSTEPS = 50
 lost 6 % in one (the N = 1e4 cooling gas at omega_c t_c = 0.04: 2.20x against 2.33x)."""
 DEFAULT_MARGIN = 0.25
 """Default safety factor on the active set's gap: 1.25 x 2 v_max dt_C."""
+PARTIAL_FRACTION = 4
+"""A partial coarse step (before a landing time or a hook, where a full one does not fit)
+takes at least substeps / PARTIAL_FRACTION sub-steps (and 2); shorter remainders are fixed
+steps: a coarse step's own passes (marking, closure, free flight, the copy for a redo) cost
+about as much as several fixed steps of every particle (docs/adaptive.md, the profiles)."""
 
 
 class MultirateIntegrator(EulerIntegrator):
     """Two-level multirate stepping (module docstring). ``dt`` [s]: the fine step (default the
     system's, t_c / tcoll_ratio); ``substeps``: fine steps per coarse step; ``margin`` [-]:
-    the safety factor on the active set's gap, (1 + margin) 2 v_max dt_C."""
+    the safety factor on the active set's gap, (1 + margin) 2 v_max dt_C; ``min_partial``:
+    the fewest sub-steps of a partial coarse step (default substeps / PARTIAL_FRACTION, at
+    least 2)."""
 
     name = "multirate"
     runs_move_walls = True        # (its runs of fixed steps and its sub-steps move the rows)
 
     def __init__(self, dt: float | None = None, substeps: int = DEFAULT_SUBSTEPS,
-                 margin: float = DEFAULT_MARGIN):
+                 margin: float = DEFAULT_MARGIN, min_partial: int | None = None):
         super().__init__(dt)
         if int(substeps) != substeps or substeps < 2:
             raise ValueError(f"substeps: must be an integer >= 2, got {substeps!r}")
         if not (math.isfinite(margin) and margin >= 0.0):
             raise ValueError(f"margin: must be >= 0, got {margin!r}")
+        if min_partial is None:
+            min_partial = max(2, int(substeps) // PARTIAL_FRACTION)
+        if int(min_partial) != min_partial or not 2 <= min_partial <= substeps:
+            raise ValueError(f"min_partial: must be an integer in [2, substeps = {substeps}], "
+                             f"got {min_partial!r}")
         self.substeps = int(substeps)
         self.margin = float(margin)
+        self.min_partial = int(min_partial)
         self.coarse_steps = 0
+        self.partial_steps = 0
         self.fine_steps = 0
         self.redos = 0
         self.active_sum = 0.0
@@ -117,6 +136,7 @@ class MultirateIntegrator(EulerIntegrator):
         self._next = (np.zeros(0, dtype=np.int8),)
         self._next_key = None         # system version at which _next (flags, idx, rest) holds
         self._next_list = None        # and the list it was marked on
+        self._next_horizon = 0.0      # and the horizon it was marked for [s]
         self._fixed_left = 0          # fixed steps owed before the next coarse step
         self._deviation = 0.0         # the fluid's deviation over dt_C at the last marking [m]
 
@@ -130,16 +150,22 @@ class MultirateIntegrator(EulerIntegrator):
                              "use 'euler' or 'adaptive', or a moving plane wall")
 
     # -- one coarse step ----------------------------------------------------------------------
-    def _coarse_ready(self, system, terms, step: float, remaining: float) -> bool:
-        coarse = self.substeps * step
+    def _coarse_ready(self, system, terms, step: float, remaining: float) -> int:
+        """Sub-steps [-] of the coarse step that may start now (0: none, fixed steps): the
+        full ``substeps`` where they fit before the step horizon (the next hook, a wall's
+        motion start) and ``remaining`` [s] (the landing time), else a partial coarse step
+        of as many whole fine steps as fit, if that is at least :attr:`min_partial`."""
         if not free_flight_allowed(system, terms, fluid=True, moving_planes=True,
                                    static_meshes=True):
-            return False
+            return 0
         nl = system.neighbors
         if system.state.n == 0 or not (nl.valid and nl.x_ref.shape[0] == system.state.n):
-            return False
-        full = coarse * (1.0 + 1e-9)
-        return system.step_horizon >= full and remaining >= full
+            return 0
+        room = min(system.step_horizon, remaining)
+        if room >= self.substeps * step * (1.0 + 1e-9):
+            return self.substeps
+        k = int(room / (step * (1.0 + 1e-9)))
+        return k if k >= self.min_partial else 0
 
     def _gap(self, vmax: float, coarse: float) -> float:
         """The active set's distance margin [m]: (1 + margin) 2 v_max dt_C, the most a
@@ -259,14 +285,20 @@ class MultirateIntegrator(EulerIntegrator):
                 h[rows, :, 0] = -1.0
                 h[rows, :, 1:] = 0.0
 
-    def _coarse_step(self, system, backend, terms, step: float, fixed) -> StepResult:
-        """One coarse step; ``fixed()`` gives the fixed Euler step(s) of every particle that
-        replace it where every particle is active or the check fails."""
-        coarse = self.substeps * step
+    def _coarse_step(self, system, backend, terms, step: float, fixed,
+                     k: int | None = None) -> StepResult:
+        """One coarse step of ``k`` sub-steps (default ``substeps``; fewer for a partial coarse
+        step before a landing or a hook); ``fixed()`` gives the fixed Euler step(s) of every
+        particle that replace it where every particle is active or the check fails."""
+        k = self.substeps if k is None else int(k)
+        coarse = k * step
+        full = self.substeps * step
         n = system.state.n
         if (self._next_key == system.version and self._next[0].shape[0] == n
-                and self._next_list is system.neighbors.partners):
-            # the check of the last coarse step marked this state already
+                and self._next_list is system.neighbors.partners
+                and coarse <= self._next_horizon):
+            # the check of the last coarse step marked this state already, for a horizon at
+            # least this step's (an active set for a longer horizon holds for a shorter one)
             flags, idx, rest = self._next
         else:
             flags, idx, rest = self._active_set(system, backend, terms, coarse)
@@ -275,16 +307,15 @@ class MultirateIntegrator(EulerIntegrator):
             flags, idx, rest = self._active_set(system, backend, terms, coarse)
         self.last_active_fraction = idx.size / n
         if idx.size == n:
-            self._fixed_left = self.substeps
+            self._fixed_left = k
             return fixed()
         saved = self._save(system)
         if system.meshes:
             self._empty_mesh_slots(system, backend, rest)
-            stats, totals = backend.multirate_substeps_with_meshes(system, terms, step,
-                                                                   self.substeps, flags, idx)
+            stats, totals = backend.multirate_substeps_with_meshes(system, terms, step, k,
+                                                                   flags, idx)
         else:
-            stats, totals = backend.multirate_substeps(system, terms, step, self.substeps,
-                                                       flags, idx)
+            stats, totals = backend.multirate_substeps(system, terms, step, k, flags, idx)
         stats = stats.copy()
         kin, loads = backend.kinematics(system), backend.loads(system)
         scan = backend.ballistic_step(system, terms, coarse, kin, loads, idx=rest)
@@ -292,27 +323,30 @@ class MultirateIntegrator(EulerIntegrator):
         bad = bool(totals[1] > 0 or scan[1] > 0)
         outside = bool(totals[2] > 0 or scan[2] > 0)
         # the check (nothing inactive touches, nothing left the skin), in the pass that
-        # starts the next coarse step's active set
-        core, gaps = self._core(system, backend, terms, coarse)
+        # starts the next coarse step's active set (marked for a full coarse step)
+        core, gaps = self._core(system, backend, terms, full)
         split = bool(np.any(backend.last_touching()[rest])) if rest.size else False
         if gaps is not None and rest.size:
             split = split or bool(np.any(gaps[rest] <= 0.0))
         if (split or not disp2 <= (0.5 * system.neighbors.skin) ** 2) and not bad:
             self._restore(system, saved)
             self.redos += 1
-            self._fixed_left = self.substeps
+            self._fixed_left = k
             return fixed()
         vmax, _ = backend.last_mark_motion()
-        nxt = backend.grow_active(system, core, coarse, self._gap(vmax, coarse))
+        nxt = backend.grow_active(system, core, full, self._gap(vmax, full))
         self._next = tuple(a.copy() for a in nxt)
         self._next_key = system.version + 1        # the version the commit will give
         self._next_list = system.neighbors.partners
+        self._next_horizon = full
         self.coarse_steps += 1
+        if k < self.substeps:
+            self.partial_steps += 1
         self.active_sum += idx.size / n
-        self.force_evaluations += self.substeps
-        self.particle_updates += self.substeps * idx.size + rest.size
+        self.force_evaluations += k
+        self.particle_updates += k * idx.size + rest.size
         return StepResult(coarse, kin, loads, stats, disp2, bad, outside,
-                          force_evaluations=self.substeps,
+                          force_evaluations=k,
                           extra={"active_fraction": idx.size / n}, in_place=True,
                           walls_moved=True)
 
@@ -349,9 +383,10 @@ class MultirateIntegrator(EulerIntegrator):
             self._fixed_left = max(0, self._fixed_left - 1)
             return result
 
-        if (dt_limit is None and dt is None and not self._fixed_left
-                and self._coarse_ready(system, terms, step, math.inf)):
-            return self._coarse_step(system, backend, terms, step, fixed)
+        k = (self._coarse_ready(system, terms, step, math.inf)
+             if dt_limit is None and dt is None and not self._fixed_left else 0)
+        if k:
+            return self._coarse_step(system, backend, terms, step, fixed, k)
         return fixed()
 
     def _unwiden(self, system) -> None:
@@ -373,9 +408,10 @@ class MultirateIntegrator(EulerIntegrator):
             return self._fixed_steps(system, backend, terms, step, k, t, t_stop, t_end,
                                      eps_end, disp2_limit, overlap_limit)
 
-        if (dt is None and not self._fixed_left
-                and self._coarse_ready(system, terms, step, t_end - t - eps_end)):
-            return self._coarse_step(system, backend, terms, step, fixed)
+        k = (self._coarse_ready(system, terms, step, t_end - t - eps_end)
+             if dt is None and not self._fixed_left else 0)
+        if k:
+            return self._coarse_step(system, backend, terms, step, fixed, k)
         return fixed()
 
     def invalidate(self) -> None:
@@ -387,13 +423,15 @@ class MultirateIntegrator(EulerIntegrator):
 
     COUNTERS = ("coarse_steps", "fine_steps", "redos", "force_evaluations",
                 "particle_updates")
+    OPTIONAL_COUNTERS = ("partial_steps",)
+    """Counters a checkpoint written before them lacks (read as 0)."""
 
     def state_dict(self, system=None) -> dict:
         d = {"scheme": self.name, "substeps": self.substeps, "margin": self.margin,
              "active_sum": self.active_sum,
              "base_skin": math.nan if self._base_skin is None else self._base_skin,
              "fixed_left": self._fixed_left}
-        d.update({k: getattr(self, k) for k in self.COUNTERS})
+        d.update({k: getattr(self, k) for k in self.COUNTERS + self.OPTIONAL_COUNTERS})
         return d
 
     def check_state_dict(self, d: dict, system) -> str | None:
@@ -408,6 +446,8 @@ class MultirateIntegrator(EulerIntegrator):
             raise ValueError(why)
         for k in self.COUNTERS:
             setattr(self, k, int(d[k]))
+        for k in self.OPTIONAL_COUNTERS:
+            setattr(self, k, int(d.get(k, 0)))
         self.active_sum = float(d["active_sum"])
         base = float(d["base_skin"])
         self._base_skin = base if math.isfinite(base) else None
@@ -417,7 +457,8 @@ class MultirateIntegrator(EulerIntegrator):
     def diagnostics(self) -> dict:
         """Monitor columns: coarse steps, fixed steps, redos, the mean and last active
         fraction, force evaluations (of the active set, per sub-step) and particle updates."""
-        return {"coarse_steps": self.coarse_steps, "fine_steps": self.fine_steps,
+        return {"coarse_steps": self.coarse_steps, "partial_steps": self.partial_steps,
+                "fine_steps": self.fine_steps,
                 "redos": self.redos,
                 "active_fraction": (self.active_sum / self.coarse_steps
                                     if self.coarse_steps else math.nan),
