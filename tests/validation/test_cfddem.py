@@ -547,3 +547,16 @@ def test_twin_adaptive_scheme_with_a_reused_start_force_is_refused():
     sim.integrator = AdaptiveIntegrator(tol=1e-3)
     with pytest.raises(ValueError, match="reuse_force=False"):
         sim.fluid.step(sim, math.inf)
+
+
+def test_a_fluid_step_within_the_landing_tolerance_is_not_taken():
+    # Simulation.advance_to lands within 1e-12 max(1, |t|) of its target: a fluid step asked
+    # for what is left then would be a sliver (its gas-fraction rate divided by ~1e-11 s)
+    sim = periodic_suspension()
+    sim.fluid.step(sim, math.inf)
+    t, steps = sim.time, sim.fluid.steps
+    assert sim.fluid.step(sim, t + 0.9e-12) == 0.0
+    assert sim.fluid.steps == steps and sim.time == t
+    # twin: a remainder above the tolerance is stepped, to the remainder
+    assert sim.fluid.step(sim, t + 5e-12) == pytest.approx(5e-12, rel=1e-3)
+    assert sim.fluid.steps == steps + 1

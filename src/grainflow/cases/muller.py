@@ -133,6 +133,13 @@ def slab_profiles(x, v, mass, heights, thickness, bins):
     return out
 
 
+def _landed(t: float) -> float:
+    """The landing tolerance [s] of ``Simulation.advance_to`` and ``FluidCoupling.step`` at
+    time ``t`` [s]: 1e-12 max(1, |t|) (an absolute 1e-12 beyond t = 1 s asked for sliver
+    fluid steps)."""
+    return 1e-12 * max(1.0, abs(t))
+
+
 BLOCK = 0.5
 """Length [s] of the blocks of the averaging window whose sums :func:`measure` also keeps
 (``blocks``), so that the halves of any window made of whole blocks can be compared
@@ -170,9 +177,9 @@ def measure(quick: bool = True, threads: int | None = None, u_final: float = U_F
     n_blocks = max(1, math.ceil((mode["t_end"] - mode["average_from"]) / BLOCK - 1e-9))
     t_mid = 0.5 * (mode["average_from"] + mode["t_end"])
     first = True
-    while sim.time < mode["t_end"] - 1e-12:
+    while sim.time < mode["t_end"] - _landed(mode["t_end"]):
         target = min(mode["t_end"], sim.time + mode["sample_every"])
-        while sim.time < target - 1e-12:
+        while sim.time < target - _landed(target):
             sim.fluid.step(sim, target)
             if first:
                 eps_integral_0 = float(gas.gas.eps.sum()) * gas.grid.cell_volume
@@ -279,7 +286,7 @@ def minimum_fluidization(threads: int | None = None, ramp_time: float = 0.8,
     area = width * DEPTH
     vp = math.pi * DIAMETER ** 3 / 6.0
     out = {"u": [], "dp": [], "eps": []}
-    while sim.time < ramp_time - 1e-12:
+    while sim.time < ramp_time - _landed(ramp_time):
         sim.advance_to(min(ramp_time, sim.time + 0.01))
         out["u"].append(U_FINAL * sim.time / ramp_time)
         out["dp"].append(gas.bed_pressure_drop() - GAS_DENSITY * GRAVITY * height)

@@ -217,10 +217,16 @@ class FluidCoupling:
     # -- one fluid step -------------------------------------------------------------------------
     def step(self, sim, t_end: float) -> float:
         """One fluid step from ``sim.time`` toward ``t_end`` [s] (module docstring), the
-        particles sub-stepped to its end; returns the step's dt_f [s]."""
+        particles sub-stepped to its end; returns the step's dt_f [s] (0: ``sim.time`` is
+        within the landing tolerance 1e-12 max(1, |t_end|) of ``t_end``, no step)."""
         euler = self._check_scheme(sim.integrator)
         st = sim.state
         t = sim.time
+        if t_end - t <= 1e-12 * max(1.0, abs(t_end)):
+            # landed already, within the round-off tolerance of Simulation.advance_to (whose
+            # particle landing may stop that far short): a sliver step would divide the
+            # gas-fraction rate by it (measured: dt B / m = 209 at t = 33 s of the Müller bed)
+            return 0.0
         x, v, radius = st.x, st.v, st.radius
         clock = time.perf_counter
         started = clock()
