@@ -140,7 +140,8 @@ def test_twin_gathered_substeps_of_another_state_differ():
     active = sim.backend.mark_active(sim.system, sim.terms, 10 * sim.dt, 0.2 * R).copy()
     idx = np.flatnonzero(active).astype(np.int64)
     sim.backend.begin_step()
-    sim.backend.multirate_substeps(sim.system, sim.terms, sim.dt, 10, active, idx)
+    sim.backend.multirate_substeps(sim.system, sim.terms, sim.dt, 10, active, idx,
+                                   gathered=True)
     assert not np.array_equal(_state(sim)["v"], a[0]["v"])
 
 

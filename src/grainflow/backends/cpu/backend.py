@@ -575,13 +575,14 @@ class CpuBackend:
         last :meth:`mark_active` saw."""
         return float(np.sqrt(self._mark_red[0])), float(np.sqrt(self._mark_red[1]))
 
-    def multirate_substeps(self, system, terms, dt, n_sub, active, idx, gathered=True):
+    def multirate_substeps(self, system, terms, dt, n_sub, active, idx, gathered=False):
         """``n_sub`` Euler sub-steps of dt [s] of the active particles (mask ``active``,
         indices ``idx``), in place, springs of active pairs and of active particles' walls
         advanced in place (:func:`~grainflow.backends.cpu.launchers.multirate_substeps`).
-        With ``gathered`` (the default) the sub-steps run on the active set copied into
-        contiguous scratch (:mod:`~grainflow.backends.cpu.gathered`: the same results,
-        bitwise); else on the system's arrays. Not for systems with meshes. Returns (last
+        With ``gathered`` the sub-steps run on the active set copied into contiguous scratch
+        (:mod:`~grainflow.backends.cpu.gathered`: the same results, bitwise); by default on
+        the system's arrays (the gathered copy measured no faster on 2 threads: 0.98x and
+        1.02x at omega_c t_c 0.04, 0.92x at 0.005; docs/adaptive.md, "Sixteenth session"). Not for systems with meshes. Returns (last
         sub-step's stats, totals: largest squared displacement [m^2], non-finite, outside,
         watch-plane flags, largest overlap / diameter)."""
         if system.meshes:

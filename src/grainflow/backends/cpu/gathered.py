@@ -12,6 +12,10 @@ launcher on the copy (a mask of ones and owners 0 .. na - 1: the same types, so 
 compiled again), and writes back what the sub-steps change: the kinematics, the loads, the
 wall springs, the fluid impulse and the pair springs.
 
+Measured (docs/adaptive.md, "Sixteenth session"): on 2 threads no faster than in place (0.98x
+and 1.02x at omega_c t_c = 0.04, 0.92x at 0.005, N = 1e4; 1.22x and 1.20x on 1 thread at 0.04),
+so the backend runs the sub-steps in place by default and this copy is an option.
+
 The copy keeps every sum in its order: a compact owner falls in the chunk its particle falls in
 in place (the list's chunk bounds cut the sorted active indices the same way), its slots keep
 their order, and the particle pass's chunks over the active set are the same; so the
