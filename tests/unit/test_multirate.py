@@ -83,66 +83,12 @@ def test_split_pair_breaks_momentum_but_masked_pairs_do_not():
             touching = sim.backend.mark_active(sim.system, sim.terms, 0.0, 0.0)
             idx = idx[idx != int(np.flatnonzero(touching & mask)[0])]
         sim.backend.begin_step()
-        # in place (the mask and the updated indices apart: a split pair is possible there;
-        # the gathered sub-steps take only pairs of two updated particles)
-        sim.backend.multirate_substeps(sim.system, sim.terms, sim.dt, 10, mask, idx,
-                                       gathered=False)
+        sim.backend.multirate_substeps(sim.system, sim.terms, sim.dt, 10, mask, idx)
         p1 = (st.mass[:, None] * st.v[: st.n]).sum(0)
         scale = float((st.mass * np.linalg.norm(st.v[: st.n], axis=1)).sum())
         return float(np.abs(p1 - p0).max()) / scale
     assert momentum_change(False) <= 1e-14
     assert momentum_change(True) > 1e-8
-
-
-def _substeps_of_a_partial_set(gathered, threads=2, walls=False):
-    """Ten sub-steps of the particles near a contact of a frictional gas (periodic, or
-    between two plane walls with gravity, periodic across), in place or gathered; the state,
-    the list springs and the wall springs after them."""
-    sim = _gas(phi=0.3, threads=threads)
-    if walls:
-        length = sim.domain.length[0]
-        law = gf.LinearSpringDashpot(k_n=1e4, restitution=0.8, friction=0.3)
-        box = gf.Simulation(gf.Domain((0.0,) * 3, (length,) * 3, (True, True, False)),
-                            [gf.Material("glass", 2500.0)],
-                            gf.ContactModel(law, law), gravity=G, threads=threads,
-                            walls=[gf.PlaneWall((0, 0, 0), (0, 0, 1)),
-                                   gf.PlaneWall((0, 0, length), (0, 0, -1))])
-        x = sim.state.x.copy()
-        x[:, 2] = np.clip(x[:, 2], 1.05 * R, length - 1.05 * R)
-        box.add_particles(x, R, velocities=sim.state.v.copy())
-        sim = box
-    sim.run(steps=200)
-    n = sim.state.n
-    active = sim.backend.mark_active(sim.system, sim.terms, 10 * sim.dt, 0.2 * R).copy()
-    idx = np.flatnonzero(active).astype(np.int64)
-    assert 0 < idx.size < n
-    sim.backend.begin_step()
-    sim.backend.multirate_substeps(sim.system, sim.terms, sim.dt, 10, active, idx,
-                                   gathered=gathered)
-    return _state(sim), sim.neighbors.history.copy(), sim.state.arrays["wall_history"].copy()
-
-
-@pytest.mark.parametrize("threads, walls", [(1, False), (2, False), (2, True)])
-def test_gathered_substeps_are_the_in_place_substeps_bitwise(threads, walls):
-    a = _substeps_of_a_partial_set(True, threads, walls)
-    b = _substeps_of_a_partial_set(False, threads, walls)
-    for k in a[0]:
-        assert np.array_equal(a[0][k], b[0][k]), k
-    assert np.array_equal(a[1], b[1]) and np.array_equal(a[2], b[2])
-    assert np.any(a[1] != 0.0)                  # springs were carried through
-
-
-def test_twin_gathered_substeps_of_another_state_differ():
-    a = _substeps_of_a_partial_set(True)
-    sim = _gas(phi=0.3)
-    sim.state.v[0, 0] *= 1.0 + 1e-9
-    sim.run(steps=200)
-    active = sim.backend.mark_active(sim.system, sim.terms, 10 * sim.dt, 0.2 * R).copy()
-    idx = np.flatnonzero(active).astype(np.int64)
-    sim.backend.begin_step()
-    sim.backend.multirate_substeps(sim.system, sim.terms, sim.dt, 10, active, idx,
-                                   gathered=True)
-    assert not np.array_equal(_state(sim)["v"], a[0]["v"])
 
 
 # -- the active set ------------------------------------------------------------------------------
@@ -200,6 +146,15 @@ def test_the_active_set_is_the_colliding_core_closed_over_the_gap(spacing, speed
     assert idx == [k for k, f in enumerate(expect) if f]
 
 
+def _another_dt_collides_elsewhere(euler, t_end):
+    """The collision twin: the pair run at 0.8 of ``euler``'s fixed step to ``t_end`` ends far
+    outside 1e-9 m/s of it (another step, another collision)."""
+    other = _pair(0.3)
+    other.fixed_dt = 0.8 * euler.dt
+    other.run(time=t_end)
+    return np.abs(other.state.v - euler.state.v).max() > 1e3 * 1e-9
+
+
 def test_a_collision_from_free_flight_is_fixed_eulers():
     free = _pair(0.3, integrator=MultirateIntegrator())
     euler = _pair(0.3)
@@ -208,34 +163,38 @@ def test_a_collision_from_free_flight_is_fixed_eulers():
     assert free.integrator.diagnostics()["coarse_steps"] > 0
     assert free.state.v[0, 0] < 0.0                         # it collided
     assert np.abs(free.state.v - euler.state.v).max() <= 1e-9
-    # twin: another fixed step gives another collision, far outside 1e-9
-    other = _pair(0.3)
-    other.fixed_dt = 0.8 * euler.dt
-    other.run(time=4e-3)
-    assert np.abs(other.state.v - euler.state.v).max() > 1e3 * 1e-9
+    assert _another_dt_collides_elsewhere(euler, 4e-3)
+
+
+X0, V0 = np.array([0.0, 0.0, 0.02]), np.array([0.3, -0.1, 0.5])
+
+
+def _thrown(integrator=None):
+    """One sphere thrown from X0 at V0 under gravity in an empty box."""
+    law = gf.LinearSpringDashpot(k_n=1e4, restitution=0.5)
+    sim = gf.Simulation(gf.Domain((-0.05,) * 3, (0.05,) * 3), [gf.Material("glass", 2500.0)],
+                        gf.ContactModel(law, law), gravity=G, threads=1, integrator=integrator)
+    sim.add_particles([X0], R, velocities=[V0])
+    return sim
+
+
+def _parabola(t):
+    return X0 + V0 * t + 0.5 * np.array(G) * t ** 2
 
 
 def test_a_free_particle_follows_the_exact_parabola_over_coarse_steps():
-    law = gf.LinearSpringDashpot(k_n=1e4, restitution=0.5)
-    sim = gf.Simulation(gf.Domain((-0.05,) * 3, (0.05,) * 3), [gf.Material("glass", 2500.0)],
-                        gf.ContactModel(law, law), gravity=G, threads=1,
-                        integrator=MultirateIntegrator())
-    x0, v0 = np.array([0.0, 0.0, 0.02]), np.array([0.3, -0.1, 0.5])
-    sim.add_particles([x0], R, velocities=[v0])
+    sim = _thrown(MultirateIntegrator())
     t_end = 0.01
     sim.run(time=t_end)
     d = sim.integrator.diagnostics()
     assert d["coarse_steps"] > 10
-    g = np.array(G)
-    exact = x0 + v0 * t_end + 0.5 * g * t_end ** 2
+    exact = _parabola(t_end)
     tol = d["fine_steps"] * 0.5 * 9.81 * sim.dt ** 2 * 1.01 + 1e-15
     assert np.abs(sim.state.x[0] - exact).max() <= tol
     # v' = v + g dt is exact but for the rounding of each step's sum (half an ulp of ~0.5)
-    assert np.abs(sim.state.v[0] - (v0 + g * t_end)).max() <= sim.step_count * 1.2e-16
+    assert np.abs(sim.state.v[0] - (V0 + np.array(G) * t_end)).max() <= sim.step_count * 1.2e-16
     # twin: fixed Euler misses the parabola by g dt t / 2
-    euler = gf.Simulation(gf.Domain((-0.05,) * 3, (0.05,) * 3), [gf.Material("glass", 2500.0)],
-                          gf.ContactModel(law, law), gravity=G, threads=1)
-    euler.add_particles([x0], R, velocities=[v0])
+    euler = _thrown()
     euler.run(time=t_end)
     assert np.abs(euler.state.x[0] - exact).max() > 100 * tol
 
@@ -250,30 +209,20 @@ def _landing_pieces(sim, pieces, coarse_fraction, substeps=None):
 
 
 def test_partial_coarse_steps_land_on_time_on_the_exact_parabola():
-    law = gf.LinearSpringDashpot(k_n=1e4, restitution=0.5)
-    sim = gf.Simulation(gf.Domain((-0.05,) * 3, (0.05,) * 3), [gf.Material("glass", 2500.0)],
-                        gf.ContactModel(law, law), gravity=G, threads=1,
-                        integrator=MultirateIntegrator())
-    x0, v0 = np.array([0.0, 0.0, 0.02]), np.array([0.3, -0.1, 0.5])
-    sim.add_particles([x0], R, velocities=[v0])
+    sim = _thrown(MultirateIntegrator())
     _landing_pieces(sim, 8, 1.7)
     d = sim.integrator.diagnostics()
     t_end = sim.time
     assert abs(t_end - 8 * 1.7 * sim.integrator.substeps * sim.dt) <= 1e-15
-    t_end = sim.time
     # each piece: a full coarse step, then a partial one of 35 of 50 sub-steps (0.7 x 50),
     # then less than a fine step (a landing step)
     assert d["partial_steps"] == 8 and d["fine_steps"] <= 8
-    g = np.array(G)
-    exact = x0 + v0 * t_end + 0.5 * g * t_end ** 2
+    exact = _parabola(t_end)
     tol = d["fine_steps"] * 0.5 * 9.81 * sim.dt ** 2 * 1.01 + 1e-15
     assert np.abs(sim.state.x[0] - exact).max() <= tol
     # twin: without partial coarse steps the remainders are fixed Euler steps, each off the
     # parabola by g dt^2 / 2 more
-    rigid = gf.Simulation(gf.Domain((-0.05,) * 3, (0.05,) * 3), [gf.Material("glass", 2500.0)],
-                          gf.ContactModel(law, law), gravity=G, threads=1,
-                          integrator=MultirateIntegrator(min_partial=50))
-    rigid.add_particles([x0], R, velocities=[v0])
+    rigid = _thrown(MultirateIntegrator(min_partial=50))
     _landing_pieces(rigid, 8, 1.7)
     assert rigid.integrator.diagnostics()["partial_steps"] == 0
     assert np.abs(rigid.state.x[0] - exact).max() > 10 * tol
@@ -290,11 +239,7 @@ def test_a_collision_through_partial_coarse_steps_is_fixed_eulers():
     assert d["partial_steps"] > 0 and d["coarse_steps"] > d["partial_steps"]
     assert free.state.v[0, 0] < 0.0                         # it collided
     assert np.abs(free.state.v - euler.state.v).max() <= 1e-9
-    # twin: another fixed step gives another collision, far outside 1e-9
-    other = _pair(0.3)
-    other.fixed_dt = 0.8 * euler.dt
-    other.run(time=free.time)
-    assert np.abs(other.state.v - euler.state.v).max() > 1e3 * 1e-9
+    assert _another_dt_collides_elsewhere(euler, free.time)
 
 
 def _piston(integrator=None, dt_scale=1.0):

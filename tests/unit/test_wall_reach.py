@@ -78,13 +78,20 @@ def test_twin_a_mask_without_the_skin_allowance_changes_the_run(monkeypatch):
         assert_same(masked, wrong)
 
 
-def test_mask_bits_near_far_spring_and_moving():
+def three_at_rest() -> gf.Simulation:
+    """Three spheres of the silo at rest: far from every wall, at the cylinder, near the
+    axis; forces evaluated once."""
     sim = silo(n=3)
     st = sim.state
     st.x[:] = [[0.0, 0.0, 0.02], [0.0058, 0.0, 0.02], [0.002, 0.002, 0.02]]
     st.v[:] = 0.0
     sim.neighbors.invalidate()
     sim.compute_forces()
+    return sim
+
+
+def test_mask_bits_near_far_spring_and_moving():
+    sim = three_at_rest()
     sim.state.arrays["wall_history"][2, 3] = (1e-7, 0.0, 0.0)   # an old spring on the lid
     sim.neighbors.invalidate()
     sim.compute_forces()
@@ -108,12 +115,7 @@ def _stale_scratch(monkeypatch=None, keep_scratch=False):
             walls_module.walls_within_reach(n, x_ref, radius, rows, travel, hist_a,
                                             hist_b.copy(), all_walls, out)
         monkeypatch.setattr(cpu_backend, "walls_within_reach", no_zeros)
-    sim = silo(n=3)
-    st = sim.state
-    st.x[:] = [[0.0, 0.0, 0.02], [0.0058, 0.0, 0.02], [0.002, 0.002, 0.02]]
-    st.v[:] = 0.0
-    sim.neighbors.invalidate()
-    sim.compute_forces()
+    sim = three_at_rest()
     sim.backend.wall_history_next[0, 3] = (1e-7, 0.0, 0.0)
     sim.neighbors.invalidate()
     sim.compute_forces()

@@ -31,6 +31,19 @@ _NO_IDS = np.zeros(0, dtype=np.int64)
 GROWTH = 1.5
 
 
+@body
+def _cell_image(q, nc, periodic):
+    """Cell coordinate ``q`` [-] on an axis of ``nc`` cells mapped into the grid: (q', w,
+    inside), w the box lengths (-1, 0, +1) to add to a coordinate found there on a periodic
+    axis; ``inside`` False where q lies beyond a non-periodic face (no such cell)."""
+    if 0 <= q < nc:
+        return q, 0, True
+    if not periodic:
+        return q, 0, False
+    w = -1 if q < 0 else 1
+    return q - w * nc, w, True
+
+
 @cpu_launcher
 def _build_half_list(x, radius, n, skin, box_len, ncell, periodic, cell_of, cell_start,
                      sorted_index, offsets, partners, images, count):
@@ -55,35 +68,23 @@ def _build_half_list(x, radius, n, skin, box_len, ncell, periodic, cell_of, cell
             s2 = offsets[2, a2]
             if s2 == 99:
                 continue
-            q2 = c[2] + s2
-            w2 = 0
-            if q2 < 0 or q2 >= nz:
-                if not periodic[2]:
-                    continue
-                w2 = -1 if q2 < 0 else 1
-                q2 -= w2 * nz
+            q2, w2, inside = _cell_image(c[2] + s2, nz, periodic[2])
+            if not inside:
+                continue
             for a1 in range(3):
                 s1 = offsets[1, a1]
                 if s1 == 99:
                     continue
-                q1 = c[1] + s1
-                w1 = 0
-                if q1 < 0 or q1 >= ny:
-                    if not periodic[1]:
-                        continue
-                    w1 = -1 if q1 < 0 else 1
-                    q1 -= w1 * ny
+                q1, w1, inside = _cell_image(c[1] + s1, ny, periodic[1])
+                if not inside:
+                    continue
                 for a0 in range(3):
                     s0 = offsets[0, a0]
                     if s0 == 99:
                         continue
-                    q0 = c[0] + s0
-                    w0 = 0
-                    if q0 < 0 or q0 >= nx:
-                        if not periodic[0]:
-                            continue
-                        w0 = -1 if q0 < 0 else 1
-                        q0 -= w0 * nx
+                    q0, w0, inside = _cell_image(c[0] + s0, nx, periodic[0])
+                    if not inside:
+                        continue
                     cell = (q2 * ny + q1) * nx + q0
                     for s in range(np.uint64(cell_start[cell]), np.uint64(cell_start[cell + 1])):
                         j = np.uint64(sorted_index[s])
@@ -158,20 +159,10 @@ def _half_rows_chunk(r_lo, r_hi, spheres, sorted_index, cell_start, ncell, perio
                 reach_i = spheres[p, 3] + skin
                 k = 0
                 for w in range(rows.shape[0]):
-                    q1 = c1 + rows[w, 0]
-                    q2 = c2 + rows[w, 1]
-                    w1 = 0
-                    w2 = 0
-                    if q1 < 0 or q1 >= ny:
-                        if not periodic[1]:
-                            continue
-                        w1 = -1 if q1 < 0 else 1
-                        q1 -= w1 * ny
-                    if q2 < 0 or q2 >= nz:
-                        if not periodic[2]:
-                            continue
-                        w2 = -1 if q2 < 0 else 1
-                        q2 -= w2 * nz
+                    q1, w1, inside1 = _cell_image(c1 + rows[w, 0], ny, periodic[1])
+                    q2, w2, inside2 = _cell_image(c2 + rows[w, 1], nz, periodic[2])
+                    if not (inside1 and inside2):
+                        continue
                     base = (q2 * ny + q1) * nx
                     sy = w1 * box_len[1]
                     sz = w2 * box_len[2]
@@ -185,13 +176,9 @@ def _half_rows_chunk(r_lo, r_hi, spheres, sorted_index, cell_start, ncell, perio
                                         1 + 3 * (w1 + 1) + 9 * (w2 + 1), i, k, partners, images)
                         continue
                     for dxc in range(dx_lo, 2):
-                        q0 = c0 + dxc
-                        w0 = 0
-                        if q0 < 0 or q0 >= nx:
-                            if not periodic[0]:
-                                continue
-                            w0 = -1 if q0 < 0 else 1
-                            q0 -= w0 * nx
+                        q0, w0, inside = _cell_image(c0 + dxc, nx, periodic[0])
+                        if not inside:
+                            continue
                         q_lo = p + 1 if (own and dxc == 0) else cell_start[base + q0]
                         k = _scan_slots(q_lo, cell_start[base + q0 + 1], spheres, sorted_index,
                                         xi, yi, zi, reach_i, w0 * box_len[0], sy, sz,
@@ -201,13 +188,13 @@ def _half_rows_chunk(r_lo, r_hi, spheres, sorted_index, cell_start, ncell, perio
 
 
 @cpu_launcher
-def _build_half_rows(row_bounds, spheres, sorted_index, cell_start, ncell, periodic, box_len,
+def _build_half_rows(chunk_rows, spheres, sorted_index, cell_start, ncell, periodic, box_len,
                      rows, skin, partners, images, count):
     """Pairs (i, j) closer than r_i + r_j + skin [m], each found once from its owner's side:
     the own cell's later particles (j > i: a cell's slots are in increasing index order) and
     the 13 forward cells (:data:`HALF_STENCIL_ROWS`), chunk c taking the grid rows
-    row_bounds[c] .. row_bounds[c + 1] - 1. ``spheres[q]`` holds x, y, z, r of sorted slot q
-    (positions wrapped into the box). Needs at least 3 cells along every periodic axis.
+    chunk_rows[c] .. chunk_rows[c + 1] - 1 (:func:`row_bounds`). ``spheres[q]`` holds x, y,
+    z, r of sorted slot q (positions wrapped into the box). Needs at least 3 cells along every periodic axis.
     Image codes as in :func:`_build_half_list`.
 
     Why rows: at phi 0.3 a cell holds 0.8 particles on average, so the per-cell loop heads
@@ -215,8 +202,8 @@ def _build_half_rows(row_bounds, spheres, sorted_index, cell_start, ncell, perio
     range of sorted slots, five ranges per particle in the grid's interior. The cells and the
     slots are visited in the half stencil's order, so a row lists its partners in the same
     order as a per-cell loop would."""
-    for c in prange(row_bounds.shape[0] - 1):
-        _half_rows_chunk(row_bounds[c], row_bounds[c + 1], spheres, sorted_index, cell_start,
+    for c in prange(chunk_rows.shape[0] - 1):
+        _half_rows_chunk(chunk_rows[c], chunk_rows[c + 1], spheres, sorted_index, cell_start,
                          ncell, periodic, box_len, rows, skin, partners, images, count)
 
 
@@ -656,7 +643,7 @@ class NeighborList:
         self._set_pairs(start, count, partners, images, hist)
         self.x_ref = np.ascontiguousarray(self.x_ref[keep])
         self.ids_at_build = np.ascontiguousarray(self.ids_at_build[keep])
-        self.chunk_bounds = balanced_bounds(count, nchunks)
+        self.chunk_bounds = balanced_bounds(count, nchunks, start)
 
     def permute(self, perm: np.ndarray, nchunks: int) -> None:
         """Follow a permutation of particle memory (new index k holds old index perm[k], as
@@ -683,7 +670,7 @@ class NeighborList:
         self._set_pairs(start, count, partners, images, hist)
         self.x_ref = np.ascontiguousarray(self.x_ref[perm])
         self.ids_at_build = np.ascontiguousarray(self.ids_at_build[perm])
-        self.chunk_bounds = balanced_bounds(count, nchunks)
+        self.chunk_bounds = balanced_bounds(count, nchunks, start)
 
     def owners(self) -> np.ndarray:
         """(m,) owner index of every slot."""

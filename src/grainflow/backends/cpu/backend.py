@@ -14,8 +14,7 @@ import numba
 import numpy as np
 
 from ... import runtime
-from ...forces.registry import (FLUID_COEFFICIENT, FLUID_FORCE, FLUID_IMPULSE, WALL_REACH,
-                                particle_record)
+from ...forces.registry import particle_record
 from ...forces.walls import walls_within_reach
 from ...geometry.walls import COL_POINT, COL_VELOCITY
 from ...kernels.mesh_body import MESH_SLOTS
@@ -24,7 +23,6 @@ from ...kernels.records import (ANY_LAW, EVERY_OWNER, EVERY_PARTICLE, LINEAR_SLI
                                 LIST_GEOMETRY, POS, SPIN, VEL, block_shift)
 from ...physics.pair_parameters import MODEL_LSD, P_MU_ROLL
 from . import launchers as L
-from .gathered import GatheredScratch, gather_active, scatter_active
 from .workers import WorkerChooser
 from .mesh_launchers import (MESH_N_STATS, MESH_STAT_CONTACTS, MESH_STAT_ENERGY,
                              MESH_STAT_MAX_OVERLAP, MESH_STAT_OVERFLOW, mesh_forces, mesh_gaps)
@@ -79,7 +77,6 @@ class CpuBackend:
         self._touching = np.zeros(0, dtype=np.int8)
         self._queue = np.zeros(0, dtype=np.int64)
         self._multirate_totals = np.zeros(5)
-        self._gathered = GatheredScratch()
         self._mark_red = np.zeros(2)
         self._flight_counts = np.zeros(5, dtype=np.int64)
         self._flight = np.zeros(8)
@@ -575,21 +572,16 @@ class CpuBackend:
         last :meth:`mark_active` saw."""
         return float(np.sqrt(self._mark_red[0])), float(np.sqrt(self._mark_red[1]))
 
-    def multirate_substeps(self, system, terms, dt, n_sub, active, idx, gathered=False):
+    def multirate_substeps(self, system, terms, dt, n_sub, active, idx):
         """``n_sub`` Euler sub-steps of dt [s] of the active particles (mask ``active``,
         indices ``idx``), in place, springs of active pairs and of active particles' walls
         advanced in place (:func:`~grainflow.backends.cpu.launchers.multirate_substeps`).
-        With ``gathered`` the sub-steps run on the active set copied into contiguous scratch
-        (:mod:`~grainflow.backends.cpu.gathered`: the same results, bitwise); by default on
-        the system's arrays (the gathered copy measured no faster on 2 threads: 0.98x and
-        1.02x at omega_c t_c 0.04, 0.92x at 0.005; docs/adaptive.md, "Sixteenth session"). Not for systems with meshes. Returns (last
-        sub-step's stats, totals: largest squared displacement [m^2], non-finite, outside,
-        watch-plane flags, largest overlap / diameter)."""
+        Not for systems with meshes. Returns (last sub-step's stats, totals: largest squared
+        displacement [m^2], non-finite, outside, watch-plane flags, largest overlap /
+        diameter)."""
         if system.meshes:
             raise ValueError("multirate_substeps: mesh walls need their pass from Python")
         st = system.state
-        if gathered:
-            return self._gathered_substeps(system, terms, dt, n_sub, idx)
         self._clear_pending_loads()
         self._loads_pending = True
         L.multirate_substeps(int(n_sub), dt, self.threads, self.pairs(system, active, idx),
@@ -600,50 +592,6 @@ class CpuBackend:
                              self.bounds(system), idx, self._chunk_scan, self._euler_scan,
                              self._multirate_totals)
         self._particle_stage_done()
-        return self.stats, self._multirate_totals
-
-    def _gathered_substeps(self, system, terms, dt, n_sub, idx):
-        """:meth:`multirate_substeps` on the active set gathered into contiguous scratch
-        (:func:`~grainflow.backends.cpu.gathered.gather_active`), written back after."""
-        st = system.state
-        nl = system.neighbors
-        arr = st.arrays
-        na = idx.shape[0]
-        record = self.terms_record(system, terms)
-        fluid = (record[FLUID_COEFFICIENT], record[FLUID_FORCE], record[FLUID_IMPULSE])
-        has_fluid = fluid[0].shape[0] > 0
-        g = self._gathered
-        g.ensure(st.n, na, nl.n_pairs, len(system.walls), self.threads, has_fluid)
-        c = g.views(na)
-        reach = record[WALL_REACH]
-        m_c = gather_active(idx, g.local, nl.start, nl.partners, nl.images, nl.history,
-                            self.kinematics(system), self.properties(system), nl.x_ref,
-                            arr["wall_history"], reach, fluid, c["kin"], c["props"],
-                            c["x_ref"], c["wall_hist"], c["wall_reach"], c["fluid"],
-                            c["start"], c["partners"], c["images"], c["hist"], c["slot_of"])
-        terms_c = list(record)
-        if reach.shape[0]:
-            terms_c[WALL_REACH] = c["wall_reach"]
-        if has_fluid:
-            terms_c[FLUID_COEFFICIENT], terms_c[FLUID_FORCE], terms_c[FLUID_IMPULSE] = c["fluid"]
-        rows = np.arange(na, dtype=np.int64)
-        ones = np.ones(na, dtype=np.int8)
-        # each compact owner in the chunk its particle is in, in place: the same sums
-        chunks = np.searchsorted(idx, nl.chunk_bounds).astype(np.int64)
-        pairs = (chunks, c["partners"], c["images"], c["start"], nl.shifts, ones,
-                 self._pair_variant(system), rows)
-        acc = (c["acc"], np.zeros(self.threads, dtype=np.int64),
-               np.array([block_shift(na)], dtype=np.int64))
-        d = system.domain
-        bounds = (d.lo_array, d.hi_array, d.periodic_array, c["x_ref"], system.watch_planes)
-        L.multirate_substeps(int(n_sub), dt, self.threads, pairs, c["kin"], c["props"],
-                             self.law(system), tuple(terms_c), c["hist"], c["wall_hist"],
-                             acc, c["loads"], self.stats, bounds, rows, self._chunk_scan,
-                             self._euler_scan, self._multirate_totals)
-        scatter_active(idx, c["kin"], self.kinematics(system), c["loads"], self.loads(system),
-                       c["wall_hist"], arr["wall_history"],
-                       c["fluid"][2] if has_fluid else fluid[2],
-                       fluid[2], c["hist"], nl.history, c["slot_of"], m_c)
         return self.stats, self._multirate_totals
 
     def heun_predict(self, system, dt, out, pair_prev, pair_out, wall_prev, wall_out, c):
