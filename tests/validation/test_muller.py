@@ -9,7 +9,9 @@ particle lost, per-cell continuity residual <= 1e-6 U/h, gas volume balance 1e-8
 full mode adds the void-fraction and particle-velocity profiles against the MRI data."""
 
 import os
+import pickle
 
+import numpy as np
 import pytest
 
 from grainflow.cases import muller
@@ -22,7 +24,10 @@ pytestmark = pytest.mark.muller
 
 @pytest.fixture(scope="module")
 def data(full_mode):
-    measured = muller.measure(quick=not full_mode)
+    snapshots = []
+    measured = muller.measure(quick=not full_mode,
+                              on_block=lambda d: snapshots.append(pickle.dumps(d)))
+    measured["snapshots"] = [pickle.loads(b) for b in snapshots]
     if REPORT_DIR:
         from grainflow.cases.report import write_report
         mode = "full" if full_mode else "quick"
@@ -41,3 +46,39 @@ def test_twin_a_pressure_drop_ten_percent_low_fails(data):
     twin = muller.evaluate(data, perturb=-0.10)
     failed = {m.name for m in twin.failures()}
     assert "bed pressure drop dp / (W/A)" in failed
+
+
+def _whole_blocks_only(snapshot) -> bool:
+    """Whether a measurement's window sums are its blocks' sums (every sample in a kept
+    block; to 1e-12 relative, the rounding of summing in another order: one sample more is
+    a change of order 1/count) and its sample count is theirs."""
+    blocks = snapshot["blocks"]
+    count = sum(n for _, n in blocks.values())
+    return count == snapshot["n_avg"] and all(
+        np.allclose(snapshot["sums"][k], sum(blocks[b][0][k] for b in sorted(blocks)),
+                    rtol=1e-12, atol=0.0) for k in range(9))
+
+
+def test_a_long_run_keeps_each_whole_block_as_it_goes(data):
+    """measure(on_block=...) hands over the measurement at each block's end (make_report.py
+    pickles it, so a failed run keeps it): one snapshot per block after the first, each
+    made of whole blocks only, its blocks equal to the finished run's."""
+    snaps = data["snapshots"]
+    n_blocks = len(data["blocks"])
+    assert len(snaps) == n_blocks - 1 >= 1
+    for i, snap in enumerate(snaps):
+        assert not snap["complete"] and snap["time"] < data["mode"]["t_end"]
+        assert sorted(snap["blocks"]) == list(range(i + 1))
+        assert _whole_blocks_only(snap)
+        for b, (sums, n) in snap["blocks"].items():
+            assert n == data["blocks"][b][1]
+            assert all(np.array_equal(x, y) for x, y in zip(sums, data["blocks"][b][0]))
+    assert data["complete"] and _whole_blocks_only(data)
+
+
+def test_twin_a_snapshot_taken_after_the_next_sample_is_not_whole_blocks(data):
+    """The twin: the same snapshot with the next block's first sample added to the window
+    sums (a callback made after the accumulation) fails the whole-blocks check."""
+    snap = data["snapshots"][0]
+    late = dict(snap, sums=[x + y for x, y in zip(snap["sums"], data["blocks"][1][0])])
+    assert not _whole_blocks_only(late)

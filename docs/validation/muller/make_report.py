@@ -5,6 +5,10 @@ metrics and the series), ``<out>/muller_<mode>.pkl`` (the raw measurement) and t
 
     python docs/validation/muller/make_report.py [--quick] [--threads 2] [--filter-width 0.0024]
     python docs/validation/muller/make_report.py --load docs/validation/muller/muller_full.pkl
+
+While it runs, the measurement so far is kept in ``<out>/muller_<mode>_partial.pkl`` at the
+end of every 0.5 s block (removed when the run completes), so a run that fails or is
+stopped loses at most one block: ``--load`` evaluates that file.
 """
 
 from __future__ import annotations
@@ -42,19 +46,37 @@ def main() -> None:
         tag = Path(args.load).stem.replace("muller_", "")
     else:
         started = time.time()
-        data = muller.measure(quick=args.quick, threads=args.threads,
-                              filter_width=args.filter_width, t_end=args.t_end)
+        partial = out / f"muller_{tag}_partial.pkl"
+
+        def keep(snapshot):
+            snapshot["wall_time_s"] = time.time() - started
+            save(snapshot, partial)
+
+        try:
+            data = muller.measure(quick=args.quick, threads=args.threads,
+                                  filter_width=args.filter_width, t_end=args.t_end,
+                                  on_block=keep)
+        except Exception as err:
+            kept = (f"what was measured up to the last whole {muller.BLOCK:g} s block is in "
+                    f"{partial} (evaluate it with --load)" if partial.exists()
+                    else "no block was complete")
+            raise SystemExit(f"the run failed ({type(err).__name__}: {err}); {kept}") from err
         data["wall_time_s"] = time.time() - started
-        with open(out / f"muller_{tag}.pkl", "wb") as fh:
-            pickle.dump(data, fh)
+        save(data, out / f"muller_{tag}.pkl")
+        partial.unlink(missing_ok=True)
     res = muller.evaluate(data)
     report = {"passed": res.passed, "metrics": {m.name: m.as_dict() for m in res.metrics},
               "info": res.info, "curves": res.curves,
               "wall_time_s": data.get("wall_time_s"),
+              "complete": data.get("complete", True), "measured_to_s": data.get("time"),
               "command": "python docs/validation/muller/make_report.py"
                          + (" --quick" if args.quick else "")
                          + (f" --filter-width {args.filter_width:g}" if args.filter_width else "")
                          + (f" --t-end {args.t_end:g}" if args.t_end is not None else "")}
+    if not data.get("complete", True):
+        print(f"a partial run, measured to t = {data['time']:.4g} s of "
+              f"{data['mode']['t_end']:g}: the metrics of the whole window (its halves "
+              f"above all) cover only what was measured; window_halves below are exact")
     if data.get("blocks"):
         # the halves of every window of whole 15 s (the issue's) and of the whole run
         per = round(15.0 / muller.BLOCK)
@@ -76,6 +98,15 @@ def main() -> None:
     for m in res.metrics:
         print(f"{'PASS' if m.passed else 'FAIL'}  {m.name}: {m.value:.4g} (reference "
               f"{m.reference:.4g} +- {m.tolerance:.3g} {m.unit})")
+
+
+def save(data: dict, path: Path) -> None:
+    """Pickle ``data`` to ``path`` through a temporary file, so an interrupted write never
+    leaves a half-written file in place of the last good one."""
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "wb") as fh:
+        pickle.dump(data, fh)
+    tmp.replace(path)
 
 
 def plot(data, res, out: Path, tag: str) -> None:

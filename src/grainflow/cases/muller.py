@@ -148,10 +148,12 @@ BLOCK = 0.5
 
 def measure(quick: bool = True, threads: int | None = None, u_final: float = U_FINAL,
             filter_width: float = 0.0, bed: dict | None = None,
-            t_end: float | None = None) -> dict:
+            t_end: float | None = None, on_block=None) -> dict:
     """Settle the bed (unless ``bed`` is given), then run the coupled bed and sample it;
     ``t_end`` [s] replaces the mode's end time (a longer averaging window, from the mode's
-    ``average_from``)."""
+    ``average_from``). ``on_block(data)``, if given, is called with the measurement so far
+    (the dict this function returns, ``"complete": False``) each time a BLOCK of the window
+    is complete, so a long run that fails keeps what it measured."""
     mode = dict(QUICK if quick else FULL)
     if t_end is not None:
         if not t_end > mode["average_from"]:
@@ -169,7 +171,7 @@ def measure(quick: bool = True, threads: int | None = None, u_final: float = U_F
     halves = {0: [np.zeros(len(bins) - 1) for _ in range(9)],
               1: [np.zeros(len(bins) - 1) for _ in range(9)]}
     samples = {"t": [], "dp": [], "mean_height": [], "residual": [], "iterations": []}
-    volume_in = volume_change = gross_in = 0.0
+    volume_in = gross_in = 0.0
     worst_residual = 0.0
     eps_integral_0 = float(gas.gas.eps.sum()) * gas.grid.cell_volume
     count = [0, 0]
@@ -177,6 +179,21 @@ def measure(quick: bool = True, threads: int | None = None, u_final: float = U_F
     n_blocks = max(1, math.ceil((mode["t_end"] - mode["average_from"]) / BLOCK - 1e-9))
     t_mid = 0.5 * (mode["average_from"] + mode["t_end"])
     first = True
+
+    def result(complete: bool) -> dict:
+        """The measurement so far."""
+        return {"samples": {k: np.array(v) for k, v in samples.items()}, "bins": bins,
+                "heights": heights, "sums": sums, "halves": halves, "counts": list(count),
+                "n_avg": count[0] + count[1], "mode": mode,
+                "bed": {k: bed[k] for k in ("mean_height", "settle_time")},
+                "particles": sim.state.n, "worst_residual": worst_residual,
+                "volume_in": volume_in, "gross_in": gross_in,
+                "volume_change": float(gas.gas.eps.sum()) * gas.grid.cell_volume
+                - eps_integral_0,
+                "fluid_steps": gas.steps, "steps": sim.step_count, "u_final": u_final,
+                "filter_width": filter_width, "blocks": blocks, "complete": complete,
+                "time": sim.time}
+
     while sim.time < mode["t_end"] - _landed(mode["t_end"]):
         target = min(mode["t_end"], sim.time + mode["sample_every"])
         while sim.time < target - _landed(target):
@@ -197,6 +214,8 @@ def measure(quick: bool = True, threads: int | None = None, u_final: float = U_F
             prof = slab_profiles(st.x, st.v, st.mass, heights, thickness, bins)
             half = 0 if sim.time < t_mid else 1
             block = min(int((sim.time - mode["average_from"]) // BLOCK), n_blocks - 1)
+            if on_block is not None and block > 0 and block not in blocks:
+                on_block(result(complete=False))  # every block so far is whole
             if block not in blocks:
                 blocks[block] = [[np.zeros(len(bins) - 1) for _ in range(9)], 0]
             for k, (phi, m, mv) in enumerate(prof):
@@ -206,16 +225,7 @@ def measure(quick: bool = True, threads: int | None = None, u_final: float = U_F
                     blocks[block][0][3 * k + j] += a
             count[half] += 1
             blocks[block][1] += 1
-    volume_change = (float(gas.gas.eps.sum()) * gas.grid.cell_volume - eps_integral_0)
-    n_avg = count[0] + count[1]
-    return {"samples": {k: np.array(v) for k, v in samples.items()}, "bins": bins,
-            "heights": heights, "sums": sums, "halves": halves, "counts": count,
-            "n_avg": n_avg, "mode": mode, "bed": {k: bed[k] for k in ("mean_height",
-                                                                      "settle_time")},
-            "particles": sim.state.n, "worst_residual": worst_residual,
-            "volume_in": volume_in, "volume_change": volume_change, "gross_in": gross_in,
-            "fluid_steps": gas.steps, "steps": sim.step_count, "u_final": u_final,
-            "filter_width": filter_width, "blocks": blocks}
+    return result(complete=True)
 
 
 def block_halves_gaps(data: dict, first: int, last: int) -> tuple[float, float]:
