@@ -34,11 +34,12 @@ def _state(sim):
 
 
 # -- the launchers -----------------------------------------------------------------------------
-def _substeps_against_euler(drop=None):
-    """Five sub-steps of every particle through the masked pair pass and the subset pass,
-    against five fixed Euler steps of the same state (``drop``: leave that particle out of
-    the update, keeping it in the mask)."""
-    a, b = _gas(), _gas()
+def _substeps_against_euler(drop=None, path="regions", euler_threads=2):
+    """Five sub-steps of every particle through the masked pair pass and the subset pass
+    (``path``: the backend's ``substeps_path``), on 2 threads, against five fixed Euler steps
+    of the same state on ``euler_threads`` (``drop``: leave that particle out of the update,
+    keeping it in the mask)."""
+    a, b = _gas(), _gas(threads=euler_threads)
     a.run(steps=3)
     b.run(steps=3)
     n = a.state.n
@@ -47,7 +48,9 @@ def _substeps_against_euler(drop=None):
     if drop is not None:
         idx = idx[idx != drop]
     a.backend.begin_step()
+    a.backend.substeps_path = path
     a.backend.multirate_substeps(a.system, a.terms, a.dt, 5, mask, idx)
+    assert a.backend.last_substeps_path == path
     b.run(steps=5)
     return a, b
 
@@ -63,6 +66,77 @@ def test_substeps_with_every_particle_active_are_fixed_euler_bitwise():
 def test_substeps_twin_one_particle_left_out_of_the_update_differs():
     a, b = _substeps_against_euler(drop=0)
     assert not np.array_equal(_state(a)["x"], _state(b)["x"])
+
+
+def test_cluster_substeps_on_two_threads_are_one_thread_fixed_euler_bitwise():
+    """The one-region cluster sub-steps sum each particle's pair loads in ascending owner
+    order, as a one-thread pass does, whatever the thread count and the dealing of the
+    clusters: with every particle active they are fixed Euler on one thread, bitwise."""
+    a, b = _substeps_against_euler(path="clusters", euler_threads=1)
+    sa, sb = _state(a), _state(b)
+    for k in sa:
+        assert np.array_equal(sa[k], sb[k]), k
+    assert np.array_equal(a.neighbors.history, b.neighbors.history)
+
+
+def test_cluster_substeps_twin_one_particle_left_out_of_the_update_differs():
+    a, b = _substeps_against_euler(drop=0, path="clusters", euler_threads=1)
+    assert not np.array_equal(_state(a)["x"], _state(b)["x"])
+
+
+def _one_thread_run(path, nudge=0.0):
+    sim = _gas(MultirateIntegrator(substeps=25), n=1000, phi=0.1, threads=1)
+    sim.state.v[0, 0] += nudge
+    sim.backend.substeps_path = path
+    sim.run(time=300 * sim.dt)
+    assert sim.integrator.diagnostics()["coarse_steps"] > 10
+    assert sim.backend.last_substeps_path == path
+    return sim
+
+
+def test_a_multirate_run_is_the_same_through_either_substeps_on_one_thread():
+    """On one thread both sub-step paths visit the owners in ascending order (one buffer,
+    one chunk): a whole multirate run through the cluster sub-steps is the run through the
+    two-region ones, bitwise. Twin: a relative change of 1e-9 in one initial velocity is
+    seen by the comparison."""
+    a, b = _one_thread_run("clusters"), _one_thread_run("regions")
+    assert np.array_equal(_by_id(a), _by_id(b))
+    c = _one_thread_run("clusters", nudge=1e-9 * abs(float(a.state.v[0, 0])))
+    assert not np.array_equal(_by_id(c), _by_id(b))
+
+
+def test_the_clusters_are_dealt_whole_and_sorted():
+    """cluster_partition: every active particle once, each chunk's group ascending, and no
+    listed pair of two active particles split between chunks; it reports the heaviest and the
+    mean chunk's weight."""
+    from grainflow.backends.cpu.cluster_launchers import cluster_partition
+    sim = _gas(phi=0.3)
+    sim.run(steps=200)
+    nl = sim.neighbors
+    n = sim.state.n
+    flags = sim.backend.mark_active(sim.system, sim.terms, 5 * sim.dt, 0.0).copy()
+    idx = np.flatnonzero(flags).astype(np.int64)
+    assert 0 < idx.size < n
+    order = np.empty(idx.size, dtype=np.int64)
+    cuts = np.empty(3, dtype=np.int64)
+    heaviest, mean = cluster_partition(flags, idx, nl.start, nl.partners, 2,
+                                       np.zeros(n, dtype=np.int64), order, cuts)
+    assert np.array_equal(np.sort(order), idx) and cuts[0] == 0 and cuts[2] == idx.size
+    chunk = np.full(n, -1)
+    for c in range(2):
+        group = order[cuts[c]:cuts[c + 1]]
+        assert np.all(np.diff(group) > 0)
+        chunk[group] = c
+    owners = np.repeat(np.arange(n), np.diff(nl.start[: n + 1]))
+    partners = nl.partners[: nl.start[n]]
+    both = (flags[owners] != 0) & (flags[partners] != 0)
+    assert both.any() and np.array_equal(chunk[owners[both]], chunk[partners[both]])
+    weight = 1.0 + np.diff(nl.start[: n + 1])[idx]
+    loads = [weight[np.isin(idx, order[cuts[c]:cuts[c + 1]])].sum() for c in range(2)]
+    assert (heaviest, mean) == pytest.approx((max(loads), np.mean(loads)), rel=1e-12)
+    # twin: a pair split on purpose is seen by the same check
+    chunk[owners[both][0]] = 1 - chunk[owners[both][0]]
+    assert not np.array_equal(chunk[owners[both]], chunk[partners[both]])
 
 
 def test_split_pair_breaks_momentum_but_masked_pairs_do_not():

@@ -20,8 +20,9 @@ from ...geometry.walls import COL_POINT, COL_VELOCITY
 from ...kernels.mesh_body import MESH_SLOTS
 from ...neighbors.verlet import NeighborList, balanced_bounds
 from ...kernels.records import (ANY_LAW, EVERY_OWNER, EVERY_PARTICLE, LINEAR_SLIDING,
-                                LIST_GEOMETRY, POS, SPIN, VEL, block_shift)
+                                LIST_GEOMETRY, OWNERS, POS, SPIN, VEL, block_shift)
 from ...physics.pair_parameters import MODEL_LSD, P_MU_ROLL
+from . import cluster_launchers as C
 from . import launchers as L
 from .workers import WorkerChooser
 from .mesh_launchers import (MESH_N_STATS, MESH_STAT_CONTACTS, MESH_STAT_ENERGY,
@@ -30,6 +31,10 @@ from .mesh_launchers import (MESH_N_STATS, MESH_STAT_CONTACTS, MESH_STAT_ENERGY,
 
 class MeshSlotOverflow(RuntimeError):
     """More simultaneous mesh contacts at one particle than it has slots (count in args[0])."""
+
+
+SUBSTEP_PATHS = ("auto", "clusters", "regions")
+"""The values of :attr:`CpuBackend.substeps_path`."""
 
 
 class CpuBackend:
@@ -77,6 +82,16 @@ class CpuBackend:
         self._touching = np.zeros(0, dtype=np.int8)
         self._queue = np.zeros(0, dtype=np.int64)
         self._multirate_totals = np.zeros(5)
+        self._cluster_tally = np.zeros((self.threads, 5))
+        self._position = np.zeros(0, dtype=np.int64)
+        self.substeps_path = "auto"
+        """Which sub-steps :meth:`multirate_substeps` runs: "auto" (the one-region cluster
+        sub-steps unless a wall moves or the clusters cannot be dealt evenly), "clusters"
+        (those wherever no wall moves) or "regions" (two parallel regions per sub-step)."""
+        self.last_substeps_path = None
+        """Which sub-steps the last :meth:`multirate_substeps` ran: "clusters" or
+        "regions"."""
+        self.last_cluster_balance = float("nan")
         self._mark_red = np.zeros(2)
         self._flight_counts = np.zeros(5, dtype=np.int64)
         self._flight = np.zeros(8)
@@ -572,6 +587,26 @@ class CpuBackend:
         last :meth:`mark_active` saw."""
         return float(np.sqrt(self._mark_red[0])), float(np.sqrt(self._mark_red[1]))
 
+    def _cluster_pairs(self, system, active, idx, balanced=True):
+        """The pair record of the one-region sub-steps (:mod:`.cluster_launchers`): the active
+        set's clusters dealt to the chunks, or None where ``balanced`` and the heaviest chunk
+        would carry more than ``BALANCE_LIMIT`` times the mean and ``EXCESS_LIMIT`` more
+        than it (one cluster holding most of a large active set's work)."""
+        nl = system.neighbors
+        n = system.state.n
+        if self._position.shape[0] < n:
+            self._position = np.zeros(n, dtype=np.int64)
+        order = np.empty(idx.shape[0], dtype=np.int64)
+        cuts = np.empty(self.threads + 1, dtype=np.int64)
+        heaviest, mean = C.cluster_partition(active, idx, nl.start, nl.partners,
+                                             self.threads, self._position, order, cuts)
+        self.last_cluster_balance = heaviest / mean if mean > 0.0 else 1.0
+        if (balanced and heaviest > C.BALANCE_LIMIT * mean
+                and heaviest - mean > C.EXCESS_LIMIT):
+            return None
+        return (cuts, nl.partners, nl.images, nl.start, nl.shifts, active,
+                self._pair_variant(system), order)
+
     def multirate_substeps(self, system, terms, dt, n_sub, active, idx):
         """``n_sub`` Euler sub-steps of dt [s] of the active particles (mask ``active``,
         indices ``idx``), in place, springs of active pairs and of active particles' walls
@@ -584,6 +619,24 @@ class CpuBackend:
         st = system.state
         self._clear_pending_loads()
         self._loads_pending = True
+        if self.substeps_path not in SUBSTEP_PATHS:
+            raise ValueError(f"substeps_path: expected one of {SUBSTEP_PATHS}, got "
+                             f"{self.substeps_path!r}")
+        if self.substeps_path != "regions" and not system.walls_moving:
+            pairs = self._cluster_pairs(system, active, idx,
+                                        balanced=self.substeps_path == "auto")
+            if pairs is not None:
+                C.cluster_substeps(int(n_sub), dt, pairs, self.kinematics(system),
+                                   self.properties(system), self.law(system),
+                                   self.terms_record(system, terms), system.neighbors.history,
+                                   st.arrays["wall_history"], self.accumulator,
+                                   self.loads(system), self.stats, self.bounds(system),
+                                   pairs[OWNERS], self._chunk_scan, self._cluster_tally,
+                                   self._multirate_totals)
+                self._particle_stage_done()
+                self.last_substeps_path = "clusters"
+                return self.stats, self._multirate_totals
+        self.last_substeps_path = "regions"
         L.multirate_substeps(int(n_sub), dt, self.threads, self.pairs(system, active, idx),
                              self.kinematics(system), self.properties(system),
                              self.law(system), self.terms_record(system, terms),

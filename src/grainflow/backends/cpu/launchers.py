@@ -851,10 +851,10 @@ def grow_active(flags, queue, idx, rest, start, partners, images, shifts, rev_st
 
 
 @cpu_chunk
-def euler_subset_chunk(c, step, idx, kin, props, law, terms, wall_in, wall_out, dt, acc, loads,
-                       stats, bounds, out, res):
-    """Chunk c of :func:`euler_pass_subset`: ``idx[c step .. min(n, (c + 1) step) - 1]``."""
-    n = idx.shape[0]
+def euler_subset_chunk(c, lo, hi, idx, kin, props, law, terms, wall_in, wall_out, dt, acc,
+                       loads, stats, bounds, out, res):
+    """Chunk c of :func:`euler_pass_subset` (and of a cluster's sub-steps,
+    :mod:`grainflow.backends.cpu.cluster_launchers`): the particles ``idx[lo .. hi - 1]``."""
     wall_contacts = 0
     max_ratio = 0.0
     energy = 0.0
@@ -862,7 +862,7 @@ def euler_subset_chunk(c, step, idx, kin, props, law, terms, wall_in, wall_out, 
     first_bad = -1
     first_out = -1
     crossings = 0
-    for k in range(np.uint64(c * step), np.uint64(min(n, (c + 1) * step))):
+    for k in range(np.uint64(lo), np.uint64(hi)):
         i = np.uint64(idx[k])
         nw, ratio, e = particle_term_stage(i, i + np.uint64(1), kin, props, law, terms,
                                            wall_in, wall_out, dt, loads)
@@ -893,8 +893,8 @@ def euler_pass_subset(idx, nchunks, kin, props, law, terms, wall_in, wall_out, d
     n = idx.shape[0]
     step = (n + nchunks - 1) // nchunks
     for c in prange(nchunks):
-        euler_subset_chunk(np.int64(c), step, idx, kin, props, law, terms, wall_in, wall_out, dt,
-                           acc, loads, stats, bounds, out, res)
+        euler_subset_chunk(np.int64(c), c * step, min(n, (c + 1) * step), idx, kin, props, law,
+                           terms, wall_in, wall_out, dt, acc, loads, stats, bounds, out, res)
     reduce_scan(res, red, nchunks)
 
 
