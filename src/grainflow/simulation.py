@@ -53,6 +53,7 @@ from .geometry.mesh import MeshWall
 from .geometry.walls import WALL_ROW, PlaneWall, RevolvedWall, mark_joined_rims
 from .integrators.euler import EulerIntegrator
 from .kernels.mesh_body import MESH_SLOTS
+from .landing import landing_tolerance
 from .materials import ContactModel, Material
 from .physics.pair_parameters import MODEL_LSD
 from .state import ParticleState, core_schema
@@ -129,14 +130,14 @@ class Hook:
         """Earliest time [s] at which :meth:`due` would be true again (inf for step hooks)."""
         if self.every_time is None:
             return math.inf
-        return self.next_time - 1e-12 * max(1.0, abs(self.next_time))
+        return self.next_time - landing_tolerance(self.next_time)
 
     def due(self, sim: "Simulation") -> bool:
         if self.every_steps is not None:
             return sim.step_count % self.every_steps == 0
         if self.every_time is not None:
             if sim.time >= self.stop_time():
-                while self.next_time <= sim.time + 1e-12 * max(1.0, abs(sim.time)):
+                while self.next_time <= sim.time + landing_tolerance(sim.time):
                     self.next_time += self.every_time
                 return True
             return False
@@ -429,7 +430,7 @@ class Simulation:
         next_time = self.time
         if every_time is not None and self.time > 0:
             # keep the t = k * every_time grid of an uninterrupted run (restarts)
-            tol = 1e-12 * max(1.0, abs(self.time))
+            tol = landing_tolerance(self.time)
             next_time = every_time * (math.floor((self.time + tol) / every_time) + 1)
         hook = Hook(fn, stage, every_steps, every_time, next_time=next_time,
                     only_at_rebuilds=bool(only_at_rebuilds), watch_planes=watch_planes)
@@ -680,7 +681,7 @@ class Simulation:
             raise ValueError(f"advance_to: t_end must be finite, got {t_end}")
         if self.fluid is None:
             return self.advance_particles_to(t_end, should_stop)
-        eps = 1e-12 * max(1.0, abs(t_end))
+        eps = landing_tolerance(t_end)
         while self.time < t_end - eps:
             self._run_hooks("pre_force", timed=True)
             with _interrupts_held():
@@ -705,7 +706,7 @@ class Simulation:
         output does not cut, do not depend on the output settings)."""
         if not math.isfinite(t_end):
             raise ValueError(f"advance_to: t_end must be finite, got {t_end}")
-        eps = 1e-12 * max(1.0, abs(t_end))
+        eps = landing_tolerance(t_end)
         while self.time < t_end - eps:
             remaining = t_end - self.time
             if self.fixed_dt is not None or self.state.n or self._expected_radii:

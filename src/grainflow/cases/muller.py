@@ -36,6 +36,7 @@ from ..fluid.coupling import FluidCoupling
 from ..geometry.domain import Domain
 from ..geometry.fill import random_fill
 from ..geometry.walls import PlaneWall
+from ..landing import landing_tolerance
 from ..materials import ContactModel, LinearSpringDashpot, Material
 from ..simulation import Simulation
 from .metrics import CaseResult
@@ -133,13 +134,6 @@ def slab_profiles(x, v, mass, heights, thickness, bins):
     return out
 
 
-def _landed(t: float) -> float:
-    """The landing tolerance [s] of ``Simulation.advance_to`` and ``FluidCoupling.step`` at
-    time ``t`` [s]: 1e-12 max(1, |t|) (an absolute 1e-12 beyond t = 1 s asked for sliver
-    fluid steps)."""
-    return 1e-12 * max(1.0, abs(t))
-
-
 BLOCK = 0.5
 """Length [s] of the blocks of the averaging window whose sums :func:`measure` also keeps
 (``blocks``), so that the halves of any window made of whole blocks can be compared
@@ -194,9 +188,9 @@ def measure(quick: bool = True, threads: int | None = None, u_final: float = U_F
                 "filter_width": filter_width, "blocks": blocks, "complete": complete,
                 "time": sim.time}
 
-    while sim.time < mode["t_end"] - _landed(mode["t_end"]):
+    while sim.time < mode["t_end"] - landing_tolerance(mode["t_end"]):
         target = min(mode["t_end"], sim.time + mode["sample_every"])
-        while sim.time < target - _landed(target):
+        while sim.time < target - landing_tolerance(target):
             sim.fluid.step(sim, target)
             if first:
                 eps_integral_0 = float(gas.gas.eps.sum()) * gas.grid.cell_volume
@@ -296,7 +290,7 @@ def minimum_fluidization(threads: int | None = None, ramp_time: float = 0.8,
     area = width * DEPTH
     vp = math.pi * DIAMETER ** 3 / 6.0
     out = {"u": [], "dp": [], "eps": []}
-    while sim.time < ramp_time - _landed(ramp_time):
+    while sim.time < ramp_time - landing_tolerance(ramp_time):
         sim.advance_to(min(ramp_time, sim.time + 0.01))
         out["u"].append(U_FINAL * sim.time / ramp_time)
         out["dp"].append(gas.bed_pressure_drop() - GAS_DENSITY * GRAVITY * height)

@@ -37,6 +37,7 @@ import numpy as np
 from ..errors import SimulationError
 from ..geometry.walls import PlaneWall
 from ..jit import cpu_serial
+from ..landing import landing_tolerance
 from ..physics.drag import DRAG_LAWS, DRAG_TGS, drag_coefficient
 from .boundaries import Boundaries
 from .filter import diffusion_filter
@@ -222,7 +223,7 @@ class FluidCoupling:
         euler = self._check_scheme(sim.integrator)
         st = sim.state
         t = sim.time
-        if math.isfinite(t_end) and t_end - t <= 1e-12 * max(1.0, abs(t_end)):
+        if math.isfinite(t_end) and t_end - t <= landing_tolerance(t_end):
             # landed already, within the round-off tolerance of Simulation.advance_to (whose
             # particle landing may stop that far short): a sliver step would divide the
             # gas-fraction rate by it (measured: dt B / m = 209 at t = 33 s of the Müller bed)

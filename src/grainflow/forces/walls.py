@@ -19,6 +19,7 @@ from numba import prange
 from ..geometry.walls import (COL_MATERIAL, COL_POINT, COL_RIM_FLAGS, COL_VELOCITY,
                               PlaneWall, RevolvedWall, mark_joined_rims)
 from ..jit import body, cpu_launcher
+from ..landing import landing_tolerance
 from ..kernels.pair_body import REACH_MARGIN, any_wall_contact, wall_out_of_reach
 from ..state import FieldSpec
 from ..kernels.records import MASS, MODEL, POS, PW, RADIUS, SPIN, TYPE, VEL
@@ -146,8 +147,9 @@ class AnalyticWallsTerm:
 
 def motion_tolerance(time: float) -> float:
     """Round-off tolerance [s] on a motion start at ``time`` [s]: a wall moves in a step that
-    starts at or after ``motion_start - motion_tolerance(time)``."""
-    return 1e-12 * max(1.0, abs(time))
+    starts at or after ``motion_start - motion_tolerance(time)``
+    (:func:`~grainflow.landing.landing_tolerance`)."""
+    return landing_tolerance(time)
 
 
 def next_motion_start(walls, time: float) -> float:

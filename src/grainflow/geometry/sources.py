@@ -16,6 +16,8 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..landing import landing_tolerance
+
 
 class PourSource:
     """Pour spheres of ``radius`` [m] (or uniform in [radius_min, radius_max]) of ``material``
@@ -72,7 +74,7 @@ class PourSource:
         return max(0, target - self.inserted)
 
     def apply(self, sim) -> None:
-        tol = 1e-12 * max(1.0, abs(sim.time))
+        tol = landing_tolerance(sim.time)
         if sim.time < self.next_time - tol:
             return
         while self.next_time <= sim.time + tol:

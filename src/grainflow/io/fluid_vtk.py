@@ -16,6 +16,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
+from ..landing import landing_tolerance
 from .vtk_output import read_pvd, write_pvd
 
 CELL_FIELDS = ("eps", "velocity", "pressure", "drag_coefficient", "solids_velocity")
@@ -87,7 +88,7 @@ class FluidVtkWriter:
         self.pvd_path = os.path.join(self.directory, "fluid.pvd")
         self.entries: list[tuple[float, str]] = []
         if append and os.path.exists(self.pvd_path):
-            tol = 1e-12 * max(1.0, abs(sim.time))
+            tol = landing_tolerance(sim.time)
             self.entries = [(t, f) for t, f in read_pvd(self.pvd_path) if t <= sim.time + tol]
         self.frame = len(self.entries)
 

@@ -15,6 +15,8 @@ import os
 
 import numpy as np
 
+from ..landing import landing_tolerance
+
 LEADING_COLUMNS = ("time", "dt", "kinetic_energy", "rotational_energy", "granular_temperature",
                    "contacts", "max_overlap_ratio", "neighbor_rebuilds", "particles")
 
@@ -65,7 +67,7 @@ class MonitorWriter:
                 raise ValueError(f"monitors: '{self.path}' has columns {header}, this run writes "
                                  f"{cols}; write to a new file")
             t = float(row["time"])
-            tol = 1e-12 * max(1.0, abs(t))
+            tol = landing_tolerance(t)
             keep = [r for r in body if r and float(r[0]) < t - tol]
             if len(keep) != len(body):   # rewrite without the rows past the restart time
                 tmp = self.path + ".tmp"

@@ -22,6 +22,7 @@ import meshio
 import numpy as np
 
 from ..geometry.clipping import plane_box_polygon  # noqa: F401 - re-exported
+from ..landing import landing_tolerance
 
 FIELD_SOURCES = {"velocity": "v", "omega": "omega", "radius": "radius", "id": "id",
                  "type": "type", "force": "force"}
@@ -143,7 +144,7 @@ class VtkWriter:
         self._all_walls = list(sim.walls) + list(getattr(sim, 'meshes', []))
         self._moving_walls = any(any(w.velocity) for w in self._all_walls)
         if append and os.path.exists(self.pvd_path):
-            tol = 1e-12 * max(1.0, abs(sim.time))
+            tol = landing_tolerance(sim.time)
             self.entries = [e for e in read_pvd(self.pvd_path) if e[0] <= sim.time + tol]
             if self._moving_walls and os.path.exists(self.walls_pvd_path):
                 self.wall_entries = [e for e in read_pvd(self.walls_pvd_path)
