@@ -207,7 +207,8 @@ def measure(quick: bool = True, threads: int | None = None, u_final: float = U_F
         if sim.time >= mode["average_from"] - 1e-12:
             prof = slab_profiles(st.x, st.v, st.mass, heights, thickness, bins)
             half = 0 if sim.time < t_mid else 1
-            block = min(int((sim.time - mode["average_from"]) // BLOCK), n_blocks - 1)
+            # (the first sample, at the averaging start to round-off, is block 0's)
+            block = min(max(0, int((sim.time - mode["average_from"]) // BLOCK)), n_blocks - 1)
             if on_block is not None and block > 0 and block not in blocks:
                 on_block(result(complete=False))  # every block so far is whole
             if block not in blocks:
@@ -231,9 +232,15 @@ def block_halves_gaps(data: dict, first: int, last: int) -> tuple[float, float]:
         raise ValueError(f"need an even, positive number of blocks, got {first} .. {last}")
     mid = (first + last) // 2
 
+    blocks = dict(data["blocks"])
+    # a run written before the first sample was kept in block 0 has it as block -1
+    for b in [b for b in blocks if b < 0]:
+        early, n_early = blocks.pop(b)
+        blocks[0] = [[x + y for x, y in zip(blocks[0][0], early)], blocks[0][1] + n_early]
+
     def summed(lo, hi):
-        sums = [sum(data["blocks"][b][0][k] for b in range(lo, hi)) for k in range(9)]
-        return sums, sum(data["blocks"][b][1] for b in range(lo, hi))
+        sums = [sum(blocks[b][0][k] for b in range(lo, hi)) for k in range(9)]
+        return sums, sum(blocks[b][1] for b in range(lo, hi))
 
     a = _profiles(data, *summed(first, mid))
     b = _profiles(data, *summed(mid, last))
