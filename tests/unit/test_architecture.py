@@ -102,6 +102,11 @@ def test_every_per_step_launcher_runs_without_reference_counting():
     # the compiled run of steps that calls them (jit.cpu_step_sequence: serial, no refcounts)
     assert _compiled_without_refcounting(launchers.euler_steps)
     assert not launchers.euler_steps.targetoptions.get("parallel")
+    # the multirate sub-steps in one region (cluster_launchers) and their chunk
+    from grainflow.backends.cpu import cluster_launchers
+    assert cluster_launchers.cluster_substeps.targetoptions.get("parallel")
+    for fn in (cluster_launchers.cluster_substeps, cluster_launchers.cluster_chunk):
+        assert _compiled_without_refcounting(fn), fn
 
 
 def test_twin_a_plain_cpu_launcher_is_seen_as_reference_counted():
