@@ -16,7 +16,10 @@ Each coarse step of dt_C = ``substeps`` x dt (dt the fixed step t_c / tcoll_rati
    reset, as any force evaluation would.
 2. **Sub-steps** (``backend.multirate_substeps``): ``substeps`` symplectic Euler steps of dt of
    the active particles, forces from the pairs of two active particles, the walls, gravity;
-   the inactive particles wait.
+   the inactive particles wait. Where no wall moves the backend runs them in one parallel
+   region, each thread stepping its own clusters of the active set (particles joined by
+   active pairs exert no force on another cluster during the sub-steps:
+   :mod:`grainflow.backends.cpu.cluster_launchers`).
 3. **Free flight** of the inactive particles over dt_C, exact under gravity:
    x' = x + v dt_C + g dt_C^2 / 2, v' = v + g dt_C.
 4. **Check**: no inactive particle may touch anything at the end, and no particle may have left
