@@ -4,7 +4,7 @@ set-up): timers around the backend calls and the integrator's own steps, one run
 for the ratio). Timers add a few microseconds per call: read shares, not absolute times.
 
     python benchmarks/multirate_profile.py [--n 10000] [--fraction 0.005] [--taus 0.02]
-                                           [--substeps 25]
+                                           [--substeps 25] [--substeps-path auto]
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import numpy as np
 import hcs_protocol as H
 import grainflow.backends.cpu.backend as B
 from grainflow.integrators.multirate import MultirateIntegrator
+from grainflow.neighbors.verlet import NeighborList
 
 BACKEND_CALLS = ("mark_active", "grow_active", "multirate_substeps", "ballistic_step",
                  "rebuild", "euler_steps")
@@ -30,7 +31,10 @@ def main(argv=None):
     ap.add_argument("--fraction", type=float, default=0.005)
     ap.add_argument("--taus", type=float, default=0.02)
     ap.add_argument("--substeps", type=int, default=25)
+    ap.add_argument("--substeps-path", default="auto", choices=B.SUBSTEP_PATHS,
+                    help="the backend's multirate sub-steps (CpuBackend.substeps_path)")
     a = ap.parse_args(argv)
+    B.CpuBackend.substeps_path = a.substeps_path
     state = H.initial_state(a.n, 1, a.fraction)
     tau = float(H.analytic.haff_time_constant(H.RESTITUTION, H.PHI, H.hcs.DIAMETER, H.hcs.T0))
     samples = np.linspace(0.0, a.taus * tau, 3)[1:]
@@ -53,6 +57,7 @@ def main(argv=None):
 
     saved = [(B.CpuBackend, n, timed(B.CpuBackend, n)) for n in BACKEND_CALLS]
     saved += [(MultirateIntegrator, n, timed(MultirateIntegrator, n)) for n in SCHEME_CALLS]
+    saved += [(NeighborList, "reverse_index", timed(NeighborList, "reverse_index"))]
     try:
         m = H.one_run(a.n, state, 1, a.fraction, "multirate", 50, samples,
                       substeps=a.substeps)

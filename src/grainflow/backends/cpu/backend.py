@@ -54,6 +54,12 @@ class CpuBackend:
 
     name = "cpu"
     N_STATS = L.N_STATS
+    substeps_path = "auto"
+    """Which sub-steps :meth:`multirate_substeps` runs (one of :data:`SUBSTEP_PATHS`; set on
+    an instance, or on the class for every backend made after): "auto" (the one-region
+    cluster sub-steps unless a wall moves or the clusters cannot be dealt evenly),
+    "clusters" (those wherever no wall moves) or "regions" (two parallel regions per
+    sub-step)."""
 
     def __init__(self, threads: int | None = None, adapt_workers: bool = True):
         runtime.configure()
@@ -84,10 +90,6 @@ class CpuBackend:
         self._multirate_totals = np.zeros(5)
         self._cluster_tally = np.zeros((self.threads, 5))
         self._position = np.zeros(0, dtype=np.int64)
-        self.substeps_path = "auto"
-        """Which sub-steps :meth:`multirate_substeps` runs: "auto" (the one-region cluster
-        sub-steps unless a wall moves or the clusters cannot be dealt evenly), "clusters"
-        (those wherever no wall moves) or "regions" (two parallel regions per sub-step)."""
         self.last_substeps_path = None
         """Which sub-steps the last :meth:`multirate_substeps` ran: "clusters" or
         "regions"."""
