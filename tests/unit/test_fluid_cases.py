@@ -180,3 +180,23 @@ def test_runtime_errors_of_the_coupling_name_the_cause():
     with pytest.raises(SimulationError, match="dt B/m"):
         speck(2e-3).run(time=4e-3)
     speck(5e-4).run(time=1e-3)                     # twin: below the relaxation time it runs
+
+
+def test_the_muller_case_takes_the_schemes_the_coupling_takes():
+    """``grainflow validate muller --scheme NAME``: euler, multirate and adaptive (without a
+    reused start force) are set up so the coupling accepts them; euler-free is refused
+    before anything runs, naming the scheme. Twin: the generic adaptive set-up (reused start
+    force) is refused by the coupling."""
+    from grainflow.cases import muller
+    from grainflow.cases.schemes import apply_scheme
+    from grainflow.fluid.coupling import FluidCoupling
+    sim = muller.simulation(threads=1)
+    for scheme in muller.FLUID_SCHEMES:
+        muller.apply_fluid_scheme(sim, scheme)
+        FluidCoupling._check_scheme(sim.integrator)
+    assert sim.integrator.reuse_force is False
+    with pytest.raises(ValueError, match="euler-free"):
+        muller.measure(scheme="euler-free")
+    apply_scheme(sim, "adaptive")
+    with pytest.raises(ValueError, match="reuse_force"):
+        FluidCoupling._check_scheme(sim.integrator)

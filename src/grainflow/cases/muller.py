@@ -40,6 +40,7 @@ from ..landing import landing_tolerance
 from ..materials import ContactModel, LinearSpringDashpot, Material
 from ..simulation import Simulation
 from .metrics import CaseResult
+from .schemes import apply_scheme
 
 WIDTH, HEIGHT, DEPTH = 0.044, 0.120, 0.010          # [m]
 CELLS = (16, 44, 4)
@@ -142,21 +143,26 @@ BLOCK = 0.5
 
 def measure(quick: bool = True, threads: int | None = None, u_final: float = U_FINAL,
             filter_width: float = 0.0, bed: dict | None = None,
-            t_end: float | None = None, on_block=None) -> dict:
+            t_end: float | None = None, on_block=None, scheme: str = "euler") -> dict:
     """Settle the bed (unless ``bed`` is given), then run the coupled bed and sample it;
     ``t_end`` [s] replaces the mode's end time (a longer averaging window, from the mode's
     ``average_from``). ``on_block(data)``, if given, is called with the measurement so far
     (the dict this function returns, ``"complete": False``) each time a BLOCK of the window
-    is complete, so a long run that fails keeps what it measured."""
+    is complete, so a long run that fails keeps what it measured. ``scheme``: one of
+    :data:`FLUID_SCHEMES` (:func:`apply_fluid_scheme`)."""
     mode = dict(QUICK if quick else FULL)
     if t_end is not None:
         if not t_end > mode["average_from"]:
             raise ValueError(f"t_end: must exceed the averaging start "
                              f"{mode['average_from']} s, got {t_end}")
         mode["t_end"] = float(t_end)
+    if scheme not in FLUID_SCHEMES:
+        raise ValueError(f"scheme: the muller case runs {', '.join(FLUID_SCHEMES)} (the "
+                         f"fluid coupling refuses the others), not {scheme!r}")
     bed = bed or settle(threads)
     gas = fluid(u_final, filter_width=filter_width)
     sim = simulation(threads, gas)
+    apply_fluid_scheme(sim, scheme)
     sim.add_particles(bed["x"], np.full(COUNT, 0.5 * DIAMETER), velocities=bed["v"])
     sim.state.omega[:] = bed["omega"]
     bins = np.linspace(0.0, WIDTH, 23)
@@ -221,6 +227,22 @@ def measure(quick: bool = True, threads: int | None = None, u_final: float = U_F
             count[half] += 1
             blocks[block][1] += 1
     return result(complete=True)
+
+
+FLUID_SCHEMES = ("euler", "multirate", "adaptive")
+"""The schemes the fluid coupling takes (``FluidCoupling._check_scheme``: euler-free's exact
+flights do not book the fluid impulse; the adaptive scheme without a reused start force)."""
+
+
+def apply_fluid_scheme(sim, scheme: str) -> None:
+    """Set ``sim``'s scheme (one of :data:`FLUID_SCHEMES`) at its default parameters, the
+    adaptive one without reusing the start force (its force of the step before was taken at
+    another velocity, which the frozen fluid force F = C - B v depends on)."""
+    if scheme == "adaptive":
+        from ..integrators.adaptive import AdaptiveIntegrator
+        sim.integrator = AdaptiveIntegrator(reuse_force=False)
+    else:
+        apply_scheme(sim, scheme)
 
 
 def block_halves_gaps(data: dict, first: int, last: int) -> tuple[float, float]:
@@ -432,9 +454,6 @@ def _info(data, dp, wa, expansion) -> dict:
 
 def run(quick: bool = True, perturb: float = 0.0, scheme: str = "euler",
         threads: int | None = None) -> CaseResult:
-    """Validation case "muller" (:func:`measure` then :func:`evaluate`); Euler only (the
-    coupling's impulse sum needs it)."""
-    if scheme != "euler":
-        raise ValueError(f"the muller case runs the Euler scheme only (the fluid coupling "
-                         f"needs it), not {scheme!r}")
-    return evaluate(measure(quick, threads), perturb)
+    """Validation case "muller" (:func:`measure` then :func:`evaluate`) with ``scheme``, one
+    of :data:`FLUID_SCHEMES`."""
+    return evaluate(measure(quick, threads, scheme=scheme), perturb)
