@@ -38,11 +38,14 @@ BALANCE_LIMIT = 1.5
 the mean (the sub-steps take as long as the heaviest chunk), or where it exceeds the mean by at
 most :data:`EXCESS_LIMIT`; else the two-region sub-steps, which cut the work by owner ranges
 whatever the clusters."""
-EXCESS_LIMIT = 2000.0
+EXCESS_LIMIT = 500.0
 """The most weight (particles plus pair slots) by which the heaviest chunk may exceed the mean
 for the one-region sub-steps to run however uneven the dealing: below it, one chunk's extra work
 per sub-step costs less than the two parallel regions per sub-step it saves (a few clusters, a
-small active set)."""
+small active set). From the sixteenth session's measurements (docs/adaptive.md): the two
+regions' fixed cost 13-25 us per sub-step, the sub-steps' work about 47 ns per unit of weight
+on one thread (1889 us for 25 sub-steps of 798 particles with 0.9 pair slots each), so the
+break-even excess is 280-530 units."""
 
 
 @cpu_serial
