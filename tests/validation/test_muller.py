@@ -82,3 +82,23 @@ def test_twin_a_snapshot_taken_after_the_next_sample_is_not_whole_blocks(data):
     snap = data["snapshots"][0]
     late = dict(snap, sums=[x + y for x, y in zip(snap["sums"], data["blocks"][1][0])])
     assert not _whole_blocks_only(late)
+
+
+def test_a_window_of_all_the_blocks_is_the_run_itself(data):
+    """muller.window_data (make_report.py evaluates each 15 s window of a long run with it):
+    over every block of the run, its window sums and counts are the run's own (to the
+    rounding of summing blocks), its series the run's, so its pressure drop is the run's.
+    Twin: the first block's sums alone are seen to differ by the same comparison."""
+    blocks = muller._folded_blocks(data)
+    nb = len(blocks)
+    assert nb % 2 == 0 and sorted(blocks) == list(range(nb))
+    w = muller.window_data(data, 0, nb)
+    assert w["n_avg"] == data["n_avg"] == sum(w["counts"])
+    assert all(np.allclose(x, y, rtol=1e-12, atol=0.0) for x, y in zip(w["sums"], data["sums"]))
+    key = "bed pressure drop dp / (W/A)"
+    assert ({m.name: m.value for m in muller.evaluate(w).metrics}[key]
+            == {m.name: m.value for m in muller.evaluate(data).metrics}[key])
+    assert not all(np.allclose(x, y, rtol=1e-12, atol=0.0)
+                   for x, y in zip(blocks[0][0], data["sums"]))
+    with pytest.raises(ValueError, match="even"):
+        muller.window_data(data, 0, nb - 1)

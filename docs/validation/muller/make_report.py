@@ -85,14 +85,22 @@ def main() -> None:
         if total % 2 == 0 and (0, total) not in windows:
             windows.append((0, total))
         report["window_halves"] = {}
+        report["windows"] = {}
         for a, b in windows:
             void_gap, vel_gap = muller.block_halves_gaps(data, a, b)
             t0 = data["mode"]["average_from"] + a * muller.BLOCK
             t1 = data["mode"]["average_from"] + b * muller.BLOCK
-            report["window_halves"][f"{t0:g}-{t1:g} s"] = {"void_fraction": void_gap,
-                                                         "velocity_m_per_s": vel_gap}
-            print(f"window {t0:g}-{t1:g} s: halves differ by {void_gap:.4f} (void fraction, "
+            label = f"{t0:g}-{t1:g} s"
+            report["window_halves"][label] = {"void_fraction": void_gap,
+                                              "velocity_m_per_s": vel_gap}
+            print(f"window {label}: halves differ by {void_gap:.4f} (void fraction, "
                   f"gate 0.02) and {vel_gap:.4f} m/s (velocity, gate 0.015)")
+            # every metric of the window, as if the run had averaged over it alone
+            sub = muller.evaluate(muller.window_data(data, a, b))
+            report["windows"][label] = {"passed": sub.passed, "metrics": {
+                m.name: m.as_dict() for m in sub.metrics}}
+            print(f"window {label}: {'PASS' if sub.passed else 'FAIL'} ("
+                  + ", ".join(f"{m.name} {m.value:.4g}" for m in sub.failures()) + ")")
     (out / f"muller_{tag}.json").write_text(json.dumps(report, indent=1, default=float))
     plot(data, res, out, tag)
     for m in res.metrics:

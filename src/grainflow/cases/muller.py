@@ -245,6 +245,46 @@ def apply_fluid_scheme(sim, scheme: str) -> None:
         apply_scheme(sim, scheme)
 
 
+def _folded_blocks(data: dict) -> dict:
+    """The run's blocks, a block -1 of older runs (the window's first sample) folded into
+    block 0."""
+    blocks = dict(data["blocks"])
+    for b in [b for b in blocks if b < 0]:
+        early, n_early = blocks.pop(b)
+        blocks[0] = [[x + y for x, y in zip(blocks[0][0], early)], blocks[0][1] + n_early]
+    return blocks
+
+
+def window_data(data: dict, first: int, last: int) -> dict:
+    """The measurement of :func:`measure` as if its run had ended at the end of block
+    ``last`` - 1 and averaged over the blocks ``first`` .. ``last`` - 1 (an even number):
+    window sums, halves and counts from the blocks, the series cut at the window's end (so
+    :func:`evaluate`'s pressure drop and expansion average the second half of the run up to
+    there); the run-wide budgets (continuity residual, gas volume balance) are kept. The
+    first sample of the window belongs to block 0."""
+    if (last - first) % 2 or last <= first:
+        raise ValueError(f"need an even, positive number of blocks, got {first} .. {last}")
+    blocks = _folded_blocks(data)
+    mid = (first + last) // 2
+
+    def summed(lo, hi):
+        return ([sum(blocks[b][0][k] for b in range(lo, hi)) for k in range(9)],
+                sum(blocks[b][1] for b in range(lo, hi)))
+
+    (h0, n0), (h1, n1) = summed(first, mid), summed(mid, last)
+    mode = dict(data["mode"])
+    mode["average_from"] = data["mode"]["average_from"] + first * BLOCK
+    mode["t_end"] = data["mode"]["average_from"] + last * BLOCK
+    keep = data["samples"]["t"] <= mode["t_end"] + 1e-9
+    out = dict(data)
+    out.update({"samples": {k: v[keep] if len(v) == len(keep) else v
+                            for k, v in data["samples"].items()},
+                "sums": [x + y for x, y in zip(h0, h1)], "halves": {0: h0, 1: h1},
+                "counts": [n0, n1], "n_avg": n0 + n1, "mode": mode,
+                "blocks": {b - first: blocks[b] for b in range(first, last)}})
+    return out
+
+
 def block_halves_gaps(data: dict, first: int, last: int) -> tuple[float, float]:
     """(void fraction gap [-], velocity gap [m/s]) between the halves of the window made of
     the blocks ``first`` .. ``last`` - 1 of :func:`measure` (BLOCK seconds each from the
@@ -254,11 +294,7 @@ def block_halves_gaps(data: dict, first: int, last: int) -> tuple[float, float]:
         raise ValueError(f"need an even, positive number of blocks, got {first} .. {last}")
     mid = (first + last) // 2
 
-    blocks = dict(data["blocks"])
-    # a run written before the first sample was kept in block 0 has it as block -1
-    for b in [b for b in blocks if b < 0]:
-        early, n_early = blocks.pop(b)
-        blocks[0] = [[x + y for x, y in zip(blocks[0][0], early)], blocks[0][1] + n_early]
+    blocks = _folded_blocks(data)
 
     def summed(lo, hi):
         sums = [sum(blocks[b][0][k] for b in range(lo, hi)) for k in range(9)]
