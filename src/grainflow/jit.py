@@ -148,6 +148,16 @@ def cpu_step_sequence(fn):
     return _compile(fn, fastmath=False, error_model="numpy", _nrt=False)
 
 
+def cpu_serial_pass(fn):
+    """Decorator for a serial loop over particles or pairs that allocates nothing (its
+    scratch comes from the backend): compiled without reference counting, like a
+    :func:`cpu_step_launcher`. With it on, the multirate closure search (array arguments
+    handed to inlined bodies per pair) ran 4.7x slower: 218 against 46 us on the N = 1e4
+    cooling gas at omega_c t_c = 0.04, 798 of 1e4 particles active (a scratch timing,
+    docs/adaptive.md, seventeenth session)."""
+    return _compile(fn, fastmath=False, error_model="numpy", _nrt=False)
+
+
 def cpu_serial(fn):
     """Decorator for serial CPU helpers (sorting, lookups) that gain nothing from threads."""
     return _compile(fn, fastmath=False, error_model="numpy")

@@ -138,6 +138,7 @@ class MultirateIntegrator(EulerIntegrator):
         self._base_skin = None
         self._next = (np.zeros(0, dtype=np.int8),)
         self._next_key = None         # system version at which _next (flags, idx, rest) holds
+        # (None in _next: that state was marked, its motion is current, a rebuild is due)
         self._next_list = None        # and the list it was marked on
         self._next_horizon = 0.0      # and the horizon it was marked for [s]
         self._fixed_left = 0          # fixed steps owed before the next coarse step
@@ -202,17 +203,29 @@ class MultirateIntegrator(EulerIntegrator):
         h = float(horizon)
         return float(np.max(0.5 * h * h * b + g * h * h * h / 6.0 * k))
 
+    def _travel(self, system, backend, coarse: float) -> float:
+        """After :meth:`mark_active`: the farthest a particle can travel in a coarse step
+        [m]: twice the largest speed now (speeds may grow in contacts), gravity's fall and
+        the fluid's deviation."""
+        vmax, _ = backend.last_mark_motion()
+        gmag = float(np.linalg.norm(system.gravity))
+        return 2.0 * vmax * coarse + 0.5 * gmag * coarse * coarse + self._deviation
+
+    def _rebuild_due(self, system, backend, coarse: float) -> bool:
+        """After :meth:`mark_active`: whether a coarse step could carry a particle out of the
+        list's skin (the list must be rebuilt before it)."""
+        _, disp = backend.last_mark_motion()
+        travel = self._travel(system, backend, coarse)
+        return not travel <= SKIN_MARGIN * (0.5 * system.neighbors.skin - disp)
+
     def _skin_for(self, system, backend, coarse: float) -> bool:
         """After :meth:`mark_active`: rebuild the list if a coarse step could carry a
-        particle out of the skin, with a skin wide enough for two coarse steps (at most
-        FREE_SKIN_DIAMETERS diameters). Returns whether it rebuilt."""
+        particle out of the skin (:meth:`_rebuild_due`), with a skin wide enough for two
+        coarse steps (at most FREE_SKIN_DIAMETERS diameters). Returns whether it rebuilt."""
         nl = system.neighbors
-        vmax, disp = backend.last_mark_motion()
-        gmag = float(np.linalg.norm(system.gravity))
-        # speeds may grow in contacts: twice the largest speed now (and the fluid's pull)
-        travel = 2.0 * vmax * coarse + 0.5 * gmag * coarse * coarse + self._deviation
-        if travel <= SKIN_MARGIN * (0.5 * nl.skin - disp):
+        if not self._rebuild_due(system, backend, coarse):
             return False
+        travel = self._travel(system, backend, coarse)
         if self._base_skin is None:
             self._base_skin = nl.skin
         backend.rebuild(system, skin=max(self._base_skin,
@@ -297,17 +310,25 @@ class MultirateIntegrator(EulerIntegrator):
         coarse = k * step
         full = self.substeps * step
         n = system.state.n
-        if (self._next_key == system.version and self._next[0].shape[0] == n
-                and self._next_list is system.neighbors.partners
+        marked_here = (self._next_key == system.version
+                       and self._next_list is system.neighbors.partners)
+        if (marked_here and self._next is not None and self._next[0].shape[0] == n
                 and coarse <= self._next_horizon):
             # the check of the last coarse step marked this state already, for a horizon at
             # least this step's (an active set for a longer horizon holds for a shorter one)
             flags, idx, rest = self._next
+            if self._skin_for(system, backend, coarse):
+                flags, idx, rest = self._active_set(system, backend, terms, coarse)
+        elif marked_here and self._next is None:
+            # the check marked this state and found a rebuild due (its motion is current):
+            # rebuild first, then mark once
+            self._skin_for(system, backend, coarse)
+            flags, idx, rest = self._active_set(system, backend, terms, coarse)
         else:
             flags, idx, rest = self._active_set(system, backend, terms, coarse)
+            if self._skin_for(system, backend, coarse):
+                flags, idx, rest = self._active_set(system, backend, terms, coarse)
         self._next_key = None
-        if self._skin_for(system, backend, coarse):
-            flags, idx, rest = self._active_set(system, backend, terms, coarse)
         self.last_active_fraction = idx.size / n
         if idx.size == n:
             self._fixed_left = k
@@ -337,8 +358,12 @@ class MultirateIntegrator(EulerIntegrator):
             self._fixed_left = k
             return fixed()
         vmax, _ = backend.last_mark_motion()
-        nxt = backend.grow_active(system, core, full, self._gap(vmax, full))
-        self._next = tuple(a.copy() for a in nxt)
+        if self._rebuild_due(system, backend, full):
+            # the next coarse step rebuilds the list first and marks after it: no closure now
+            self._next = None
+        else:
+            nxt = backend.grow_active(system, core, full, self._gap(vmax, full))
+            self._next = tuple(a.copy() for a in nxt)
         self._next_key = system.version + 1        # the version the commit will give
         self._next_list = system.neighbors.partners
         self._next_horizon = full

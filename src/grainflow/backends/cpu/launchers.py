@@ -40,7 +40,8 @@ from ...forces.registry import (FLUID_COEFFICIENT, FLUID_COLLECT, FLUID_FORCE, F
 from ...forces.walls import MASKED_WALLS
 from ...geometry.walls import COL_POINT, COL_VELOCITY
 from ...kernels.onset_body import pair_onset, skin_time, wall_onset
-from ...jit import body, cpu_chunk, cpu_serial, cpu_step_launcher, cpu_step_sequence
+from ...jit import (body, cpu_chunk, cpu_serial, cpu_serial_pass, cpu_step_launcher,
+                   cpu_step_sequence)
 from ...kernels.pair_body import pair_separation, particle_pair
 from ...kernels.records import (ACC_BLOCKS, ACC_BUFFER, ACC_SHIFT, ACTIVE, C_BAD, C_DISP2,
                                 C_ERR, C_OUT, C_OVERLAP, C_VMAX2, C_VSUM2, CHUNKS, IMAGES,
@@ -804,7 +805,7 @@ def flag_within(i, j, o, code, flags, queue, tail, x, v, radius, shifts, horizon
     return tail
 
 
-@cpu_serial
+@cpu_serial_pass
 def grow_active(flags, queue, idx, rest, start, partners, images, shifts, rev_start, rev_slot,
                 slot_owner, x, v, radius, horizon, gap):
     """The closure of a multirate active set, in place in ``flags`` (n,) int8: starting from
