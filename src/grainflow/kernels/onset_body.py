@@ -59,7 +59,12 @@ def pair_onset(dx, dy, dz, dist2, reach, ux, uy, uz):
     c0 = dist2 - reach * reach
     if c0 <= 0.0:
         return 0.0
-    return first_root(c0, 2.0 * (dx * ux + dy * uy + dz * uz), ux * ux + uy * uy + uz * uz)
+    c1 = 2.0 * (dx * ux + dy * uy + dz * uz)
+    if c1 >= 0.0:
+        # moving apart (or sideways) with c2 = |u|^2 >= 0: the distance only grows; the
+        # same inf first_root gives, without its square root and divisions
+        return np.inf
+    return first_root(c0, c1, ux * ux + uy * uy + uz * uz)
 
 
 @body
