@@ -274,7 +274,8 @@ def window_data(data: dict, first: int, last: int) -> dict:
     (h0, n0), (h1, n1) = summed(first, mid), summed(mid, last)
     mode = dict(data["mode"])
     mode["average_from"] = data["mode"]["average_from"] + first * BLOCK
-    mode["t_end"] = data["mode"]["average_from"] + last * BLOCK
+    # (the run's last block may be shorter than BLOCK: the window ends where the run did)
+    mode["t_end"] = min(data["mode"]["t_end"], data["mode"]["average_from"] + last * BLOCK)
     keep = data["samples"]["t"] <= mode["t_end"] + 1e-9
     out = dict(data)
     out.update({"samples": {k: v[keep] if len(v) == len(keep) else v
