@@ -289,20 +289,18 @@ def window_data(data: dict, first: int, last: int) -> dict:
 def block_halves_gaps(data: dict, first: int, last: int) -> tuple[float, float]:
     """(void fraction gap [-], velocity gap [m/s]) between the halves of the window made of
     the blocks ``first`` .. ``last`` - 1 of :func:`measure` (BLOCK seconds each from the
-    averaging start; an even number of blocks), as :func:`evaluate` compares the halves of
-    the whole window."""
-    if (last - first) % 2 or last <= first:
-        raise ValueError(f"need an even, positive number of blocks, got {first} .. {last}")
-    mid = (first + last) // 2
+    averaging start; an even number of blocks: :func:`window_data`), as :func:`evaluate`
+    compares the halves of the whole window."""
+    return halves_gaps(window_data(data, first, last))
 
-    blocks = _folded_blocks(data)
 
-    def summed(lo, hi):
-        sums = [sum(blocks[b][0][k] for b in range(lo, hi)) for k in range(9)]
-        return sums, sum(blocks[b][1] for b in range(lo, hi))
-
-    a = _profiles(data, *summed(first, mid))
-    b = _profiles(data, *summed(mid, last))
+def halves_gaps(data: dict) -> tuple[float, float]:
+    """(void fraction gap [-], velocity gap [m/s]) between the two halves of a measurement's
+    window (``data["halves"]``, ``data["counts"]``): the largest difference of the void
+    fraction profiles at either height and of the velocity profile."""
+    h = data["halves"]
+    a = _profiles(data, h[0], max(data["counts"][0], 1))
+    b = _profiles(data, h[1], max(data["counts"][1], 1))
     void_gap = max(float(np.nanmax(np.abs(a[1] - b[1]))), float(np.nanmax(np.abs(a[2] - b[2]))))
     vel_gap = float(np.nanmax(np.abs(np.nan_to_num(a[3]) - np.nan_to_num(b[3]))))
     return void_gap, vel_gap
@@ -467,12 +465,8 @@ def _profile_metrics(res: CaseResult, data: dict, perturb: float) -> None:
             "m/s", note="floor +0.04 m/s")
     res.add("vertical particle velocity at 19.9 mm: walls", walls + perturb, -0.02 - 1.0, 1.0,
             "m/s", note="ceiling -0.02 m/s")
-    h = data["halves"]
-    a = _profiles(data, h[0], max(data["counts"][0], 1))
-    b = _profiles(data, h[1], max(data["counts"][1], 1))
-    void_gap = max(float(np.nanmax(np.abs(a[1] - b[1]))), float(np.nanmax(np.abs(a[2] - b[2]))))
+    void_gap, vel_gap = halves_gaps(data)
     res.add("void fraction: the two halves of the window", void_gap, 0.0, 0.02, "-")
-    vel_gap = float(np.nanmax(np.abs(np.nan_to_num(a[3]) - np.nan_to_num(b[3]))))
     res.add("particle velocity: the two halves of the window", vel_gap, 0.0, 0.015, "m/s")
     res.curves.update({"x_m": centres.tolist(), "void_16.4": void16.tolist(),
                        "void_31.2": void31.tolist(), "velocity_19.9": vel.tolist()})

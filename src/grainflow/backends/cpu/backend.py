@@ -93,7 +93,6 @@ class CpuBackend:
         self.last_substeps_path = None
         """Which sub-steps the last :meth:`multirate_substeps` ran: "clusters" or
         "regions"."""
-        self.last_cluster_balance = float("nan")
         self._mark_red = np.zeros(2)
         self._flight_counts = np.zeros(5, dtype=np.int64)
         self._flight = np.zeros(8)
@@ -602,7 +601,6 @@ class CpuBackend:
         cuts = np.empty(self.threads + 1, dtype=np.int64)
         heaviest, mean = C.cluster_partition(active, idx, nl.start, nl.partners,
                                              self.threads, self._position, order, cuts)
-        self.last_cluster_balance = heaviest / mean if mean > 0.0 else 1.0
         if (balanced and heaviest > C.BALANCE_LIMIT * mean
                 and heaviest - mean > C.EXCESS_LIMIT):
             return None
