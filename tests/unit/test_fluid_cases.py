@@ -200,3 +200,55 @@ def test_the_muller_case_takes_the_schemes_the_coupling_takes():
     apply_scheme(sim, "adaptive")
     with pytest.raises(ValueError, match="reuse_force"):
         FluidCoupling._check_scheme(sim.integrator)
+
+
+def _multirate_bed(path, nudge=0.0):
+    """The fluid bed (walls, gravity, the fluid force) under the multirate scheme on one
+    thread, its sub-steps through ``path`` (the backend's ``substeps_path``)."""
+    sim = build_simulation(load_case_text(BED.replace(
+        "tcoll_ratio = 20", 'tcoll_ratio = 20\nscheme = "multirate"\nsubsteps = 10')), threads=1)
+    sim.backend.substeps_path = path
+    sim.state.v[0, 1] += nudge
+    paths = []
+    substeps = sim.backend.multirate_substeps
+
+    def counted(*args):
+        out = substeps(*args)
+        paths.append(sim.backend.last_substeps_path)
+        return out
+    sim.backend.multirate_substeps = counted
+    sim.run(time=12e-3)              # (the floor's first contacts come at about 10 ms)
+    assert paths and set(paths) == {path}
+    st = sim.state
+    order = np.argsort(st.id[: st.n])
+    return {k: st.arrays[k][: st.n][order] for k in ("x", "v", "omega", "fluid_impulse",
+                                                     "wall_history")}
+
+
+def test_the_gathered_substeps_carry_walls_and_the_fluid():
+    """The one-region sub-steps work on gathered copies of the active particles (their wall
+    springs, wall reach masks and fluid force and impulse included): on one thread a
+    multirate run of the fluid bed through them is the run through the two-region sub-steps,
+    bitwise. Twin: a change of 1e-9 m/s in one initial velocity is seen."""
+    a, b = _multirate_bed("clusters"), _multirate_bed("regions")
+    for k in a:
+        assert np.array_equal(a[k], b[k]), k
+    assert np.abs(a["wall_history"]).max() > 0.0 and np.abs(a["fluid_impulse"]).max() > 0.0
+    c = _multirate_bed("clusters", nudge=1e-9)
+    assert not np.array_equal(c["x"], b["x"])
+
+
+def test_every_per_particle_slot_of_the_terms_record_is_gathered():
+    """PER_PARTICLE_SLOTS lists exactly the slots of the particle-terms record that hold one
+    row per particle (with walls and a fluid, every slot filled); the twin: a record from a
+    system without walls or fluid has none of them filled."""
+    from grainflow.forces.registry import PER_PARTICLE_SLOTS
+    sim = build_simulation(load_case_text(BED), threads=1)
+    record = sim.backend.terms_record(sim.system, sim.terms)
+    rows = {k for k, a in enumerate(record) if a.ndim >= 1 and a.shape[0] == sim.state.n}
+    assert rows == set(PER_PARTICLE_SLOTS)
+    dry = build_simulation(load_case_text(BED.split("[fluid]")[0].replace("[box_walls]", "")),
+                           threads=1)
+    record = dry.backend.terms_record(dry.system, dry.terms)
+    filled = {k for k, a in enumerate(record) if a.ndim >= 1 and a.shape[0] == dry.state.n}
+    assert not filled & (set(PER_PARTICLE_SLOTS) - {2})

@@ -38,7 +38,7 @@ def _substeps_against_euler(drop=None, path="regions", euler_threads=2):
     """Five sub-steps of every particle through the masked pair pass and the subset pass
     (``path``: the backend's ``substeps_path``), on 2 threads, against five fixed Euler steps
     of the same state on ``euler_threads`` (``drop``: leave that particle out of the update,
-    keeping it in the mask)."""
+    keeping it in the mask; out of the mask too for the cluster path)."""
     a, b = _gas(), _gas(threads=euler_threads)
     a.run(steps=3)
     b.run(steps=3)
@@ -47,6 +47,8 @@ def _substeps_against_euler(drop=None, path="regions", euler_threads=2):
     idx = np.arange(n, dtype=np.int64)
     if drop is not None:
         idx = idx[idx != drop]
+        if path == "clusters":
+            mask[drop] = 0        # (the one-region path refuses an index set not the mask's)
     a.backend.begin_step()
     a.backend.substeps_path = path
     a.backend.multirate_substeps(a.system, a.terms, a.dt, 5, mask, idx)
@@ -119,9 +121,16 @@ def test_the_clusters_are_dealt_whole_and_sorted():
     assert 0 < idx.size < n
     order = np.empty(idx.size, dtype=np.int64)
     cuts = np.empty(3, dtype=np.int64)
-    heaviest, mean = cluster_partition(flags, idx, nl.start, nl.partners, 2,
-                                       np.zeros(n, dtype=np.int64), order, cuts)
+    position = np.zeros(n, dtype=np.int64)
+    local_start = np.empty(idx.size + 1, dtype=np.int64)
+    heaviest, mean = cluster_partition(flags, idx, nl.start, nl.partners, 2, position, order,
+                                       cuts, local_start)
     assert np.array_equal(np.sort(order), idx) and cuts[0] == 0 and cuts[2] == idx.size
+    # the gathered copy's rows and list: row k holds order[k], with its active partners
+    assert np.array_equal(position[order], np.arange(idx.size))
+    active_slots = [int(np.count_nonzero(flags[nl.partners[nl.start[i]:nl.start[i + 1]]]))
+                    for i in order]
+    assert np.array_equal(np.diff(local_start), active_slots) and local_start[0] == 0
     chunk = np.full(n, -1)
     for c in range(2):
         group = order[cuts[c]:cuts[c + 1]]
@@ -156,6 +165,8 @@ def test_split_pair_breaks_momentum_but_masked_pairs_do_not():
         if drop:
             touching = sim.backend.mark_active(sim.system, sim.terms, 0.0, 0.0)
             idx = idx[idx != int(np.flatnonzero(touching & mask)[0])]
+            # (the one-region sub-steps refuse an index set that is not the mask's)
+            sim.backend.substeps_path = "regions"
         sim.backend.begin_step()
         sim.backend.multirate_substeps(sim.system, sim.terms, sim.dt, 10, mask, idx)
         p1 = (st.mass[:, None] * st.v[: st.n]).sum(0)

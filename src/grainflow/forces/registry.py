@@ -32,6 +32,13 @@ rows (n_walls, WALL_ROW), per-particle wall reach masks (n,) int64 (forces.walls
 fluid force's B (n,) [kg/s], C (n, 3) [N], impulse (n, 3) [N s] and collect flag (1,)
 (forces.fluid; empty arrays without a fluid)."""
 
+PER_PARTICLE_SLOTS = (WALL_REACH, FLUID_COEFFICIENT, FLUID_FORCE, FLUID_IMPULSE)
+"""The slots whose arrays hold one row per particle (the others: one value or a table for all;
+an absent term's arrays are empty). The one-region multirate sub-steps copy these rows of the
+active particles (:func:`~grainflow.backends.cpu.cluster_launchers.gather_chunk`, and back in
+``scatter_chunk`` where a term writes them): a term with a per-particle array lists its slot
+here and in those two functions (tests/unit/test_multirate.py checks the list)."""
+
 TERM_SLOTS = {"gravity": GravityTerm, "walls": AnalyticWallsTerm, "fluid": FluidForceTerm}
 """Term name -> the term class that fills its slots, in slot order."""
 

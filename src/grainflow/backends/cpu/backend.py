@@ -20,10 +20,11 @@ from ...geometry.walls import COL_POINT, COL_VELOCITY
 from ...kernels.mesh_body import MESH_SLOTS
 from ...neighbors.verlet import NeighborList, balanced_bounds
 from ...kernels.records import (ANY_LAW, EVERY_OWNER, EVERY_PARTICLE, LINEAR_SLIDING,
-                                LIST_GEOMETRY, OWNERS, POS, SPIN, VEL, block_shift)
+                                LIST_GEOMETRY, POS, SPIN, VEL, block_shift)
 from ...physics.pair_parameters import MODEL_LSD, P_MU_ROLL
 from . import cluster_launchers as C
 from . import launchers as L
+from .cluster_scratch import ClusterScratch
 from .workers import WorkerChooser
 from .mesh_launchers import (MESH_N_STATS, MESH_STAT_CONTACTS, MESH_STAT_ENERGY,
                              MESH_STAT_MAX_OVERLAP, MESH_STAT_OVERFLOW, mesh_forces, mesh_gaps)
@@ -89,7 +90,8 @@ class CpuBackend:
         self._queue = np.zeros(0, dtype=np.int64)
         self._multirate_totals = np.zeros(5)
         self._cluster_tally = np.zeros((self.threads, 5))
-        self._position = np.zeros(0, dtype=np.int64)
+        self._cluster_scratch = ClusterScratch(self.threads)
+        self._cluster_running = False
         self.last_substeps_path = None
         """Which sub-steps the last :meth:`multirate_substeps` ran: "clusters" or
         "regions"."""
@@ -159,6 +161,9 @@ class CpuBackend:
             self.pair_buffer[...] = 0.0
             self.buffer_blocks[...] = 0
             self._loads_pending = False
+        if self._cluster_running:               # the gathered sub-steps' accumulator too
+            self._cluster_scratch.clear()
+            self._cluster_running = False
 
     def new_kinematics(self, n: int) -> tuple:
         """Uninitialised trial-state arrays for n particles: a kinematics record (x [m],
@@ -588,24 +593,26 @@ class CpuBackend:
         last :meth:`mark_active` saw."""
         return float(np.sqrt(self._mark_red[0])), float(np.sqrt(self._mark_red[1]))
 
-    def _cluster_pairs(self, system, active, idx, balanced=True):
-        """The pair record of the one-region sub-steps (:mod:`.cluster_launchers`): the active
-        set's clusters dealt to the chunks, or None where ``balanced`` and the heaviest chunk
-        would carry more than ``BALANCE_LIMIT`` times the mean and ``EXCESS_LIMIT`` more
-        than it (one cluster holding most of a large active set's work)."""
+    def _cluster_partition(self, system, active, idx, balanced=True):
+        """The active set's clusters dealt to the chunks (:func:`~grainflow.backends.cpu.
+        cluster_launchers.cluster_partition`): (order, cuts, position, local_start), or None
+        where ``balanced`` and the heaviest chunk would carry more than ``BALANCE_LIMIT``
+        times the mean and ``EXCESS_LIMIT`` more than it (one cluster holding most of a
+        large active set's work)."""
         nl = system.neighbors
         n = system.state.n
-        if self._position.shape[0] < n:
-            self._position = np.zeros(n, dtype=np.int64)
+        scratch = self._cluster_scratch
+        position = scratch.position(n)
+        local_start = scratch.local_start(idx.shape[0])
         order = np.empty(idx.shape[0], dtype=np.int64)
         cuts = np.empty(self.threads + 1, dtype=np.int64)
         heaviest, mean = C.cluster_partition(active, idx, nl.start, nl.partners,
-                                             self.threads, self._position, order, cuts)
+                                             self.threads, position, order, cuts,
+                                             local_start)
         if (balanced and heaviest > C.BALANCE_LIMIT * mean
                 and heaviest - mean > C.EXCESS_LIMIT):
             return None
-        return (cuts, nl.partners, nl.images, nl.start, nl.shifts, active,
-                self._pair_variant(system), order)
+        return order, cuts, position, local_start
 
     def multirate_substeps(self, system, terms, dt, n_sub, active, idx):
         """``n_sub`` Euler sub-steps of dt [s] of the active particles (mask ``active``,
@@ -623,16 +630,21 @@ class CpuBackend:
             raise ValueError(f"substeps_path: expected one of {SUBSTEP_PATHS}, got "
                              f"{self.substeps_path!r}")
         if self.substeps_path != "regions" and not system.walls_moving:
-            pairs = self._cluster_pairs(system, active, idx,
-                                        balanced=self.substeps_path == "auto")
-            if pairs is not None:
-                C.cluster_substeps(int(n_sub), dt, pairs, self.kinematics(system),
-                                   self.properties(system), self.law(system),
-                                   self.terms_record(system, terms), system.neighbors.history,
-                                   st.arrays["wall_history"], self.accumulator,
-                                   self.loads(system), self.stats, self.bounds(system),
-                                   pairs[OWNERS], self._chunk_scan, self._cluster_tally,
+            dealt = self._cluster_partition(system, active, idx,
+                                            balanced=self.substeps_path == "auto")
+            if dealt is not None:
+                kin, props = self.kinematics(system), self.properties(system)
+                record, bounds = self.terms_record(system, terms), self.bounds(system)
+                variant = self._pair_variant(system)
+                local = self._cluster_scratch.records(system, kin, props, record, bounds,
+                                                      variant, *dealt)
+                self._cluster_running = True
+                C.cluster_substeps(int(n_sub), dt, self.pairs(system, active), kin, props,
+                                   self.law(system), record, system.neighbors.history,
+                                   st.arrays["wall_history"], self.loads(system), bounds,
+                                   *local, self.stats, self._chunk_scan, self._cluster_tally,
                                    self._multirate_totals)
+                self._cluster_running = False
                 self._particle_stage_done()
                 self.last_substeps_path = "clusters"
                 return self.stats, self._multirate_totals
