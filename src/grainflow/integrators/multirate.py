@@ -92,7 +92,9 @@ DEFAULT_SUBSTEPS = 50
 50 beat 25 in six of seven measured rows (docs/adaptive.md: the 1e4 frictional gas 3.43x /
 4.16x against 2.72x / 3.00x; the cooling gas at N = 1e4, omega_c t_c = 0.005, 3.74x against
 3.43x; the quick protocol's cost at epsilon* 2.43x against 1.73x and 1.33x against 1.29x) and
-lost 6 % in one (the N = 1e4 cooling gas at omega_c t_c = 0.04: 2.20x against 2.33x)."""
+lost 6 % in one (the N = 1e4 cooling gas at omega_c t_c = 0.04: 2.20x against 2.33x); with the
+gathered sub-steps (eighteenth session) 50 beat 25 at 0.04 as well, in three runs of three
+(3.28-4.33x against 3.15-3.60x)."""
 DEFAULT_MARGIN = 0.25
 """Default safety factor on the active set's gap: 1.25 x 2 v_max dt_C."""
 PARTIAL_FRACTION = 4

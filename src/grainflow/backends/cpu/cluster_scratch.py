@@ -7,7 +7,8 @@ per cent of them on a cooling gas), so a sub-step over them in place touches a c
 each of a dozen arrays per particle; the gathered rows of a chunk fit in its core's cache for
 all its sub-steps. 25 sub-steps of 727 active particles of the N = 1e4 cooling gas at
 omega_c t_c = 0.04 took 612 us gathered against 1379 us in place (2 threads, bitwise the same
-result; docs/adaptive.md, eighteenth session).
+result; a prototype that gathered with numpy, the copy not counted; in whole runs the
+sub-steps' share fell from 42-48 % to 33-35 %: docs/adaptive.md, eighteenth session).
 
 The arrays are kept between coarse steps and grown (by :data:`GROWTH`) when an active set or
 its pair count outgrows them: memory in proportion to the largest active set, not to n.
