@@ -117,13 +117,13 @@ def main(argv=None) -> dict:
         print(f"{scheme:9s} nudge {nudge:.0e}: {r['wall_s']:.1f} s, dp/(W/A) "
               f"{r['observables']['dp_over_wa']:.4f}, expansion "
               f"{r['observables']['expansion']:.4f}", flush=True)
-    out = {"command": "python benchmarks/muller_schemes.py " + " ".join(argv or []),
-           "t_end": a.t_end, "full": a.full, "threads": a.threads, "runs": runs,
-           **compare(runs)}
+        out = {"command": "python benchmarks/muller_schemes.py " + " ".join(argv or []),
+               "t_end": a.t_end, "full": a.full, "threads": a.threads, "runs": runs,
+               "complete": len(runs) == len(plan), **compare(runs)}
+        if a.json:  # after every run, so a run cut short keeps what it measured
+            with open(a.json, "w") as f:
+                json.dump(out, f, indent=1)
     print(json.dumps({k: out[k] for k in ("noise_floor", "schemes")}, indent=1))
-    if a.json:
-        with open(a.json, "w") as f:
-            json.dump(out, f, indent=1)
     return out
 
 
