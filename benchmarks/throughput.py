@@ -21,7 +21,12 @@ second ``run``). After the run both report contacts, wall contacts and kinetic e
 state. ``--background-load [K]`` repeats every run with K CPU-bound busy loops running for
 the whole run (default K = one per core) and reports loaded/idle and the ratio of ratios
 (grainflow loaded/idle over LAMMPS loaded/idle). The 1-minute load average before each run is
-recorded. ``--repeats K`` runs each code K times per row and load, the codes taking turns (a
+recorded. LAMMPS's ranks run pinned to cores as Open MPI pins them by default
+(``--lammps-bind none``: left to the scheduler; ``--lammps-bind core none``: both, taking
+turns); grainflow's threads are left to the scheduler, as a user's run is, and ``--pinned``
+adds each variant pinned (``<variant>-pinned``: the process on cores 0 .. T-1, each OpenMP
+thread on one). ``--grainflow-env KEY=VALUE ..`` sets variables for grainflow's worker
+processes. ``--repeats K`` runs each code K times per row and load, the codes taking turns (a
 slow minute of this shared VM then hits both), and keeps each code's fastest run (all rates
 in the JSON, ``repeats``). Writes JSON (``--json``, rewritten after every run) and replaces
 the tables between the markers in docs/benchmarks.md (the gas table between ``throughput-table`` markers, the
@@ -135,7 +140,11 @@ def engine_bytes(sim) -> int:
 
 
 def worker(spec: dict) -> dict:
-    """Build, warm up, time ``spec["steps"]`` steps; the result as a JSON-able dict."""
+    """Build, warm up, time ``spec["steps"]`` steps; the result as a JSON-able dict. With
+    ``spec["cpus"]`` the process (and every thread it starts) is pinned to those cores
+    first."""
+    if spec.get("cpus"):
+        os.sched_setaffinity(0, spec["cpus"])
     t0 = time.perf_counter()
     sim = _build(spec)
     x_digest = wl.digest(sim.state.x)
@@ -172,13 +181,14 @@ def worker(spec: dict) -> dict:
     }
 
 
-def run_grainflow(spec: dict, load: int, timeout: float) -> dict:
+def run_grainflow(spec: dict, load: int, timeout: float, env: dict | None = None) -> dict:
     """One grainflow measurement in a fresh process (its own peak RSS, no state carried
-    over), under ``load`` busy loops."""
+    over), under ``load`` busy loops, with ``env`` added to its environment."""
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", json.dumps(spec)]
     before = load_average()
     with BackgroundLoad(load):
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
+                              env=dict(os.environ, **(env or {})))
     if proc.returncode != 0:
         raise RuntimeError(f"grainflow worker failed ({proc.returncode}):\n"
                            f"{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
@@ -191,18 +201,34 @@ def run_grainflow(spec: dict, load: int, timeout: float) -> dict:
 
 
 # -- LAMMPS: one measured run -----------------------------------------------------------------
+PIN_ENV = {"OMP_PROC_BIND": "true", "OMP_PLACES": "cores"}
+"""The environment of a pinned grainflow run (with the process's affinity set in the worker)."""
+
+
+def lammps_code(bind: str, binds: list[str]) -> str:
+    """The row code of a LAMMPS run with ``--bind-to bind``: "lammps" for the first of
+    ``binds`` (the one grainflow's rows are compared with), else "lammps-bind-<bind>"."""
+    return "lammps" if bind == binds[0] else f"lammps-bind-{bind}"
+
+
+def lammps_label(bind: str, binds: list[str]) -> str:
+    return "LAMMPS" if len(binds) == 1 else f"LAMMPS, --bind-to {bind}"
+
+
 def run_lammps(case_dir: Path, ranks: int, warmup: int, steps: int, load: int,
-               timeout: float) -> dict:
+               timeout: float, bind: str = "core") -> dict:
     """Run ``in.grainflow`` in ``case_dir`` with ``ranks`` MPI ranks under ``load`` busy
     loops; parse the measured run (the second ``run`` when there is a warm-up), the final
     state, the engine memory ("Per MPI rank memory allocation", average x ranks) and the peak
-    RSS (rank 0's maximum resident set size from ``info memory``, x ranks)."""
+    RSS (rank 0's maximum resident set size from ``info memory``, x ranks). ``bind``: Open
+    MPI's ``--bind-to`` ("core", its default for up to two ranks, pins each rank to a core;
+    "none" leaves the ranks to the scheduler, as grainflow's threads are by default)."""
     import run_lammps as rl
     lmp = rl.find_lmp()
     cmd = []
     if ranks > 1 or shutil.which("mpirun"):
         cmd += ["mpirun", "--allow-run-as-root", "-np", str(ranks), "--bind-to",
-                "core" if ranks <= (os.cpu_count() or 1) else "none"]
+                bind if ranks <= (os.cpu_count() or 1) else "none"]
     log = f"log.r{ranks}.l{load}.lammps"
     cmd += [lmp, "-in", "in.grainflow", "-log", log, "-nocite"]
     before = load_average()
@@ -478,6 +504,16 @@ def parse_args(argv):
     ap.add_argument("--repeats", type=int, default=1,
                     help="runs per code, row and load, the codes taking turns; the table "
                          "gives each code's best (all rates kept in the JSON)")
+    ap.add_argument("--lammps-bind", nargs="+", choices=["core", "none"], default=["core"],
+                    help="LAMMPS ranks: mpirun --bind-to (core: pinned, Open MPI's default); "
+                         "several: each is run, the first is the one grainflow is compared "
+                         "with")
+    ap.add_argument("--pinned", action="store_true",
+                    help="also run each grainflow variant pinned: the worker process on "
+                         "cores 0 .. T-1 (sched_setaffinity), each OpenMP thread on one "
+                         "(OMP_PROC_BIND=true, OMP_PLACES=cores)")
+    ap.add_argument("--grainflow-env", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="environment variables for the grainflow worker processes")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--settle-tol", type=float, default=wl.BedParams.settle_tol,
                     help="bed: settled when (KE + KE_rot) / (N m g d) is below this")
@@ -494,6 +530,9 @@ def parse_args(argv):
     ap.add_argument("--no-docs", action="store_true", help="do not touch the docs")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    for item in args.grainflow_env:
+        if "=" not in item or not item.split("=", 1)[0]:
+            ap.error(f"--grainflow-env: expected KEY=VALUE, got {item!r}")
     if args.ordering:
         args.variants = ["default" if o == "none" else o for o in args.ordering]
     return args
@@ -513,8 +552,13 @@ def main(argv=None) -> int:
         print(f"warning: {max(args.threads)} threads on {os.cpu_count()} cores",
               file=sys.stderr)
     modes = [0] + ([args.background_load] if args.background_load else [])
+    grainflow_env = dict(item.split("=", 1) for item in args.grainflow_env)
+    grainflow_codes = [(v, False) for v in args.variants]
+    grainflow_codes += [(v, True) for v in args.variants] if args.pinned else []
     rows: list[dict] = []
     out = {"command": command, "machine": machine(), "background_load": args.background_load,
+           "lammps_bind": args.lammps_bind, "pinned": args.pinned,
+           "grainflow_env": grainflow_env,
            "started": time.strftime("%Y-%m-%dT%H:%M:%S"), "rows": rows}
 
     def save():
@@ -539,33 +583,43 @@ def main(argv=None) -> int:
                     key = "loaded" if load else "idle"
                     trials: dict[str, list[dict]] = {}
                     for _ in range(args.repeats):       # the codes take turns: a slow minute
-                        if use_lammps:                   # of the VM hits both
+                        for bind in (args.lammps_bind if use_lammps else []):  # hits both
                             r = run_lammps(case_dir, threads, args.warmup, steps, load,
-                                           args.timeout)
-                            trials.setdefault("lammps", []).append(r)
-                            print(f"[{cfg['label']} N={n} T={threads} {key}] LAMMPS "
+                                           args.timeout, bind)
+                            code = lammps_code(bind, args.lammps_bind)
+                            r["label"] = lammps_label(bind, args.lammps_bind)
+                            trials.setdefault(code, []).append(r)
+                            print(f"[{cfg['label']} N={n} T={threads} {key}] {r['label']} "
                                   f"{r['particle_steps_per_s']:.3g} p-steps/s", flush=True)
-                        for variant in args.variants:
+                        for variant, pinned in grainflow_codes:
                             spec = {"workload": cfg["workload"], "phi": cfg["phi"],
                                     "seed": cfg["seed"], "state": cfg["state"],
                                     "bed": cfg.get("bed"), "threads": threads,
                                     "variant": variant, "best_ordering": args.best_ordering,
                                     "best_every": args.best_every, "warmup": args.warmup,
-                                    "steps": steps}
-                            r = run_grainflow(spec, load, args.timeout)
+                                    "steps": steps,
+                                    "cpus": list(range(threads)) if pinned else None}
+                            env = dict(grainflow_env, **(PIN_ENV if pinned else {}))
+                            r = run_grainflow(spec, load, args.timeout, env)
                             if r["initial_x_digest"] != x_digest:
                                 raise RuntimeError(f"{cfg['label']} N={n}: grainflow built a "
                                                    f"different initial state than LAMMPS got")
-                            trials.setdefault(variant, []).append(r)
+                            code = variant + ("-pinned" if pinned else "")
+                            if pinned:
+                                r["label"] += ", pinned"
+                            trials.setdefault(code, []).append(r)
                             print(f"[{cfg['label']} N={n} T={threads} {key}] grainflow "
-                                  f"{variant}: {r['particle_steps_per_s']:.3g} p-steps/s",
+                                  f"{code}: {r['particle_steps_per_s']:.3g} p-steps/s",
                                   flush=True)
                     for code, results in trials.items():  # best of the repeats, all kept
                         best = dict(max(results, key=lambda q: q["particle_steps_per_s"]))
                         best["repeats"] = [q["particle_steps_per_s"] for q in results]
                         runs.setdefault(code, {})[key] = best
                 lam = runs.get("lammps", {})
-                for code in (["lammps"] if use_lammps else []) + list(args.variants):
+                codes = ([lammps_code(b, args.lammps_bind) for b in args.lammps_bind]
+                         if use_lammps else [])
+                codes += [v + ("-pinned" if p else "") for v, p in grainflow_codes]
+                for code in codes:
                     idle, ld = runs[code]["idle"], runs[code].get("loaded")
                     row = {"workload": cfg["workload"], "label": cfg["label"], "n": n,
                            "phi": cfg["phi"], "threads": threads, "steps": steps,
@@ -575,10 +629,11 @@ def main(argv=None) -> int:
                            "lammps_loaded": lam.get("loaded")}
                     if cfg["workload"] == "bed":
                         row["settle"] = cfg["settle"]
-                    if code != "lammps":
+                    if code != "lammps" and not code.startswith("lammps-"):
                         row["agreement"] = agreement(idle, lam.get("idle"))
                         row["dt_lammps"] = dt
                         row["same_dt"] = bool(abs(idle["dt"] / dt - 1.0) < 1e-12)
+                    if code != "lammps":
                         if ld and lam.get("loaded"):
                             row["ratio_of_ratios"] = (
                                 (ld["particle_steps_per_s"] / idle["particle_steps_per_s"])

@@ -77,3 +77,35 @@ def test_loads_left_by_an_interrupted_evaluation_are_cleared(monkeypatch):
     # twin: without the clearing the stale loads are counted twice
     doubled = interrupted(clear_pending=False)
     assert np.abs(doubled - expected).max() > 0.5 * np.abs(expected).max()
+
+
+def test_an_interrupted_pass_clears_only_the_accumulator_it_was_adding_into():
+    """The backend remembers which accumulator a started pass adds into (the pair buffers, or
+    the gathered multirate sub-steps' own) and zeroes that one, and only that one, before the
+    next pass. Twin: a pass declared consumed leaves both as they are."""
+    from grainflow.backends.cpu.backend import CpuBackend
+    b = CpuBackend(threads=2, adapt_workers=False)
+    b._set_pair_buffer(10)
+
+    def soil():
+        b.pair_buffer[...] = 1.0
+        b.buffer_blocks[...] = 1
+        b._cluster_scratch._acc = (np.ones((2, 5, 6)), np.ones(2, dtype=np.int64),
+                                   np.array([block_shift(5)], dtype=np.int64))
+
+    soil()
+    b._mark_pending("clusters")
+    b._clear_pending_loads()
+    assert not b._cluster_scratch._acc[0].any() and not b._cluster_scratch._acc[1].any()
+    assert b.pair_buffer.all() and b.buffer_blocks.all()
+    soil()
+    b._mark_pending("pairs")
+    b._mark_pending("pairs")                 # the next pass clears what the first left
+    assert not b.pair_buffer.any() and not b.buffer_blocks.any()
+    assert b._cluster_scratch._acc[0].all()
+    b._particle_stage_done()
+    soil()                                   # twin: consumed loads are not touched
+    b._mark_pending("clusters")
+    b._particle_stage_done()
+    b._clear_pending_loads()
+    assert b.pair_buffer.all() and b._cluster_scratch._acc[0].all()

@@ -91,7 +91,6 @@ class CpuBackend:
         self._multirate_totals = np.zeros(5)
         self._cluster_tally = np.zeros((self.threads, 5))
         self._cluster_scratch = ClusterScratch(self.threads)
-        self._cluster_running = False
         self.last_substeps_path = None
         """Which sub-steps the last :meth:`multirate_substeps` ran: "clusters" or
         "regions"."""
@@ -151,19 +150,25 @@ class CpuBackend:
         self.buffer_blocks = np.zeros(self.threads, dtype=np.int64)
         self.accumulator = (self.pair_buffer, self.buffer_blocks,
                             np.array([block_shift(n)], dtype=np.int64))
-        self._loads_pending = False
+        self._pending_loads = None
+
+    def _mark_pending(self, accumulator: str = "pairs") -> None:
+        """A pass that adds into ``accumulator`` starts ("pairs": the pair buffers;
+        "clusters": the gathered sub-steps' own); :meth:`_particle_stage_done` declares its
+        loads consumed."""
+        self._clear_pending_loads()
+        self._pending_loads = accumulator
 
     def _clear_pending_loads(self) -> None:
-        """Zero the accumulator if a pair pass's loads were never consumed (an evaluation
-        interrupted between its pair pass and its particle pass, e.g. by Ctrl-C or a mesh
-        overflow): the next pair pass adds into zeros, as it requires."""
-        if self._loads_pending:
+        """Zero the accumulator whose loads were never consumed (an evaluation interrupted
+        between its pair pass and its particle pass, e.g. by Ctrl-C or a mesh overflow): the
+        next pair pass adds into zeros, as it requires."""
+        if self._pending_loads == "pairs":
             self.pair_buffer[...] = 0.0
             self.buffer_blocks[...] = 0
-            self._loads_pending = False
-        if self._cluster_running:               # the gathered sub-steps' accumulator too
+        elif self._pending_loads == "clusters":
             self._cluster_scratch.clear()
-            self._cluster_running = False
+        self._pending_loads = None
 
     def new_kinematics(self, n: int) -> tuple:
         """Uninitialised trial-state arrays for n particles: a kinematics record (x [m],
@@ -293,8 +298,7 @@ class CpuBackend:
     def _pair_stage(self, system, terms_list, dt, kin, pair_in, pair_out) -> np.ndarray:
         """The pair pass (and the mesh pass) into the accumulator; the particle pass that
         follows consumes it (:meth:`_particle_stage_done`)."""
-        self._clear_pending_loads()
-        self._loads_pending = True
+        self._mark_pending()
         L.pair_forces(self.pairs(system), kin, self.properties(system), self.law(system),
                       pair_in, pair_out, dt, self.accumulator, self.stats)
         if system.meshes:
@@ -309,10 +313,10 @@ class CpuBackend:
     def discard_pending_loads(self) -> None:
         """Declare the accumulator's contents stale (pair passes launched directly, whose
         loads no particle pass consumed): the next evaluation clears it first."""
-        self._loads_pending = True
+        self._pending_loads = "pairs"
 
     def _particle_stage_done(self) -> None:
-        self._loads_pending = False
+        self._pending_loads = None
 
     def forces(self, system, terms, dt, kin=None, loads=None, pair_in=None, pair_out=None,
                wall_in=None, wall_out=None) -> np.ndarray:
@@ -518,8 +522,7 @@ class CpuBackend:
         p = slice(COL_POINT, COL_POINT + 3)
         moving = [k for k in range(rows.shape[0]) if rows[k, v].any()]
         for _ in range(int(n_sub)):
-            self._clear_pending_loads()
-            self._loads_pending = True
+            self._mark_pending()
             L.pair_forces(pairs, kin, props, law, nl.history, nl.history, dt, self.accumulator,
                           self.stats)
             self._mesh_pass(system, dt, kin, idx)
@@ -604,8 +607,7 @@ class CpuBackend:
         scratch = self._cluster_scratch
         position = scratch.position(n)
         local_start = scratch.local_start(idx.shape[0])
-        order = np.empty(idx.shape[0], dtype=np.int64)
-        cuts = np.empty(self.threads + 1, dtype=np.int64)
+        order, cuts = scratch.partition(idx.shape[0])
         heaviest, mean = C.cluster_partition(active, idx, nl.start, nl.partners,
                                              self.threads, position, order, cuts,
                                              local_start)
@@ -625,7 +627,6 @@ class CpuBackend:
             raise ValueError("multirate_substeps: mesh walls need their pass from Python")
         st = system.state
         self._clear_pending_loads()
-        self._loads_pending = True
         if self.substeps_path not in SUBSTEP_PATHS:
             raise ValueError(f"substeps_path: expected one of {SUBSTEP_PATHS}, got "
                              f"{self.substeps_path!r}")
@@ -638,17 +639,17 @@ class CpuBackend:
                 variant = self._pair_variant(system)
                 local = self._cluster_scratch.records(system, kin, props, record, bounds,
                                                       variant, *dealt)
-                self._cluster_running = True
+                self._mark_pending("clusters")
                 C.cluster_substeps(int(n_sub), dt, self.pairs(system, active), kin, props,
                                    self.law(system), record, system.neighbors.history,
                                    st.arrays["wall_history"], self.loads(system), bounds,
                                    *local, self.stats, self._chunk_scan, self._cluster_tally,
                                    self._multirate_totals)
-                self._cluster_running = False
                 self._particle_stage_done()
                 self.last_substeps_path = "clusters"
                 return self.stats, self._multirate_totals
         self.last_substeps_path = "regions"
+        self._mark_pending()
         L.multirate_substeps(int(n_sub), dt, self.threads, self.pairs(system, active, idx),
                              self.kinematics(system), self.properties(system),
                              self.law(system), self.terms_record(system, terms),

@@ -50,6 +50,13 @@ class ClusterScratch:
         cluster_partition` (each active particle's gathered row)."""
         return self._array("position", n, (), np.int64)
 
+    def partition(self, m: int) -> tuple:
+        """(order (m,) int64, cuts (threads + 1,) int64): the outputs of
+        :func:`~grainflow.backends.cpu.cluster_launchers.cluster_partition` for an active set
+        of m particles (kept: no allocation per coarse step)."""
+        return (self._array("order", m, (), np.int64)[:m],
+                self._array("cuts", self.threads + 1, (), np.int64)[:self.threads + 1])
+
     def local_start(self, m: int) -> np.ndarray:
         """(m + 1,) int64: the gathered list's row starts (the partition writes them)."""
         return self._array("local_start", m + 1, (), np.int64)
