@@ -119,3 +119,69 @@ def test_a_run_of_steps_reported_at_once_decides_as_the_steps_one_by_one():
         used_runs.append(runs.current)
     assert used_single == used_runs and runs.switches == 1 and runs.current == 1
     assert runs.probes == single.probes > 3
+
+
+def test_a_run_that_starts_under_load_starts_on_one_worker():
+    """Started at one worker (the machine busy at the start): no step at the stalled two
+    workers but the losing probes' (1 + 3 each); twin: the default start pays the first
+    window (32 steps) there too, less at most one probe's 4 steps that the later probes'
+    schedule may save."""
+    def stalled_steps(initial):
+        rng = np.random.default_rng(5)
+        ch = WorkerChooser(2, initial=initial)
+        used = drive(ch, lambda w: 1.0 if w == 1 else 20.0, 6000, rng)
+        return int((used == 2).sum()), ch
+    n, ch = stalled_steps(1)
+    assert n <= 4 * 6, n
+    assert ch.current == 1 and ch.switches == 0
+    default, _ = stalled_steps(None)
+    assert default - n >= 32 - 4, (default, n)
+
+
+def test_a_wrong_guess_of_one_worker_is_corrected_on_an_idle_machine():
+    rng = np.random.default_rng(6)
+    ch = WorkerChooser(2, initial=1)
+    used = drive(ch, lambda w: 1.0 if w == 2 else 1.8, 20000, rng)
+    assert ch.switches == 1 and (used[-10000:] == 2).mean() > 0.97
+    assert (used[:200] == 1).sum() < 150                  # within a few windows
+
+
+def test_the_starting_guess_follows_the_other_processes(monkeypatch):
+    import os
+
+    import pytest
+
+    import grainflow.backends.cpu.workers as W
+    cores = len(os.sched_getaffinity(0))
+    monkeypatch.setattr(W, "other_runnable_tasks", lambda: 0)
+    assert W.starting_workers(cores) == cores and W.starting_workers(1) == 1
+    monkeypatch.setattr(W, "other_runnable_tasks", lambda: cores)
+    assert W.starting_workers(cores) == (1 if cores > 1 else cores)
+    monkeypatch.setattr(W, "other_runnable_tasks", lambda: None)   # no /proc: all workers
+    assert W.starting_workers(cores) == cores
+    with pytest.raises(ValueError, match="initial"):
+        WorkerChooser(2, initial=3)
+
+
+def test_other_runnable_tasks_sees_a_busy_loop():
+    """A busy loop in another process is counted; this process's own threads are not (the
+    reading thread itself is running when it reads)."""
+    import subprocess
+    import sys
+    import time
+
+    from grainflow.backends.cpu.workers import other_runnable_tasks
+    before = other_runnable_tasks()
+    if before is None:
+        import pytest
+        pytest.skip("no /proc/loadavg on this system")
+    loops = [subprocess.Popen([sys.executable, "-S", "-c", "while True: pass"])
+             for _ in range(2)]
+    try:
+        time.sleep(0.3)
+        during = other_runnable_tasks()
+    finally:
+        for p in loops:
+            p.kill()
+            p.wait()
+    assert during >= 2 and during >= before, (before, during)
