@@ -178,8 +178,7 @@ def worker(spec: dict) -> dict:
         "engine_bytes_per_particle": engine_bytes(sim) / n,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "initial_x_digest": x_digest,
-        "worker_chooser": (dict(sim.backend.chooser.state_dict(),
-                                initial=sim.backend.chooser.initial)
+        "worker_chooser": (sim.backend.chooser.state_dict()
                            if getattr(sim.backend, "chooser", None) is not None else None),
     }
 

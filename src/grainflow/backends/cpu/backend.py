@@ -25,7 +25,7 @@ from ...physics.pair_parameters import MODEL_LSD, P_MU_ROLL
 from . import cluster_launchers as C
 from . import launchers as L
 from .cluster_scratch import ClusterScratch
-from .workers import WorkerChooser, starting_workers
+from .workers import WorkerChooser
 from .mesh_launchers import (MESH_N_STATS, MESH_STAT_CONTACTS, MESH_STAT_ENERGY,
                              MESH_STAT_MAX_OVERLAP, MESH_STAT_OVERFLOW, mesh_forces, mesh_gaps)
 
@@ -69,8 +69,7 @@ class CpuBackend:
             raise ValueError(f"threads: expected 1 .. {cores} (the cores Numba may use), got "
                              f"{threads}")
         self.threads = int(threads) if threads is not None else cores
-        self.chooser = (WorkerChooser(self.threads, initial=starting_workers(self.threads))
-                        if adapt_workers else None)
+        self.chooser = WorkerChooser(self.threads) if adapt_workers else None
         self.workers = self.chooser.current if self.chooser else self.threads
         numba.set_num_threads(self.workers)
         self.stats = np.zeros((self.threads, L.N_STATS))

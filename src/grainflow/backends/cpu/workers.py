@@ -22,12 +22,6 @@ after a run of windows that doubles while the same choice keeps winning (``min_e
 is noticed within one run. Cost when nothing changes: ``probe`` steps at the other setting per
 ``max_exploit * window`` steps (0.4 % with the defaults).
 
-The first choice is a guess from the machine's state at the start (:func:`starting_workers`):
-all workers, or one where other processes' runnable tasks already fill the cores. On the
-settled 10,000-sphere bed beside two busy loops on two cores, two workers stalled at 0.8-1.3e6
-particle-steps/s against 3.7-5.0e6 for one (a scratch run, docs/benchmarks.md, "Twentieth
-session"), so a first window at two workers cost as much as 300 steps at one.
-
 A stalled setting costs milliseconds per step where the other takes tens of microseconds
 (the 2,000-particle built-in case on two workers beside two busy loops: about 12 ms, inferred
 from a loaded run's time, against 88 us on one worker), so the steps spent on it are what a loaded run loses: a probe whose first
@@ -46,8 +40,6 @@ separate.
 from __future__ import annotations
 
 import math
-import os
-import time
 
 
 def _median(values: list[float]) -> float:
@@ -55,69 +47,19 @@ def _median(values: list[float]) -> float:
     return v[len(v) // 2]
 
 
-def other_runnable_tasks(samples: int = 3, interval: float = 0.001) -> int | None:
-    """Runnable tasks of other processes now: the kernel's count of runnable tasks
-    (``/proc/loadavg``, its fourth field's numerator) less this process's own running
-    threads (``/proc/self/task/*/stat``), the least of ``samples`` reads ``interval`` [s]
-    apart (a task that is runnable for a moment does not count); None where ``/proc`` does
-    not say (not Linux)."""
-    least = None
-    for k in range(max(1, samples)):
-        if k:
-            time.sleep(interval)
-        try:
-            with open("/proc/loadavg") as f:
-                running = int(f.read().split()[3].split("/")[0])
-            own = 0
-            for tid in os.listdir("/proc/self/task"):
-                try:
-                    with open(f"/proc/self/task/{tid}/stat") as f:
-                        stat = f.read()
-                except OSError:
-                    continue                       # the thread ended meanwhile
-                if stat[stat.rindex(")") + 2] == "R":
-                    own += 1
-        except (OSError, ValueError, IndexError):
-            return None
-        others = max(0, running - own)
-        least = others if least is None else min(least, others)
-    return least
-
-
-def starting_workers(max_workers: int) -> int:
-    """The worker count a run starts with: ``max_workers``, or 1 when other processes'
-    runnable tasks already fill the cores this process may use (:func:`other_runnable_tasks`
-    plus ``max_workers`` more than those cores), where every worker would share a core and
-    stall the parallel regions from the first step; the chooser's probes correct either
-    guess within a few windows (the module docstring)."""
-    if max_workers <= 1:
-        return max_workers
-    others = other_runnable_tasks()
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cores = os.cpu_count() or 1
-    if others is not None and others + max_workers > cores:
-        return 1
-    return max_workers
-
-
 class WorkerChooser:
     """Chooses the worker count between ``max_workers`` (the default) and 1 from step times
-    [s] (:meth:`record`), starting from ``initial`` (default ``max_workers``)."""
+    [s] (:meth:`record`)."""
 
     def __init__(self, max_workers: int, window: int = 32, probe: int = 12,
                  min_exploit: int = 8, max_exploit: int = 256, margin: float = 0.25,
                  confirmations: int = 2, probe_first: int = 3, abort: float = 1.0,
-                 decisive: float = 0.9, settle: int = 1, initial: int | None = None):
+                 decisive: float = 0.9, settle: int = 1):
         if max_workers < 1:
             raise ValueError(f"max_workers: must be >= 1, got {max_workers}")
         if not 1 <= probe_first <= probe:
             raise ValueError(f"probe_first: expected 1 .. probe ({probe}), got {probe_first}")
         self.candidates = [max_workers] + ([1] if max_workers > 1 else [])
-        initial = max_workers if initial is None else int(initial)
-        if initial not in self.candidates:
-            raise ValueError(f"initial: expected one of {self.candidates}, got {initial}")
         self.window, self.probe = int(window), int(probe)
         self.min_exploit, self.max_exploit = int(min_exploit), int(max_exploit)
         self.margin = float(margin)
@@ -127,15 +69,13 @@ class WorkerChooser:
         self.settle = int(settle)
         self._settle_left = 0
         self._checked = False
-        self.initial = initial
-        """The worker count of the first steps (the starting guess)."""
-        self.current = initial
+        self.current = max_workers
         self._wins = 0
         self.probes = 0
         self.switches = 0
         self._times: list[float] = []
         self._incumbent_score = math.inf
-        self._chosen = initial
+        self._chosen = max_workers
         self._probing = False
         self._exploit_len = self.min_exploit
         self._exploit_left = 1                 # one window of the default, then a first probe
