@@ -139,6 +139,43 @@ def engine_bytes(sim) -> int:
                + 8 * n * (6 * sim.threads + 3 * len(sim.walls)))
 
 
+def scheduler_times() -> dict:
+    """This process's CPU accounting so far: CPU time of all its threads [s]
+    (``time.process_time``), voluntary and involuntary context switches (``getrusage``), and
+    the sums over its threads of ``/proc/self/task/*/schedstat`` (time on a CPU and time
+    runnable but waiting for one [s], time slices): where a loaded run's time goes."""
+    run_ns = wait_ns = slices = 0
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            try:
+                with open(f"/proc/self/task/{tid}/schedstat") as f:
+                    a, b, c = (int(v) for v in f.read().split()[:3])
+            except (OSError, ValueError):
+                continue
+            run_ns, wait_ns, slices = run_ns + a, wait_ns + b, slices + c
+    except OSError:
+        pass
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return {"cpu_s": time.process_time(), "voluntary": ru.ru_nvcsw,
+            "involuntary": ru.ru_nivcsw, "run_s": run_ns * 1e-9, "runqueue_s": wait_ns * 1e-9,
+            "slices": slices}
+
+
+def scheduler_share(before: dict, after: dict, seconds: float, workers: int,
+                    steps: int) -> dict:
+    """What the timed run got from the scheduler: per thread of ``workers``, the mean share
+    of the wall time ``seconds`` [s] spent on a CPU (``cpu_use_percent``, as LAMMPS reports
+    "% CPU use" per rank) and spent runnable but waiting for a CPU (``runqueue_percent``);
+    context switches per step."""
+    d = {k: after[k] - before[k] for k in after}
+    span = max(seconds * workers, 1e-12)
+    return {"cpu_use_percent": 100.0 * d["cpu_s"] / span,
+            "runqueue_percent": 100.0 * d["runqueue_s"] / span,
+            "voluntary_switches_per_step": d["voluntary"] / max(steps, 1),
+            "involuntary_switches_per_step": d["involuntary"] / max(steps, 1),
+            "slices_per_step": d["slices"] / max(steps, 1)}
+
+
 def worker(spec: dict) -> dict:
     """Build, warm up, time ``spec["steps"]`` steps; the result as a JSON-able dict. With
     ``spec["cpus"]`` the process (and every thread it starts) is pinned to those cores
@@ -155,9 +192,11 @@ def worker(spec: dict) -> dict:
     setup = time.perf_counter() - t0
     rebuilds0 = sim.neighbors.rebuilds
     reorders0 = reorderer.reorders if reorderer is not None else 0
+    sched0 = scheduler_times()
     t0 = time.perf_counter()
     sim.run(steps=spec["steps"])
     seconds = time.perf_counter() - t0
+    sched = scheduler_share(sched0, scheduler_times(), seconds, sim.threads, spec["steps"])
     d = sim.diagnostics()
     n = sim.state.n
     counted = wl.final_contacts(sim)
@@ -180,6 +219,7 @@ def worker(spec: dict) -> dict:
         "initial_x_digest": x_digest,
         "worker_chooser": (sim.backend.chooser.state_dict()
                            if getattr(sim.backend, "chooser", None) is not None else None),
+        **sched,
     }
 
 

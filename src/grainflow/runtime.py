@@ -7,8 +7,8 @@ the workqueue is slow on many small regions, and OpenMP's default spin-waiting c
 two runs share the cores (docs/benchmarks.md, "Parallel runtime"). grainflow therefore sets
 the layer itself, before the first parallel launch: OpenMP first, then the workqueue, then TBB
 (``numba.config.THREADING_LAYER_PRIORITY``), with GNU OpenMP's spin-wait bounded
-(``GOMP_SPINCOUNT``, :data:`DEFAULT_SPINCOUNT`), so idle workers stop spinning soon after a
-region ends and yield the core to whatever else runs.
+(``GOMP_SPINCOUNT``, :data:`DEFAULT_SPINCOUNT`), so a waiting worker stops spinning soon
+and yields the core to whatever else runs (its partner included).
 
 A user who sets ``NUMBA_THREADING_LAYER``, ``NUMBA_THREADING_LAYER_PRIORITY``,
 ``OMP_WAIT_POLICY`` or ``GOMP_SPINCOUNT`` keeps that choice; ``GRAINFLOW_THREADING_LAYER``
@@ -20,10 +20,21 @@ from __future__ import annotations
 import os
 
 DEFAULT_LAYER_PRIORITY = ("omp", "workqueue", "tbb")
-DEFAULT_SPINCOUNT = None
-"""GNU OpenMP spin iterations before a waiting worker sleeps (None: libgomp's default,
-300,000). Measured: 10,000 made the built-in case 5.8x slower per step on this VM (a worker
-that sleeps takes hundreds of microseconds to wake), so the spin is left as it is."""
+DEFAULT_SPINCOUNT = 30000
+"""GNU OpenMP spin iterations before a waiting worker sleeps (libgomp's default: 300,000).
+
+A worker that reaches a parallel region's end before its partner spins there. Alone, the spin
+is what makes the next region start at once; when other processes want the cores it burns the
+worker's share of a core, and where the partner waits for that same core the region stalls
+until the spinner's time slice ends. Measured (``benchmarks/dynamic_passes.py``, two threads,
+two busy loops, the chooser off; docs/benchmarks.md, "Twenty-first session"): with the
+default spin the threads got their 50 % of a core each and converted a third of it into work
+(the 1e4 bed), and 30,000 spins ran the loaded built-in case 2.1x, the 1e4 bed 2.6x (one
+round of two: 1.0x) and the 1e5 bed 1.7x faster, while idle the runs stayed within the VM's
+noise (workers slept at 0.00-0.01 region ends per step on the built-in case and the 1e4
+gas). (An earlier engine with several times more Python per step had measured 10,000 spins
+5.8x slower on the built-in case; today's does not: 0.94x.) None would leave libgomp's
+default."""
 
 _configured = False
 
