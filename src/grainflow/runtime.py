@@ -26,15 +26,16 @@ DEFAULT_SPINCOUNT = 30000
 A worker that reaches a parallel region's end before its partner spins there. Alone, the spin
 is what makes the next region start at once; when other processes want the cores it burns the
 worker's share of a core, and where the partner waits for that same core the region stalls
-until the spinner's time slice ends. Measured (``benchmarks/dynamic_passes.py``, two threads,
-two busy loops, the chooser off; docs/benchmarks.md, "Twenty-first session"): with the
-default spin the threads got their 50 % of a core each and converted a third of it into work
-(the 1e4 bed), and 30,000 spins ran the loaded built-in case 2.1x, the 1e4 bed 2.6x (one
-round of two: 1.0x) and the 1e5 bed 1.7x faster, while idle the runs stayed within the VM's
-noise (workers slept at 0.00-0.01 region ends per step on the built-in case and the 1e4
-gas). (An earlier engine with several times more Python per step had measured 10,000 spins
-5.8x slower on the built-in case; today's does not: 0.94x.) None would leave libgomp's
-default."""
+until the spinner's time slice ends. 300,000 spins last 9 ms on this VM, longer than a time
+slice (about 3 ms); 30,000 last 1 ms (``benchmarks/spin_time.py``), longer than the gaps
+between the regions of a run of steps (microseconds), so an idle machine's steps keep their
+workers awake. Measured (``benchmarks/dynamic_passes.py``, two threads beside two busy loops,
+the chooser off; docs/benchmarks.md, "Twenty-first session"): at the default spin the threads
+got their 50 % of a core each and turned a third of it into work (the 1e4 bed); 30,000 spins
+ran the loaded built-in case 2.1x, the 1e4 bed 2.6x (in one round of two 1.0x) and the 1e5
+bed 1.7x faster, while idle the runs stayed within the VM's noise (0.00-0.01 sleeps per step
+on the built-in case and the 1e4 gas). An earlier engine with several times more Python per
+step had measured 10,000 spins 5.8x slower on the built-in case; today's runs it at 0.94x."""
 
 _configured = False
 
