@@ -46,26 +46,13 @@ def install_dynamic_launchers():
     passes hand their chunks out through an atomic counter."""
     import numpy as np
     from numba import prange
-    from numba.core import cgutils
-    from numba import types
-    from numba.extending import intrinsic
+
+    from dynamic_chunks import atomic_add_i64     # LLVM atomicrmw add through an intrinsic
 
     import grainflow.backends.cpu.launchers as L
     from grainflow.forces.registry import WALL_ROWS
     from grainflow.jit import cpu_step_launcher, cpu_step_sequence
     from grainflow.kernels.records import CHUNKS
-
-    @intrinsic
-    def atomic_add_i64(typingctx, arr, idx, val):
-        sig = types.int64(arr, idx, val)
-
-        def codegen(context, builder, signature, args):
-            a, i, v = args
-            aryty = signature.args[0]
-            ary = context.make_array(aryty)(context, builder, a)
-            ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [i])
-            return builder.atomic_rmw("add", ptr, v, "seq_cst")
-        return sig, codegen
 
     @cpu_step_launcher
     def dyn_pair_forces(pairs, kin, props, law, hist_in, hist_out, dt, acc, stats, counter,
