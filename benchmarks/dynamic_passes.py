@@ -23,7 +23,6 @@ shared machine wander by tens of per cent: compare settings measured side by sid
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import subprocess
@@ -108,31 +107,10 @@ def install_dynamic_launchers():
     L.euler_steps = euler_steps
 
 
-def build(case: str, chunks: int, bed_n: int, gas_n: int):
-    if case == "builtin":
-        from grainflow.io.case_loader import build_simulation, load_builtin_case
-        return build_simulation(load_builtin_case(), threads=chunks)
-    if case == "bed":
-        import workloads as wl
-        p = wl.BedParams(n=bed_n)
-        st = wl.settle_bed(p, 2, Path("/tmp/grainflow_bench_cache"))
-        return wl.bed_simulation(p, st["x"], st["v"], st["omega"], chunks)
-    import numpy as np
-    from grainflow.cases.throughput import build as build_gas, initial_state
-    path = Path("/tmp/grainflow_bench_cache") / f"gas_n{gas_n}_phi0.3_seed1.npz"
-    if not path.exists():                     # the random fill of 1e6 spheres takes a minute
-        path.parent.mkdir(parents=True, exist_ok=True)
-        st = initial_state(gas_n, 0.3, 1)
-        np.savez(path, **{k: np.asarray(v) for k, v in st.items()})
-    with np.load(path) as z:
-        st = {"x": z["x"], "v": z["v"], "radius": float(z["radius"]),
-              "length": float(z["length"])}
-    return build_gas(gas_n, 0.3, chunks, 1, st, "default")
-
-
 def child(args) -> dict:
     import numba
     import numpy as np
+    import workloads as wl
     from throughput import BackgroundLoad, scheduler_share, scheduler_times
 
     t = args.threads
@@ -140,10 +118,11 @@ def child(args) -> dict:
     chunks = {"static-T": t, "one": t}.get(setting, args.chunks)
     if setting == "dynamic-K":
         install_dynamic_launchers()
-    sim = build(args.case, chunks, args.bed_n, args.gas_n)
+    sim = wl.case_simulation(args.case, chunks, Path("/tmp/grainflow_bench_cache"),
+                             bed_n=args.bed_n, gas_n=args.gas_n, settle_threads=t)
     be = sim.backend
     be.chooser = None
-    be.workers = 1 if args.child == "one" else t
+    be.workers = 1 if setting == "one" else t
     numba.set_num_threads(be.workers)
     sim.run(steps=10)
     with BackgroundLoad(args.busy_loops):
@@ -152,14 +131,13 @@ def child(args) -> dict:
         sim.run(steps=args.steps)
         wall = time.perf_counter() - t0
         sched = scheduler_share(sched0, scheduler_times(), wall, be.workers, args.steps)
-    digest = hashlib.sha256()
-    for a in (sim.state.x, sim.state.v, sim.state.omega):
-        digest.update(np.ascontiguousarray(a).tobytes())
+    state_sha = wl.digest(np.concatenate([a.ravel() for a in
+                                          (sim.state.x, sim.state.v, sim.state.omega)]))
     return {"case": args.case, "n": sim.state.n, "setting": args.child, "chunks": be.threads,
             "workers": be.workers, "busy_loops": args.busy_loops,
             "particle_steps_per_s": sim.state.n * args.steps / wall,
             "us_per_step": wall / args.steps * 1e6,
-            "load1_before": os.getloadavg()[0], "state_sha": digest.hexdigest()[:12],
+            "load1_before": os.getloadavg()[0], "state_sha": state_sha,
             **sched,
             "particle_steps_per_cpu_s": (sim.state.n * args.steps
                                          / (wall * be.workers * sched["cpu_use_percent"] / 100))}

@@ -139,26 +139,34 @@ def engine_bytes(sim) -> int:
                + 8 * n * (6 * sim.threads + 3 * len(sim.walls)))
 
 
+def thread_schedstats() -> dict[str, tuple[int, int, int]]:
+    """Per thread of this process (by thread id), ``/proc/self/task/<tid>/schedstat``: time on
+    a CPU [ns], time runnable but waiting for one [ns], time slices; {} where unreadable."""
+    out = {}
+    try:
+        tids = os.listdir("/proc/self/task")
+    except OSError:
+        return out
+    for tid in tids:
+        try:
+            with open(f"/proc/self/task/{tid}/schedstat") as f:
+                a, b, c = (int(v) for v in f.read().split()[:3])
+        except (OSError, ValueError):
+            continue
+        out[tid] = (a, b, c)
+    return out
+
+
 def scheduler_times() -> dict:
     """This process's CPU accounting so far: CPU time of all its threads [s]
     (``time.process_time``), voluntary and involuntary context switches (``getrusage``), and
-    the sums over its threads of ``/proc/self/task/*/schedstat`` (time on a CPU and time
-    runnable but waiting for one [s], time slices): where a loaded run's time goes."""
-    run_ns = wait_ns = slices = 0
-    try:
-        for tid in os.listdir("/proc/self/task"):
-            try:
-                with open(f"/proc/self/task/{tid}/schedstat") as f:
-                    a, b, c = (int(v) for v in f.read().split()[:3])
-            except (OSError, ValueError):
-                continue
-            run_ns, wait_ns, slices = run_ns + a, wait_ns + b, slices + c
-    except OSError:
-        pass
+    over its threads (:func:`thread_schedstats`) the time runnable but waiting for a CPU [s]
+    and the time slices: where a loaded run's time goes."""
+    stats = thread_schedstats().values()
     ru = resource.getrusage(resource.RUSAGE_SELF)
     return {"cpu_s": time.process_time(), "voluntary": ru.ru_nvcsw,
-            "involuntary": ru.ru_nivcsw, "run_s": run_ns * 1e-9, "runqueue_s": wait_ns * 1e-9,
-            "slices": slices}
+            "involuntary": ru.ru_nivcsw, "runqueue_s": sum(s[1] for s in stats) * 1e-9,
+            "slices": sum(s[2] for s in stats)}
 
 
 def scheduler_share(before: dict, after: dict, seconds: float, workers: int,

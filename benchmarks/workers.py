@@ -33,20 +33,14 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 from throughput import BackgroundLoad  # noqa: E402
+
+CACHE_DIR = Path("/tmp/grainflow_bench_cache")
 SETTINGS = ("chooser", "fixed-1", "fixed-all")
 
 
 def build(case: str, threads: int | None, bed_n: int):
-    if case == "builtin":
-        from grainflow.io.case_loader import build_simulation, load_builtin_case
-        return build_simulation(load_builtin_case())
-    if case == "bed":
-        import workloads as wl
-        p = wl.BedParams(n=bed_n)
-        st = wl.settle_bed(p, threads, Path("/tmp/grainflow_bench_cache"))
-        return wl.bed_simulation(p, st["x"], st["v"], st["omega"], threads)
-    from grainflow.cases.throughput import build as build_gas
-    return build_gas(20000, 0.3, threads, 1, None, "default")
+    import workloads as wl
+    return wl.case_simulation(case, threads, CACHE_DIR, bed_n=bed_n)
 
 
 def one(case: str, setting: str, steps: int, threads: int | None, bed_n: int,

@@ -69,6 +69,19 @@ def gas_state(n: int, phi: float, seed: int = 1) -> dict:
             "length": np.float64(s["length"])}
 
 
+def cached_gas_state(n: int, phi: float, cache_dir: Path, seed: int = 1) -> dict:
+    """:func:`gas_state`, read from ``cache_dir/gas_n{N}_phi{phi}_seed{seed}.npz`` when
+    present, else made and cached (the random fill of 1e6 spheres takes about a minute)."""
+    path = Path(cache_dir) / f"gas_n{n}_phi{phi:g}_seed{seed}.npz"
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".part.npz")
+        np.savez(tmp, **gas_state(n, phi, seed))
+        tmp.replace(path)
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
 def gas_simulation(state: dict, phi: float, threads: int | None, seed: int = 1):
     """The benchmark Simulation of :func:`grainflow.cases.throughput.build` with the
     Simulation's default settings (cell reordering since issue 12)."""
@@ -218,6 +231,23 @@ def builtin_simulation(threads: int | None):
     it (its defaults: cell reordering since issue 12)."""
     from grainflow.io.case_loader import build_simulation, load_builtin_case
     return build_simulation(load_builtin_case(), threads=threads)
+
+
+def case_simulation(case: str, threads: int | None, cache_dir: Path, bed_n: int = 10000,
+                    gas_n: int = 20000, settle_threads: int | None = None):
+    """The Simulation of one workload for the side-by-side scripts (``benchmarks/workers.py``,
+    ``benchmarks/dynamic_passes.py``): the built-in case, the settled bed of ``bed_n``
+    spheres (settled on ``settle_threads``, default ``threads``, when not cached) or the
+    phi = 0.3 gas of ``gas_n``; ``threads`` chunks."""
+    if case == "builtin":
+        return builtin_simulation(threads)
+    if case == "bed":
+        p = BedParams(n=bed_n)
+        st = settle_bed(p, threads if settle_threads is None else settle_threads, cache_dir)
+        return bed_simulation(p, st["x"], st["v"], st["omega"], threads)
+    if case == "gas":
+        return gas_simulation(cached_gas_state(gas_n, 0.3, cache_dir), 0.3, threads)
+    raise ValueError(f"case: expected one of {', '.join(WORKLOADS)}, got {case!r}")
 
 
 def builtin_steps(sim) -> int:
